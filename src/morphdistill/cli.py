@@ -1,0 +1,75 @@
+"""The `morphdistill` command: one subcommand per pipeline stage, no logic of its own."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from morphdistill import __version__
+
+
+class UsageError(Exception):
+    """Bad user input: printed as one line, exit code 2."""
+
+
+def _body_check(args: argparse.Namespace) -> int:
+    from morphdistill import bodies
+
+    try:
+        body = bodies.resolve_body(args.body)
+    except bodies.InvalidBodyError as exc:
+        raise UsageError(f"invalid body: {exc}") from None
+    voxels, active = bodies.descriptors(body)
+    for row in bodies.format_body(body).split("/"):
+        print(" ".join(row))
+    print(f"text: {bodies.format_body(body)}")
+    print(f"voxels: {voxels}")
+    print(f"active: {active}")
+    print("valid: yes")
+    return 0
+
+
+def _add_body(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("body", help="inspect 5x5 voxel bodies")
+    bsub = p.add_subparsers(dest="body_command", required=True, metavar="COMMAND")
+    check = bsub.add_parser("check", help="validate a body and print its grid and descriptors")
+    check.add_argument("body", metavar="BODY", help="a name (biped, worm, triped, block) or text form")
+    check.set_defaults(func=_body_check)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (subcommands register themselves here)."""
+    parser = argparse.ArgumentParser(
+        prog="morphdistill",
+        description="Grow multi-morphology controllers for voxel soft robots: explore with "
+        "MAP-Elites, distill the map into one controller, investigate it.",
+    )
+    parser.add_argument("--version", action="version", version=f"morphdistill {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_body(sub)
+    for add in _EXTRA_COMMANDS:
+        add(sub)
+    return parser
+
+
+# Stage modules add their subcommands here (kept as a list so the parser stays in one place).
+_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("morphdistill: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
