@@ -57,6 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
 
 
+from morphdistill.evaluation.cli import add_commands as _add_evaluate  # noqa: E402
+
+_EXTRA_COMMANDS.append(_add_evaluate)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     parser = build_parser()

@@ -25,6 +25,7 @@ class TaskSpec:
         time_period: decisions per period of the time signal sin(pi * (k mod P) / P).
         goal_bonus: evogym's reward for reaching the goal (informational; evogym applies it).
         unstable_penalty: evogym's reward on instability (informational; evogym applies it).
+        goal_x: evogym's goal, the robot's centre-of-mass x (x0.1 units) that ends the episode.
     """
 
     name: str
@@ -40,6 +41,7 @@ class TaskSpec:
     time_period: int = 25
     goal_bonus: float = 1.0
     unstable_penalty: float = 3.0
+    goal_x: float = 9.9
 
     @property
     def task_id(self) -> str:
@@ -52,8 +54,8 @@ class TaskSpec:
         return self.max_decisions * self.action_repeat
 
 
-WALKER = TaskSpec(name="walker", version=1, env_id="Walker-v0")
-BRIDGE_WALKER = TaskSpec(name="bridgewalker", version=1, env_id="BridgeWalker-v0")
+WALKER = TaskSpec(name="walker", version=1, env_id="Walker-v0", goal_x=9.9)
+BRIDGE_WALKER = TaskSpec(name="bridgewalker", version=1, env_id="BridgeWalker-v0", goal_x=6.0)
 
 TASKS: dict[str, TaskSpec] = {t.task_id: t for t in (WALKER, BRIDGE_WALKER)}
 _ALIASES = {

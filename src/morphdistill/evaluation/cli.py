@@ -1,0 +1,95 @@
+"""`morphdistill evaluate`: fitness of one controller on one or more bodies."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register the `evaluate` subcommand."""
+    p = sub.add_parser("evaluate", help="evaluate a controller on bodies in a task")
+    p.add_argument("--task", default="walker", help="walker or bridgewalker (default: walker)")
+    p.add_argument("--body", action="append", required=True,
+                   help="a body name or text form; repeat for several bodies")
+    p.add_argument("--controller", default="random",
+                   help="'random' (seeded default init) or a saved controller .npz file")
+    p.add_argument("--kind", default="global_fc",
+                   help="controller kind for --controller random (global_fc, modular_fc, global_tx)")
+    p.add_argument("--repeats", type=int, default=5, help="episodes per body (default 5)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-decisions", type=int, default=None,
+                   help="shorter episodes (default: the task's 100 decisions)")
+    p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--address", default=None, help="Dask scheduler address (with --executor dask)")
+    p.add_argument("--backend", default=None, help="physics backend: evogym or engine")
+    p.add_argument("--json", action="store_true", help="print a JSON object")
+    p.set_defaults(func=_evaluate)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from morphdistill import bodies as B
+    from morphdistill.cli import UsageError
+    from morphdistill.controllers import (
+        ControllerFileError,
+        UnknownControllerError,
+        init_params,
+        load_controller,
+    )
+    from morphdistill.evaluation import evaluate, make_executor
+    from morphdistill.sim import BACKENDS, DEFAULT_BACKEND, UnknownTaskError, get_task
+
+    try:
+        task = get_task(args.task)
+    except UnknownTaskError as exc:
+        raise UsageError(str(exc)) from None
+    backend = args.backend or DEFAULT_BACKEND
+    if backend not in BACKENDS:
+        raise UsageError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    if args.repeats < 1:
+        raise UsageError(f"--repeats must be >= 1; got {args.repeats}")
+    try:
+        body_list = [B.resolve_body(b) for b in args.body]
+    except B.InvalidBodyError as exc:
+        raise UsageError(f"invalid body: {exc}") from None
+    try:
+        if args.controller == "random":
+            kind = args.kind
+            params = init_params(kind, np.random.default_rng(args.seed))
+        else:
+            kind, params, _ = load_controller(args.controller)
+    except (ControllerFileError, UnknownControllerError) as exc:
+        raise UsageError(str(exc)) from None
+    with make_executor(args.executor, workers=args.workers, address=args.address) as ex:
+        res = evaluate(task, body_list, np.tile(params, (len(body_list), 1)), kind=kind,
+                       repeats=args.repeats, seed=args.seed, executor=ex, backend=backend,
+                       max_decisions=args.max_decisions)
+    rows = []
+    for i, spec in enumerate(args.body):
+        rows.append({
+            "body": B.format_body(body_list[i]),
+            "name": spec,
+            "fitness": None if np.isnan(res.fitness[i]) else float(res.fitness[i]),
+            "returns": [None if np.isnan(v) else float(v) for v in res.returns[i]],
+            "decisions": res.decisions[i].tolist(),
+            "reached_goal": res.reached_goal[i].tolist(),
+            "unstable": res.unstable[i].tolist(),
+            "error": res.errors[i],
+        })
+    if args.json:
+        json.dump({"task": task.task_id, "controller": args.controller, "kind": kind,
+                   "seed": args.seed, "repeats": args.repeats, "backend": backend,
+                   "env_steps": res.env_steps, "results": rows}, sys.stdout, indent=2)
+        print()
+    else:
+        for r in rows:
+            if r["error"]:
+                print(f"{r['name']}: failed: {r['error']}")
+                continue
+            rets = " ".join(f"{v:.4f}" for v in r["returns"])
+            print(f"{r['name']}: fitness {r['fitness']:.4f}  (returns: {rets})")
+    return 1 if any(r["error"] for r in rows) else 0

@@ -1,0 +1,65 @@
+"""Batch policies for the rollout: controller kind + one flat parameter vector per item."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from morphdistill.controllers import global_fc_forward, make_model, n_params
+from morphdistill.sim.observation import N_CELLS, active_cells, global_to_local, global_to_tokens
+
+
+class GlobalFCPolicy:
+    """Global FC for B items at once through the batched numpy forward."""
+
+    def __init__(self, params: np.ndarray) -> None:
+        self.params = np.asarray(params, dtype=np.float64)
+
+    def __call__(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        return global_fc_forward(self.params[rows], obs)
+
+
+class TorchPolicy:
+    """Global Tx or Modular FC, one torch module per distinct parameter vector.
+
+    Token and local views are derived from the noisy global view, exactly as the authors turn a
+    global dataset into transformer and modular datasets (reference-facts 1.6-1.7).
+    """
+
+    def __init__(self, kind: str, params: np.ndarray, bodies: Sequence[np.ndarray]) -> None:
+        self.kind = kind
+        params = np.asarray(params, dtype=np.float64)
+        # Items often share a controller (repeats, or one distilled controller on many bodies).
+        uniq, self._which = np.unique(params, axis=0, return_inverse=True)
+        self._models = [make_model(kind, p) for p in uniq]
+        self._active = [active_cells(b) for b in bodies]
+
+    def __call__(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        import torch
+
+        out = np.zeros((len(rows), N_CELLS))
+        with torch.no_grad():
+            for j, b in enumerate(rows):
+                model = self._models[self._which[b]]
+                if self.kind == "global_tx":
+                    tokens = torch.from_numpy(global_to_tokens(obs[j])[None])
+                    out[j] = model(tokens)[0].numpy()
+                else:
+                    cells = self._active[b]
+                    local = torch.from_numpy(global_to_local(obs[j], cells))
+                    out[j, cells] = model(local)[:, 0].numpy()
+        return out
+
+
+def make_policy(kind: str, params: np.ndarray, bodies: Sequence[np.ndarray]):
+    """The batch policy for `kind` with one parameter row per item."""
+    params = np.asarray(params, dtype=np.float64)
+    expected = n_params(kind)
+    if params.ndim != 2 or params.shape[1] != expected:
+        raise ValueError(
+            f"{kind} parameters must have shape (B, {expected}); got {params.shape}"
+        )
+    if kind == "global_fc":
+        return GlobalFCPolicy(params)
+    return TorchPolicy(kind, params, bodies)
