@@ -1,0 +1,187 @@
+"""`morphdistill explore`, `evolve` and `archive`: thin wrappers over `morphdistill.search`.
+
+Imports nothing heavy at module import; numpy, ribs and matplotlib load inside the commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register `explore`, `evolve` and `archive`."""
+    p = sub.add_parser("explore", help="MAP-Elites over bodies and Global FC controllers")
+    _common(p)
+    p.add_argument("--n-random", type=int, default=None,
+                   help="random newcomers per generation (default 0)")
+    p.set_defaults(func=_explore)
+
+    p = sub.add_parser("evolve", help="AFPO on a fixed body, or several bodies jointly")
+    _common(p)
+    p.add_argument("--body", action="append", default=None,
+                   help="a body name (biped, worm, triped, block) or text form; repeat for joint")
+    p.add_argument("--joint", choices=("min", "mean", "max"), default=None,
+                   help="combine per-body fitness (default min, as in the paper)")
+    p.add_argument("--init-params", default=None, metavar="FILE",
+                   help="controller .npz to start every individual from (finetuning)")
+    p.add_argument("--n-random", type=int, default=None,
+                   help="random newcomers per generation (default 1)")
+    p.set_defaults(func=_evolve)
+
+    p = sub.add_parser("archive", help="look at a run's map: show, export, plot")
+    asub = p.add_subparsers(dest="archive_command", required=True, metavar="COMMAND")
+    s = asub.add_parser("show", help="table of cells, bodies and fitness, best first")
+    s.add_argument("run", metavar="RUN")
+    s.add_argument("--top", type=int, default=None, help="only the best N rows")
+    s.set_defaults(func=_archive_show)
+    e = asub.add_parser("export", help="write the map as CSV or NPZ")
+    e.add_argument("run", metavar="RUN")
+    e.add_argument("--format", choices=("csv", "npz"), default="csv")
+    e.add_argument("--output", "-o", default=None, help="file (default RUN/archive.FORMAT)")
+    e.set_defaults(func=_archive_export)
+    pl = asub.add_parser("plot", help="write RUN/map.png and RUN/fitness.png")
+    pl.add_argument("run", metavar="RUN")
+    pl.set_defaults(func=_archive_plot)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", default=None, help="walker or bridgewalker (default walker)")
+    p.add_argument("--preset", default=None, choices=("smoke", "demo", "paper"),
+                   help="budget preset (default paper)")
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="TOML file of config keys, applied over the preset")
+    p.add_argument("--generations", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--repeats", type=int, default=None, help="episodes per evaluation")
+    p.add_argument("--max-decisions", type=int, default=None,
+                   help="decisions per episode (default: the task's 100)")
+    p.add_argument("--checkpoint-every", type=int, default=None, metavar="N")
+    p.add_argument("--backend", default=None, help="physics backend: evogym (default) or engine")
+    p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--address", default=None, help="Dask scheduler address")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
+    p.add_argument("--resume", default=None, metavar="RUN",
+                   help="continue the run in RUN from its own config")
+
+
+# Options that define a run; with --resume the run's own config is used instead.
+_RUN_OPTIONS = ("task", "preset", "config", "seed", "repeats", "max_decisions", "backend",
+                "checkpoint_every", "body", "joint", "init_params", "n_random")
+
+
+def _overrides(args: argparse.Namespace, kind: str) -> dict:
+    o = {
+        "task": args.task, "generations": args.generations, "seed": args.seed,
+        "repeats": args.repeats, "max_decisions": args.max_decisions,
+        "checkpoint_every": args.checkpoint_every, "backend": args.backend,
+        "n_random": args.n_random,
+    }
+    if kind == "evolve":
+        o.update(bodies=tuple(args.body) if args.body else None, joint=args.joint,
+                 init_params=args.init_params)
+    return o
+
+
+def _run(args: argparse.Namespace, kind: str) -> int:
+    from morphdistill.cli import UsageError
+    from morphdistill.search.config import ConfigError, EvolveConfig, ExploreConfig, build_config
+    from morphdistill.search.runner import RunError, run_search
+
+    if (args.out is None) == (args.resume is None):
+        raise UsageError(f"{kind}: give exactly one of --out RUN (new run) or --resume RUN")
+    cfg = None
+    try:
+        if args.resume:
+            given = [o for o in _RUN_OPTIONS if getattr(args, o, None) is not None]
+            if given:
+                flags = ", ".join("--" + g.replace("_", "-") for g in given)
+                raise UsageError(
+                    f"--resume continues from the run's own config; drop {flags} (with --resume "
+                    "only --generations and --executor/--workers/--address may be given)"
+                )
+        else:
+            from morphdistill.sim import UnknownTaskError, get_task
+
+            cls = ExploreConfig if kind == "explore" else EvolveConfig
+            cfg = build_config(cls, args.preset or "paper", args.config, _overrides(args, kind))
+            try:
+                get_task(cfg.task)
+            except UnknownTaskError as exc:
+                raise UsageError(str(exc)) from None
+            if kind == "evolve":
+                _check_bodies(cfg.bodies)
+        result = run_search(
+            kind, args.resume or args.out, cfg, resume=bool(args.resume),
+            generations=args.generations if args.resume else None,
+            executor=args.executor, workers=args.workers, address=args.address,
+            progress=False if args.no_progress else None,
+        )
+    except (ConfigError, RunError) as exc:
+        raise UsageError(str(exc)) from None
+    _summary(kind, result)
+    return 0
+
+
+def _check_bodies(specs) -> None:
+    from morphdistill.bodies import InvalidBodyError, resolve_body
+    from morphdistill.cli import UsageError
+
+    for s in specs:
+        try:
+            resolve_body(s)
+        except InvalidBodyError as exc:
+            raise UsageError(f"invalid body {s!r}: {exc}") from None
+
+
+def _summary(kind: str, result) -> None:
+    st = result.searcher.stats()
+    if kind == "explore":
+        print(f"{result.run}: generation {result.generation}, {st['filled']} cells "
+              f"(coverage {st['coverage']:.3f}), QD score {st['qd_score']:.2f}, "
+              f"best {st['max_fitness']:.4f}")
+    else:
+        print(f"{result.run}: generation {result.generation}, best {st['max_fitness']:.4f}, "
+              f"population mean {st['mean_fitness']:.4f}")
+
+
+def _explore(args: argparse.Namespace) -> int:
+    return _run(args, "explore")
+
+
+def _evolve(args: argparse.Namespace) -> int:
+    return _run(args, "evolve")
+
+
+def _wrap(fn):
+    from morphdistill.cli import UsageError
+    from morphdistill.search.runner import RunError
+
+    try:
+        return fn()
+    except RunError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _archive_show(args: argparse.Namespace) -> int:
+    from morphdistill.search.archive_view import show
+
+    print(_wrap(lambda: show(args.run, args.top)))
+    return 0
+
+
+def _archive_export(args: argparse.Namespace) -> int:
+    from morphdistill.search.archive_view import export
+
+    path = _wrap(lambda: export(args.run, args.format, args.output))
+    print(path)
+    return 0
+
+
+def _archive_plot(args: argparse.Namespace) -> int:
+    from morphdistill.search.plots import plot_run
+
+    for path in _wrap(lambda: plot_run(args.run)):
+        print(path)
+    return 0

@@ -1,0 +1,206 @@
+"""Run configs for `explore` (MAP-Elites) and `evolve` (AFPO): frozen dataclasses, TOML presets.
+
+A config holds everything that decides a run's result. How it is computed (executor, workers,
+backend address) is chosen per invocation and may change on `--resume` without changing the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, TypeVar
+
+PRESETS = ("smoke", "demo", "paper")
+JOINT = ("min", "mean", "max")
+
+
+class ConfigError(ValueError):
+    """A config, preset or TOML file that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class ExploreConfig:
+    """MAP-Elites run (`morphdistill explore`).
+
+    Attributes:
+        task: task name or id (`walker`, `bridgewalker`).
+        generations: ask/tell cycles in total; the first is 16 random bodies (paper: 20,000).
+        seed: seeds the searcher and, per generation, the evaluation noise.
+        repeats: episodes per evaluation; fitness is their mean (paper: 5).
+        max_decisions: decisions per episode; 0 keeps the task's (100).
+        batch_size: parent cells picked per generation (paper: 16).
+        n_random: extra random newcomers per generation (paper's text: 0; the code had a flag).
+        body_mutation_prob: chance a child is a body mutation rather than a controller mutation.
+        sigma: standard deviation of N(0, sigma) added to every weight by a controller mutation.
+        voxel_mutation_rate: per-voxel change probability of a body mutation.
+        controller: evolved controller kind.
+        backend: physics backend (`evogym` is the reference).
+        checkpoint_every: generations between checkpoints (the last generation always gets one).
+        keep_checkpoints: how many recent checkpoints to keep.
+    """
+
+    task: str = "walker"
+    generations: int = 20000
+    seed: int = 0
+    repeats: int = 5
+    max_decisions: int = 0
+    batch_size: int = 16
+    n_random: int = 0
+    body_mutation_prob: float = 0.5
+    sigma: float = 0.1
+    voxel_mutation_rate: float = 0.1
+    controller: str = "global_fc"
+    backend: str = "evogym"
+    checkpoint_every: int = 50
+    keep_checkpoints: int = 3
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+
+
+@dataclass(frozen=True)
+class EvolveConfig:
+    """AFPO run (`morphdistill evolve`) on one fixed body or several at once.
+
+    Attributes:
+        task: task name or id.
+        bodies: body names or text forms; several are evaluated jointly.
+        joint: how per-body fitness is combined: min (paper), mean or max.
+        generations: ask/tell cycles in total, the initial population's evaluation included.
+        seed: seeds the searcher and the per-generation evaluation noise.
+        repeats: episodes per evaluation (paper: 5).
+        max_decisions: decisions per episode; 0 keeps the task's (100).
+        population: survivors per generation (paper: 16).
+        n_random: random newcomers per generation.
+        sigma: standard deviation of N(0, sigma) added to every weight.
+        controller: evolved controller kind.
+        init_params: path of a .npy (P,) float64 controller to start every individual from
+            (finetuning); empty for random initialisation.
+        backend: physics backend.
+        checkpoint_every: generations between checkpoints.
+        keep_checkpoints: how many recent checkpoints to keep.
+    """
+
+    task: str = "walker"
+    bodies: tuple[str, ...] = ("biped",)
+    joint: str = "min"
+    generations: int = 300
+    seed: int = 0
+    repeats: int = 5
+    max_decisions: int = 0
+    population: int = 16
+    n_random: int = 1
+    sigma: float = 0.1
+    controller: str = "global_fc"
+    init_params: str = ""
+    backend: str = "evogym"
+    checkpoint_every: int = 10
+    keep_checkpoints: int = 3
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        if not self.bodies:
+            raise ConfigError("evolve needs at least one body (--body NAME_OR_TEXT)")
+        if self.joint not in JOINT:
+            raise ConfigError(f"joint must be one of {', '.join(JOINT)}; got {self.joint!r}")
+        if self.population < 1:
+            raise ConfigError(f"population must be >= 1; got {self.population}")
+
+
+def _check_common(cfg: Any) -> None:
+    for name in ("generations", "repeats", "checkpoint_every", "keep_checkpoints"):
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"{name} must be >= 1; got {getattr(cfg, name)}")
+    if cfg.max_decisions < 0:
+        raise ConfigError(f"max_decisions must be >= 0 (0: the task's); got {cfg.max_decisions}")
+    if cfg.n_random < 0:
+        raise ConfigError(f"n_random must be >= 0; got {cfg.n_random}")
+    if cfg.sigma < 0:
+        raise ConfigError(f"sigma must be >= 0; got {cfg.sigma}")
+
+
+C = TypeVar("C", ExploreConfig, EvolveConfig)
+
+
+def _coerce(cls: type[C], values: dict[str, Any], source: str) -> dict[str, Any]:
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}"
+        )
+    out = {}
+    for k, v in values.items():
+        default = getattr(cls(), k) if k != "bodies" else ("biped",)
+        if isinstance(default, tuple):
+            if isinstance(v, str):
+                v = (v,)
+            if not isinstance(v, list | tuple) or not all(isinstance(x, str) for x in v):
+                raise ConfigError(f"{source}: {k} must be a list of strings; got {v!r}")
+            v = tuple(v)
+        elif isinstance(default, bool) or not isinstance(v, type(default)):
+            if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            else:
+                raise ConfigError(
+                    f"{source}: {k} must be {type(default).__name__}; got {v!r}"
+                )
+        out[k] = v
+    return out
+
+
+def preset_values(kind: str, preset: str) -> dict[str, Any]:
+    """The table `preset` of the packaged `presets/<kind>.toml` (kind: explore or evolve)."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
+    text = (resources.files("morphdistill") / "presets" / f"{kind}.toml").read_text()
+    table = tomllib.loads(text)
+    return dict(table.get(preset, {}))
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A user's TOML file of config keys (flat table)."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"bad TOML in {path}: {exc}") from None
+
+
+def build_config(
+    cls: type[C],
+    preset: str = "paper",
+    file: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> C:
+    """Dataclass defaults < preset < TOML file < command-line overrides (None values skipped)."""
+    kind = "explore" if cls is ExploreConfig else "evolve"
+    values = _coerce(cls, preset_values(kind, preset), f"preset {preset!r}")
+    if file is not None:
+        values.update(_coerce(cls, read_toml(file), str(file)))
+    values.update(_coerce(cls, {k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
+    try:
+        return cls(**values)
+    except TypeError as exc:  # pragma: no cover - _coerce checks names
+        raise ConfigError(str(exc)) from None
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    """JSON-ready dict of a config (tuples become lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()}
+
+
+def config_from_dict(cls: type[C], values: dict[str, Any], source: str = "config") -> C:
+    """Inverse of `config_to_dict`."""
+    return cls(**_coerce(cls, values, source))
+
+
+def to_json(cfg: Any) -> str:
+    """Pretty JSON of a config."""
+    return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)

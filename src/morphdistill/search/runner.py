@@ -1,0 +1,390 @@
+"""The run loop shared by `explore` (MAP-Elites) and `evolve` (AFPO): run folder, metrics,
+checkpoints, resume, progress, Ctrl-C.
+
+A run folder holds::
+
+    RUN/config.json        resolved config, run kind, package versions
+    RUN/metrics.jsonl      one JSON object per completed generation
+    RUN/log.txt            the run's log (appended across resumes)
+    RUN/checkpoints/       ckpt-GGGGGGGG.npz, the newest `keep_checkpoints`
+    RUN/map.png, RUN/fitness.png   written at the end (and by `archive plot`)
+
+Randomness: the searcher's generator is seeded with SeedSequence(seed, spawn_key=(0,)); the
+evaluation noise of generation g with SeedSequence(seed, spawn_key=(1, g)). Both are independent of
+the executor, so a resumed run is bit-for-bit the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from morphdistill.search.checkpoint import (
+    CheckpointError,
+    atomic_write_text,
+    load_latest,
+    save_checkpoint,
+)
+from morphdistill.search.config import (
+    ConfigError,
+    EvolveConfig,
+    ExploreConfig,
+    config_from_dict,
+    config_to_dict,
+)
+
+log = logging.getLogger("morphdistill.search")
+
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.jsonl"
+LOG_FILE = "log.txt"
+CKPT_DIR = "checkpoints"
+SEARCH_KEY, EVAL_KEY = 0, 1
+
+EvaluateFn = Callable[..., Any]
+
+
+class RunError(ValueError):
+    """A run folder that cannot be created or resumed; the message says what to do."""
+
+
+@dataclass
+class RunResult:
+    """What `run_search` leaves behind."""
+
+    run: Path
+    generation: int
+    searcher: Any
+    interrupted: bool = False
+
+
+def searcher_seed(seed: int) -> np.random.SeedSequence:
+    """The searcher's own stream."""
+    return np.random.SeedSequence(int(seed), spawn_key=(SEARCH_KEY,))
+
+
+def eval_seed(seed: int, generation: int) -> np.random.SeedSequence:
+    """The evaluation noise of one generation."""
+    return np.random.SeedSequence(int(seed), spawn_key=(EVAL_KEY, int(generation)))
+
+
+def _versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in ("morphdistill", "numpy", "ribs", "torch", "evogym"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def read_run_config(run: Path) -> tuple[str, ExploreConfig | EvolveConfig]:
+    """(kind, config) of a run folder ("explore" or "evolve").
+
+    Raises:
+        RunError: not a run folder, or its config is unreadable.
+    """
+    run = Path(run)
+    path = run / CONFIG_FILE
+    if not run.is_dir():
+        raise RunError(f"run folder {run} does not exist")
+    if not path.is_file():
+        raise RunError(f"{run} is not a run folder (no {CONFIG_FILE})")
+    try:
+        doc = json.loads(path.read_text())
+        kind = doc["kind"]
+        cls = {"explore": ExploreConfig, "evolve": EvolveConfig}[kind]
+        return kind, config_from_dict(cls, doc["config"], str(path))
+    except (json.JSONDecodeError, KeyError, TypeError, ConfigError) as exc:
+        raise RunError(f"cannot read {path}: {exc}") from None
+
+
+def _make_searcher(kind: str, cfg: Any) -> Any:
+    if kind == "explore":
+        from morphdistill.search.map_elites import MapElites, MapElitesParams
+
+        return MapElites(
+            MapElitesParams(
+                batch_size=cfg.batch_size,
+                n_random=cfg.n_random,
+                body_mutation_prob=cfg.body_mutation_prob,
+                sigma=cfg.sigma,
+                voxel_mutation_rate=cfg.voxel_mutation_rate,
+                controller=cfg.controller,
+            ),
+            seed=searcher_seed(cfg.seed),
+        )
+    from morphdistill.bodies import InvalidBodyError, resolve_body
+    from morphdistill.search.afpo import Afpo, AfpoParams
+
+    try:
+        bodies = np.stack([resolve_body(b, min_actuators=1) for b in cfg.bodies])
+    except InvalidBodyError as exc:
+        raise RunError(f"invalid body: {exc}") from None
+    start = None
+    if cfg.init_params:
+        from morphdistill.controllers import ControllerFileError, load_controller
+
+        try:
+            ckind, start, _ = load_controller(cfg.init_params)
+        except ControllerFileError as exc:
+            raise RunError(str(exc)) from None
+        if ckind != cfg.controller:
+            raise RunError(
+                f"{cfg.init_params} holds a {ckind} controller; this run evolves {cfg.controller}"
+            )
+    return Afpo(
+        AfpoParams(population=cfg.population, n_random=cfg.n_random, sigma=cfg.sigma,
+                   controller=cfg.controller),
+        seed=searcher_seed(cfg.seed),
+        fixed_bodies=bodies,
+        start_params=start,
+    )
+
+
+def _attach_log(run: Path) -> logging.Handler:
+    handler = logging.FileHandler(run / LOG_FILE)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    return handler
+
+
+def _truncate_metrics(path: Path, generation: int) -> int:
+    """Keep only well-formed lines with generation <= `generation` (drops a torn last line)."""
+    if not path.exists():
+        return 0
+    kept, dropped = [], 0
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            dropped += 1
+            continue
+        if rec.get("generation", math.inf) <= generation:
+            kept.append(line)
+        else:
+            dropped += 1
+    if dropped:
+        atomic_write_text(path, "".join(k + "\n" for k in kept))
+    return dropped
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return _clean(float(v))
+    return v
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (e.g. a cluster's pre-emption) stops the run like Ctrl-C: checkpoint, exit."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def run_search(
+    kind: str,
+    run: str | Path,
+    config: ExploreConfig | EvolveConfig | None = None,
+    *,
+    resume: bool = False,
+    generations: int | None = None,
+    executor: str = "serial",
+    workers: int | None = None,
+    address: str | None = None,
+    evaluate_fn: EvaluateFn | None = None,
+    progress: bool | None = None,
+    stop_after: int | None = None,
+    plots: bool = True,
+) -> RunResult:
+    """Run (or continue) a search in the folder `run`.
+
+    Args:
+        kind: "explore" (MAP-Elites) or "evolve" (AFPO).
+        run: the run folder; must not hold a run unless `resume`.
+        config: the run's config (ignored with `resume`: the folder's own is used).
+        resume: continue from the newest readable checkpoint (a fresh start if there is none).
+        generations: with `resume`, a new total number of generations (to extend a run).
+        executor, workers, address: where evaluations run (`make_executor`).
+        evaluate_fn: stands in for `morphdistill.evaluation.evaluate` (tests).
+        progress: show a progress bar; None shows one when stderr is a terminal.
+        stop_after: stop (with a checkpoint) once this many generations are done in total.
+        plots: write the map and fitness PNGs at the end.
+    """
+    run = Path(run)
+    if resume:
+        kind_found, config = read_run_config(run)
+        if kind_found != kind:
+            raise RunError(f"{run} is a `{kind_found}` run; resume it with `morphdistill {kind_found} --resume`")
+        if generations is not None and generations != config.generations:
+            import dataclasses
+
+            config = dataclasses.replace(config, generations=generations)
+            _write_config(run, kind, config)
+    else:
+        if config is None:
+            raise ValueError("config is required for a new run")
+        if (run / CONFIG_FILE).exists():
+            raise RunError(f"{run} already holds a run; continue it with --resume or pick a new --out")
+        if run.exists() and any(run.iterdir()):
+            raise RunError(f"{run} exists and is not empty; pick a new --out")
+        run.mkdir(parents=True, exist_ok=True)
+        _write_config(run, kind, config)
+    handler = _attach_log(run)
+    try:
+        return _loop(kind, run, config, resume, executor, workers, address, evaluate_fn, progress,
+                     stop_after, plots)
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+
+
+def _write_config(run: Path, kind: str, config: Any) -> None:
+    doc = {"kind": kind, "config": config_to_dict(config), "seed": config.seed,
+           "versions": _versions()}
+    atomic_write_text(run / CONFIG_FILE, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+
+def _loop(kind, run, cfg, resume, executor_name, workers, address, evaluate_fn, progress,
+          stop_after, plots) -> RunResult:
+    from morphdistill.sim import get_task
+
+    task = get_task(cfg.task)
+    searcher = _make_searcher(kind, cfg)
+    wall0, env_steps = 0.0, 0
+    if resume:
+        try:
+            found = load_latest(run / CKPT_DIR)
+        except CheckpointError as exc:
+            raise RunError(
+                f"{exc}. The unreadable files were renamed *.corrupt; run --resume again to start "
+                "over from generation 0"
+            ) from None
+        if found is None:
+            log.info("resume: no checkpoint in %s; starting from generation 0", run / CKPT_DIR)
+        else:
+            state, meta, path = found
+            searcher.load_state_dict(state)
+            wall0, env_steps = float(meta.get("wall_time", 0.0)), int(meta.get("env_steps", 0))
+            log.info("resumed from %s (generation %d)", path, searcher.generation)
+        dropped = _truncate_metrics(run / METRICS_FILE, searcher.generation)
+        if dropped:
+            log.info("dropped %d metrics line(s) after generation %d", dropped, searcher.generation)
+    else:
+        log.info("new %s run in %s: %s", kind, run, config_to_dict(cfg))
+
+    if evaluate_fn is None:
+        from morphdistill.evaluation import evaluate as evaluate_fn
+    ex = None
+    if executor_name != "serial":
+        from morphdistill.evaluation import make_executor
+
+        ex = make_executor(executor_name, workers=workers, address=address)
+    end = cfg.generations if stop_after is None else min(cfg.generations, stop_after)
+    start_gen = searcher.generation
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.generations, initial=start_gen, unit="gen", desc=kind,
+                   dynamic_ncols=True)
+    t0 = time.monotonic()
+    last_ckpt = start_gen
+    interrupted = False
+
+    def checkpoint() -> None:
+        nonlocal last_ckpt
+        meta = {"wall_time": wall0 + time.monotonic() - t0, "env_steps": env_steps}
+        path = save_checkpoint(run / CKPT_DIR, searcher.state_dict(), meta, cfg.keep_checkpoints)
+        last_ckpt = searcher.generation
+        log.info("checkpoint %s", path.name)
+
+    max_dec = cfg.max_decisions or None
+    try:
+        with _sigterm_as_interrupt():
+            metrics = open(run / METRICS_FILE, "a")  # noqa: SIM115 - closed in finally
+            try:
+                while searcher.generation < end:
+                    gen = searcher.generation + 1
+                    batch = searcher.ask()
+                    if kind == "explore":
+                        bodies, params = batch.bodies, batch.params
+                    else:
+                        bodies, params = searcher.eval_items(batch)
+                    res = evaluate_fn(
+                        task, bodies, params, kind=cfg.controller, repeats=cfg.repeats,
+                        seed=eval_seed(cfg.seed, gen), executor=ex, backend=cfg.backend,
+                        max_decisions=max_dec,
+                    )
+                    fit = np.asarray(res.fitness, dtype=np.float64)
+                    for e in {e for e in res.errors if e}:
+                        log.warning("generation %d: evaluation failed: %s", gen, e)
+                    env_steps += int(res.env_steps)
+                    if kind == "explore":
+                        info = searcher.tell(fit)
+                    else:
+                        info = searcher.tell(fit.reshape(len(batch), searcher.n_bodies), cfg.joint)
+                    rec = {"generation": gen, "evaluations": searcher.n_evaluations,
+                           "env_steps": env_steps, **info, **searcher.stats(),
+                           "wall_time": round(wall0 + time.monotonic() - t0, 3)}
+                    metrics.write(json.dumps({k: _clean(v) for k, v in rec.items()}) + "\n")
+                    metrics.flush()
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix(best=f"{rec['max_fitness']:.3f}", refresh=False)
+                    if gen % cfg.checkpoint_every == 0 or gen == end:
+                        checkpoint()
+            finally:
+                metrics.close()
+    except KeyboardInterrupt:
+        interrupted = True
+        log.warning("interrupted at generation %d; writing a checkpoint", searcher.generation)
+        if searcher.generation != last_ckpt:
+            checkpoint()
+    finally:
+        if bar is not None:
+            bar.close()
+        if ex is not None:
+            ex.close()
+    if not interrupted and searcher.generation >= cfg.generations:
+        log.info("finished: %d generations", searcher.generation)
+        if plots:
+            try:
+                from morphdistill.search.plots import plot_run
+
+                plot_run(run)
+            except Exception as exc:  # a plot must never lose a finished run
+                log.error("plots failed: %s", exc)
+    if interrupted:
+        raise KeyboardInterrupt
+    return RunResult(run, searcher.generation, searcher, interrupted)
