@@ -9,8 +9,9 @@ from collections.abc import Callable, Sequence
 from morphdistill import __version__
 
 
-class UsageError(Exception):
-    """Bad user input: printed as one line, exit code 2."""
+from morphdistill.errors import UsageError
+
+__all__ = ["UsageError", "build_parser", "main"]
 
 
 def _body_check(args: argparse.Namespace) -> int:
@@ -78,7 +79,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("morphdistill: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -128,6 +128,12 @@ def evaluate(
     params = np.asarray(params, dtype=np.float64)
     if params.ndim != 2 or params.shape[0] != n:
         raise ValueError(f"params must have shape ({n}, P) for {n} bodies; got {params.shape}")
+    from morphdistill.controllers import n_params
+
+    if params.shape[1] != n_params(kind):
+        raise ValueError(
+            f"{kind} parameters must have shape (B, {n_params(kind)}); got {params.shape}"
+        )
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1; got {repeats}")
     executor = executor or SerialExecutor()

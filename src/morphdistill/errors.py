@@ -1,0 +1,5 @@
+"""Errors shared across stages."""
+
+
+class UsageError(Exception):
+    """Bad user input: the CLI prints it as one line and exits with code 2."""
