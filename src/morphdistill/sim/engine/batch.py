@@ -1,0 +1,150 @@
+"""EngineBatch: the `PhysicsBatch` backend on top of the numba kernels."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from morphdistill.bodies import validate
+from morphdistill.sim.backend import StepResult
+from morphdistill.sim.engine import kernels
+from morphdistill.sim.engine.layout import Packed, pack
+from morphdistill.sim.engine.world import build_world, env_spec
+
+VOXEL_SIZE = 0.1
+UNSTABLE_PENALTY = 3.0
+GOAL_BONUS = 1.0
+
+
+class EngineBatch:
+    """B robots, each in its own copy of an evogym world, stepped by the batched engine.
+
+    Same semantics as evogym's Walker-v0 / BridgeWalker-v0 `step`: actions clipped to [0.6, 1.6]
+    (|a| < 1e-8 set to 0), 30 physics updates per step, reward = delta x of the centre of mass
+    (x0.1 units), -3 on instability (observations then stale, as evogym's), +1 past the goal.
+
+    Args:
+        env_id: "Walker-v0" or "BridgeWalker-v0".
+        bodies: (5, 5) int bodies, row 0 on top, each with at least one actuator.
+    """
+
+    def __init__(self, env_id: str, bodies: Sequence[np.ndarray]) -> None:
+        self.spec = env_spec(env_id)
+        self.env_id = env_id
+        self.bodies = [validate(b) for b in bodies]
+        if not self.bodies:
+            raise ValueError("bodies must hold at least one body; got an empty sequence")
+        self.n = len(self.bodies)
+        self.packed: Packed = pack([build_world(env_id, b) for b in self.bodies])
+        p = self.packed
+        self.n_actuators = p.n_act.copy()
+        self._nr_max = int(p.n_robot_pts.max())
+        self.goal = p.e_l0.copy()
+        self._ag_has1 = p.ag_a1 >= 0
+        self._ag_a1 = np.where(self._ag_has1, p.ag_a1, 0)
+        self._ag_a0 = np.where(p.ag_a0 >= 0, p.ag_a0, 0)
+        self.reset()
+
+    # ------------------------------------------------------------------ PhysicsBatch
+    def reset(self) -> None:
+        """Put every robot back to its initial state (evogym's revert(0))."""
+        p = self.packed
+        self.pos = p.pos0.copy()
+        self.vel = np.zeros_like(self.pos)
+        self.pos_last = p.pos0.copy()
+        self.vel_true = np.zeros_like(self.pos)
+        self.snap_pos = p.pos0[:, : self._nr_max].copy()
+        self.snap_vel = np.zeros_like(self.snap_pos)
+        self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
+        self.time = np.zeros(self.n, dtype=np.int64)
+
+    def step(self, actions: Sequence[np.ndarray | None]) -> StepResult:
+        """One env step (30 updates) for every robot whose action is not None."""
+        if len(actions) != self.n:
+            raise ValueError(f"actions must have one entry per robot ({self.n}); got {len(actions)}")
+        active = [b for b, a in enumerate(actions) if a is not None]
+        for b in active:
+            self.set_action(b, actions[b])
+        com1 = self.com.copy()
+        com2, unstable, _ = self._advance(np.array(active, dtype=np.int64), 1)
+        reward = np.full(self.n, np.nan)
+        goal = np.zeros(self.n, dtype=bool)
+        unst = np.zeros(self.n, dtype=bool)
+        if active:
+            idx = np.array(active)
+            c2 = com2[idx, 0]
+            r = c2 - com1[idx]
+            r[unstable[idx]] -= UNSTABLE_PENALTY
+            g = c2 > self.spec.goal_x
+            r[g] += GOAL_BONUS
+            reward[idx] = r
+            goal[idx] = g
+            unst[idx] = unstable[idx]
+        return StepResult(reward=reward, goal=goal, unstable=unst)
+
+    def robot_points(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Robot b's positions and velocities, (2, N) float64, x0.1 units, evogym's point order."""
+        nr = int(self.packed.n_robot_pts[b])
+        pos = np.asfortranarray(self.snap_pos[b, :nr].T) / VOXEL_SIZE * VOXEL_SIZE
+        vel = np.asfortranarray(self.snap_vel[b, :nr].T) / VOXEL_SIZE * VOXEL_SIZE
+        return pos, vel
+
+    def close(self) -> None:
+        """Nothing to free."""
+
+    # ------------------------------------------------------------------ engine extras
+    def set_action(self, b: int, action: np.ndarray) -> None:
+        """evogym's set_action: actuator goals = mean action of the edge's actuators x L0."""
+        p = self.packed
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape[0] != p.n_act[b]:
+            raise ValueError(
+                f"action for robot {b} must have {p.n_act[b]} values (its actuators); got {a.shape[0]}"
+            )
+        a = np.clip(a, 0.6, 1.6)
+        a[abs(a) < 1e-8] = 0
+        m = p.n_ag[b]
+        g = 0.0 + a[self._ag_a0[b, :m]]
+        has1 = self._ag_has1[b, :m]
+        g[has1] = g[has1] + a[self._ag_a1[b, :m][has1]]
+        g = g * p.ag_fac[b, :m]
+        self.goal[b, p.ag_edge[b, :m]] = g
+
+    def run(self, active: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance `active` robots by `n_steps` env steps holding their current actions.
+
+        Returns (com, unstable, steps): com (B, n_steps) centre-of-mass x after each step
+        (x0.1 units, stale after instability), unstable (B,), steps (B,) completed steps.
+        """
+        return self._advance(np.asarray(active, dtype=np.int64), n_steps)
+
+    def _advance(self, active: np.ndarray, n_steps: int):
+        p = self.packed
+        com = np.zeros((self.n, max(n_steps, 1)))
+        unstable = np.zeros(self.n, dtype=np.bool_)
+        steps = np.zeros(self.n, dtype=np.int64)
+        if active.size:
+            kernels.step_batch(
+                active, n_steps * kernels.UPDATES_PER_STEP, self.pos, self.vel, self.pos_last,
+                self.vel_true, self.goal, self.snap_pos, self.snap_vel, com, unstable, steps,
+                p.n_pts, p.n_robot_pts, p.fixed, p.dyn, p.n_dyn, p.e_a, p.e_b, p.e_l0, p.e_k,
+                p.e_surf, p.n_springs, p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, p.n_surface, p.rigid,
+                p.n_rigid, p.ts, p.n_ts, p.t_moving, p.t_relevant, p.col_start, p.col_len,
+                p.col_vox, p.n_cols, p.col_origin, p.t_col, p.any_moving,
+            )
+        for b in active:
+            k = steps[b]
+            if k < n_steps:
+                com[b, k:] = com[b, k - 1] if k > 0 else self.com[b]
+            self.com[b] = com[b, n_steps - 1]
+            self.time[b] += k
+        return com, unstable, steps
+
+
+def _bench_com(pts: np.ndarray) -> float:
+    """COM x as evogym's Benchmark env computes it: mean over points of (x / 0.1) * 0.1."""
+    s = 0.0
+    for x in pts[:, 0]:
+        s += (float(x) / VOXEL_SIZE) * VOXEL_SIZE
+    return s / pts.shape[0]

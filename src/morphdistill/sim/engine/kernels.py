@@ -1,0 +1,594 @@
+"""Numba kernels: evogym's physics update (Environment::step), literal, batched over robots.
+
+Ported from evogym 2.0.0 (`evogym/simulator/SimulatorCPP/PhysicsEngine.cpp`, `Boxel.cpp`,
+`Environment.cpp`, `Sim.cpp`), Copyright (c) 2022 jagdeepsb (Jagdeep Bhatia et al.),
+MIT License (see LICENSE-evogym in this package).
+
+Every floating-point expression keeps Eigen's evaluation order (left to right, per component), so
+that results are bit-identical where the summation order is the same. float64, no fastmath.
+The one known difference: contact forces are summed in this kernel's pair order, not in the order
+of evogym's bounding-box-tree traversal (last-bit differences on points with 3+ contacts).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+DT = 0.0001
+UPDATES_PER_STEP = 30
+VISCOUS_DRAG = 0.1
+GRAVITY = 110.0
+K_GROUND = 2000000.0 * 7
+K_OBJ = 300000.0 * 7
+CONTACT_DAMPING = 140.0
+CONTACT_BASE = 0.005
+DYN_FRICTION = 0.2
+FRICTION = 150.0 * 8
+CONVERGENCE = 0.006
+OVER = 1 + 0.25
+UNDER = 1 - 0.25
+OVER_RIGID = 1 + 0.03
+UNDER_RIGID = 1 - 0.03
+FLOOR_FRICTION = -10 * DYN_FRICTION
+VOXEL = 0.1
+
+
+@njit(cache=True)
+def _normalized(x, y):
+    z = x * x + y * y
+    if z > 0.0:
+        s = math.sqrt(z)
+        return x / s, y / s
+    return x, y
+
+
+@njit(cache=True)
+def _point_in_boxel(px, py, pos, v):
+    """Boxel::point_in_boxel: union of triangles TL-TR-BR and TL-BR-BL, zero tolerance."""
+    tlx = pos[v[0], 0] - px
+    tly = pos[v[0], 1] - py
+    trx = pos[v[1], 0] - px
+    tr_y = pos[v[1], 1] - py
+    brx = pos[v[2], 0] - px
+    bry = pos[v[2], 1] - py
+    blx = pos[v[3], 0] - px
+    bly = pos[v[3], 1] - py
+    a = tlx * tr_y - tly * trx
+    b = trx * bry - tr_y * brx
+    c = brx * tly - bry * tlx
+    if c * a >= 0.0 and c * b >= 0.0:
+        return True
+    d = tlx * bly - tly * blx
+    e = blx * bry - bly * brx
+    return c * d >= 0.0 and c * e >= 0.0
+
+
+@njit(cache=True)
+def _intersecting(pos, e_a, e_b, e1, e2):
+    """PhysicsEngine::get_intersecting (zero tolerance, |det| < 1e-4 rejected)."""
+    a1 = e_a[e1]
+    a2 = e_a[e2]
+    d1x = pos[e_b[e1], 0] - pos[a1, 0]
+    d1y = pos[e_b[e1], 1] - pos[a1, 1]
+    d2x = pos[e_b[e2], 0] - pos[a2, 0]
+    d2y = pos[e_b[e2], 1] - pos[a2, 1]
+    det = -d1x * d2y + d2x * d1y
+    if abs(det) < 0.0001:
+        return False
+    xd = pos[a2, 0] - pos[a1, 0]
+    yd = pos[a2, 1] - pos[a1, 1]
+    t = (-d2y * xd + d2x * yd) / det
+    s = (-d1y * xd + d1x * yd) / det
+    return 0.0 <= t and t <= 1.0 and 0.0 <= s and s <= 1.0
+
+
+@njit(cache=True)
+def _dist_point_edge(pos, e_a, e_b, p, e):
+    a = e_a[e]
+    bx = pos[e_b[e], 0] - pos[a, 0]
+    by = pos[e_b[e], 1] - pos[a, 1]
+    base = math.sqrt(bx * bx + by * by)
+    if base < 0.000001:
+        return 1000.0
+    sx = pos[p, 0] - pos[a, 0]
+    sy = pos[p, 1] - pos[a, 1]
+    return abs(bx * sy - sx * by) / base
+
+
+@njit(cache=True)
+def _resolve_point(p, k, main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times):
+    """resolve_point_boxel_collisions for corner k (0 TL, 1 TR, 2 BR, 3 BL) of the main voxel.
+
+    main_v / ref_v: rows [TL, TR, BR, BL, top, right, bottom, left]. Forces added `times` times.
+    """
+    # main edges at p: TL -> top, left; TR -> top, right; BR -> bottom, right; BL -> bottom, left
+    if k == 0:
+        m0 = main_v[4]
+        m1 = main_v[7]
+    elif k == 1:
+        m0 = main_v[4]
+        m1 = main_v[5]
+    elif k == 2:
+        m0 = main_v[6]
+        m1 = main_v[5]
+    else:
+        m0 = main_v[6]
+        m1 = main_v[7]
+    best = -1
+    best_d = 0.0
+    for i in range(4):
+        re = ref_v[4 + i]
+        if not e_surf[re]:
+            continue
+        if _intersecting(pos, e_a, e_b, m0, re) or _intersecting(pos, e_a, e_b, m1, re):
+            d = _dist_point_edge(pos, e_a, e_b, p, re)
+            if best < 0 or d < best_d:
+                best = re
+                best_d = d
+    if best < 0:
+        return
+    a = e_a[best]
+    b = e_b[best]
+    sx = pos[b, 0] - pos[a, 0]
+    sy = pos[b, 1] - pos[a, 1]
+    nx, ny = _normalized(-sy, sx)
+    nfx = nx * K_OBJ * (CONTACT_BASE + best_d)
+    nfy = ny * K_OBJ * (CONTACT_BASE + best_d)
+    ux, uy = _normalized(nx, ny)
+    dp = ux * vt[p, 0] + uy * vt[p, 1]
+    da = ux * vt[a, 0] + uy * vt[a, 1]
+    db = ux * vt[b, 0] + uy * vt[b, 1]
+    v1x = -ux * dp * CONTACT_DAMPING
+    v1y = -uy * dp * CONTACT_DAMPING
+    v2x = ux * da * CONTACT_DAMPING
+    v2y = uy * da * CONTACT_DAMPING
+    v3x = ux * db * CONTACT_DAMPING
+    v3y = uy * db * CONTACT_DAMPING
+    tx = -uy
+    ty = ux
+    proj = tx * vt[p, 0] + ty * vt[p, 1]
+    nfm = math.sqrt(nfx * nfx + nfy * nfy)
+    if proj < 0:
+        proj = -proj
+        tx = -tx
+        ty = -ty
+    th = math.tanh(proj / (DYN_FRICTION * nfm))
+    frx = FRICTION * tx * (-1.0) * DYN_FRICTION * nfm * th
+    fry = FRICTION * ty * (-1.0) * DYN_FRICTION * nfm * th
+    for _ in range(times):
+        cf[p, 0] += nfx + v1x
+        cf[p, 1] += nfy + v1y
+        cf[a, 0] -= nfx / 2 + v2x / 2
+        cf[a, 1] -= nfy / 2 + v2y / 2
+        cf[b, 0] -= nfx / 2 + v3x / 2
+        cf[b, 1] -= nfy / 2 + v3y / 2
+        cf[p, 0] += frx
+        cf[p, 1] += fry
+        cf[a, 0] -= frx / 2
+        cf[a, 1] -= fry / 2
+        cf[b, 0] -= frx / 2
+        cf[b, 1] -= fry / 2
+
+
+@njit(cache=True)
+def _resolve_boxels(main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times):
+    """resolve_boxel_collisions(main, ref): main's corners (not shared with ref) inside ref."""
+    for k in range(4):
+        p = main_v[k]
+        if p == ref_v[0] or p == ref_v[1] or p == ref_v[2] or p == ref_v[3]:
+            continue
+        if _point_in_boxel(pos[p, 0], pos[p, 1], pos, ref_v):
+            _resolve_point(p, k, main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times)
+
+
+@njit(cache=True)
+def _aabb(pos, v, box, i):
+    x0 = pos[v[0], 0]
+    x1 = x0
+    y0 = pos[v[0], 1]
+    y1 = y0
+    for j in range(1, 4):
+        x = pos[v[j], 0]
+        y = pos[v[j], 1]
+        if x < x0:
+            x0 = x
+        if x > x1:
+            x1 = x
+        if y < y0:
+            y0 = y
+        if y > y1:
+            y1 = y
+    box[i, 0] = x0
+    box[i, 1] = y0
+    box[i, 2] = x1
+    box[i, 3] = y1
+
+
+@njit(cache=True)
+def _overlap(box, i, j):
+    if box[i, 0] > box[j, 2] or box[i, 2] < box[j, 0]:
+        return False
+    if box[i, 1] > box[j, 3] or box[i, 3] < box[j, 1]:
+        return False
+    return True
+
+
+@njit(cache=True)
+def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns):
+    """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
+
+    Writes the force (= acceleration) of the integrated points into F.
+    """
+    for s in range(ns):
+        a = sa[s]
+        b = sb[s]
+        vx = X[a, 0] - X[b, 0]
+        vy = X[a, 1] - X[b, 1]
+        d = math.sqrt(vx * vx + vy * vy)
+        m = (d - L[s]) * K[s] / d
+        fs[s, 0] = vx * m
+        fs[s, 1] = vy * m
+    for i in range(nd):
+        p = dyn[i]
+        F[p, 0] = 0.0
+        F[p, 1] = 0.0
+    for s in range(ns):
+        a = sa[s]
+        F[a, 0] -= fs[s, 0]
+        F[a, 1] -= fs[s, 1]
+    for s in range(ns):
+        b = sb[s]
+        F[b, 0] += fs[s, 0]
+        F[b, 1] += fs[s, 1]
+    for i in range(nd):
+        p = dyn[i]
+        fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
+        fy = F[p, 1] + V[p, 1] * (-VISCOUS_DRAG)
+        fy = fy + 1.0 * (-GRAVITY)
+        fx = fx + cf[p, 0]
+        fy = fy + cf[p, 1]
+        y = X[p, 1]
+        if y < 0:
+            n = y * (-K_GROUND)
+            fy = fy + n
+            fx = fx + FLOOR_FRICTION * (n * math.tanh(V[p, 0] * n * DYN_FRICTION))
+        F[p, 0] = fx / 1.0
+        F[p, 1] = fy / 1.0
+
+
+@njit(cache=True)
+def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax, smin):
+    for c in range(ncols):
+        lo = np.inf
+        hi = -np.inf
+        for q in range(col_start[c], col_start[c] + col_len[c]):
+            v = ts[col_vox[q]]
+            if box[v, 0] < lo:
+                lo = box[v, 0]
+            if box[v, 2] > hi:
+                hi = box[v, 2]
+        cmin[c] = lo
+        cmax[c] = hi
+    run = -np.inf
+    for c in range(ncols):
+        if cmax[c] > run:
+            run = cmax[c]
+        pmax[c] = run
+    run = np.inf
+    for c in range(ncols - 1, -1, -1):
+        if cmin[c] < run:
+            run = cmin[c]
+        smin[c] = run
+
+
+@njit(cache=True)
+def _robot_env(
+    b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out, unstable_out,
+    n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
+    vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
+    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving,
+):
+    """Advance robot b by n_updates // 30 env steps (stopping at instability)."""
+    P = n_pts[b]
+    nd = n_dyn[b]
+    ns = n_springs[b]
+    nrs = n_rs[b]
+    nts = n_ts[b]
+    ncols = n_cols[b]
+    nvox = vox.shape[1]
+    nr = n_robot_pts[b]
+    X = pos[b]
+    Vv = vel[b]
+    PL = pos_last[b]
+    VT = vel_true[b]
+    dy = dyn[b]
+    sa = e_a[b]
+    sb = e_b[b]
+    L0 = e_l0[b]
+    K = e_k[b]
+    surf = e_surf[b]
+    vx_ = vox[b]
+    G = goal[b]
+
+    L = np.empty(ns)
+    fs = np.empty((max(ns, 1), 2))
+    cf = np.zeros((P, 2))
+    F = np.zeros((P, 2))
+    Xs = X[:P].copy()
+    Vs = np.zeros((P, 2))
+    k1 = np.zeros((P, 4))
+    k2 = np.zeros((P, 4))
+    k3 = np.zeros((P, 4))
+    box = np.zeros((nvox, 4))
+    corr = np.zeros((max(ns, 1), 2))
+    cmin = np.empty(max(ncols, 1))
+    cmax = np.empty(max(ncols, 1))
+    pmax = np.empty(max(ncols, 1))
+    smin = np.empty(max(ncols, 1))
+
+    # terrain AABBs and column bounds (static part once)
+    for q in range(nts):
+        _aabb(X, vx_[ts[b, q]], box, ts[b, q])
+    _column_bounds(box, ts[b], col_start[b], col_len[b], col_vox[b], ncols, cmin, cmax, pmax, smin)
+
+    n_steps = n_updates // UPDATES_PER_STEP
+    for step in range(n_steps):
+        for u in range(UPDATES_PER_STEP):
+            # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
+            for q in range(nrs):
+                v = rs[b, q]
+                _aabb(X, vx_[v], box, v)
+            if any_moving[b]:
+                for q in range(nts):
+                    if t_moving[b, q]:
+                        _aabb(X, vx_[ts[b, q]], box, ts[b, q])
+                _column_bounds(box, ts[b], col_start[b], col_len[b], col_vox[b], ncols,
+                               cmin, cmax, pmax, smin)
+            for i in range(P):
+                cf[i, 0] = 0.0
+                cf[i, 1] = 0.0
+            # robot self-contacts: each unordered overlapping pair is visited twice by evogym's
+            # tree traversal, each visit testing both directions -> every force counted twice
+            for q in range(nrs):
+                vi = rs[b, q]
+                for r in range(q + 1, nrs):
+                    vj = rs[b, r]
+                    if _overlap(box, vi, vj):
+                        _resolve_boxels(vx_[vi], vx_[vj], X, VT, sa, sb, surf, cf, 2)
+                        _resolve_boxels(vx_[vj], vx_[vi], X, VT, sa, sb, surf, cf, 2)
+            # robot-terrain: column broadphase, exact (same AABB test as evogym)
+            if ncols > 0:
+                for q in range(nrs):
+                    vi = rs[b, q]
+                    s0 = int(math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL)) - col_origin[b]
+                    _scan_columns(vi, -1, s0, box, vx_, ts[b], t_relevant[b], col_start[b], col_len[b],
+                                  col_vox[b], ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf, cf, 1)
+            # terrain self-contacts that can move an integrated point (doubled, as the robot's)
+            if any_moving[b]:
+                for q in range(nts):
+                    if t_relevant[b, q]:
+                        _scan_columns(ts[b, q], q, t_col[b, q], box, vx_, ts[b], t_relevant[b],
+                                      col_start[b], col_len[b], col_vox[b], ncols, cmin, cmax,
+                                      pmax, smin, X, VT, sa, sb, surf, cf, 2)
+
+            # ---- instability count on the AABBs of this update's start
+            count = 0
+            for q in range(nrs):
+                vi = rs[b, q]
+                for r in range(q + 1, nrs):
+                    vj = rs[b, r]
+                    if abs(v_gx[b, vi] - v_gx[b, vj]) < 1.001 and abs(v_gy[b, vi] - v_gy[b, vj]) < 1.001:
+                        continue
+                    if _overlap(box, vi, vj):
+                        count += 2
+
+            # ---- update_actuators: rest length moves toward the goal, on every spring
+            for s in range(ns):
+                dxs = X[sa[s], 0] - X[sb[s], 0]
+                dys = X[sa[s], 1] - X[sb[s], 1]
+                d = math.sqrt(dxs * dxs + dys * dys)
+                L[s] = d + (G[s] - d) * CONVERGENCE
+
+            # ---- step_rk4 (contacts frozen; fixed points move inside the stages)
+            for i in range(nd):
+                p = dy[i]
+                Xs[p, 0] = X[p, 0]
+                Xs[p, 1] = X[p, 1]
+                Vs[p, 0] = Vv[p, 0]
+                Vs[p, 1] = Vv[p, 1]
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            for i in range(nd):
+                p = dy[i]
+                k1[p, 0] = Vs[p, 0] * DT
+                k1[p, 1] = Vs[p, 1] * DT
+                k1[p, 2] = F[p, 0] * DT
+                k1[p, 3] = F[p, 1] * DT
+                Xs[p, 0] = X[p, 0] + k1[p, 0] * 0.5
+                Xs[p, 1] = X[p, 1] + k1[p, 1] * 0.5
+                Vs[p, 0] = Vv[p, 0] + k1[p, 2] * 0.5
+                Vs[p, 1] = Vv[p, 1] + k1[p, 3] * 0.5
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            for i in range(nd):
+                p = dy[i]
+                k2[p, 0] = Vs[p, 0] * DT
+                k2[p, 1] = Vs[p, 1] * DT
+                k2[p, 2] = F[p, 0] * DT
+                k2[p, 3] = F[p, 1] * DT
+                Xs[p, 0] = X[p, 0] + k2[p, 0] * 0.5
+                Xs[p, 1] = X[p, 1] + k2[p, 1] * 0.5
+                Vs[p, 0] = Vv[p, 0] + k2[p, 2] * 0.5
+                Vs[p, 1] = Vv[p, 1] + k2[p, 3] * 0.5
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            for i in range(nd):
+                p = dy[i]
+                k3[p, 0] = Vs[p, 0] * DT
+                k3[p, 1] = Vs[p, 1] * DT
+                k3[p, 2] = F[p, 0] * DT
+                k3[p, 3] = F[p, 1] * DT
+                Xs[p, 0] = X[p, 0] + k3[p, 0]
+                Xs[p, 1] = X[p, 1] + k3[p, 1]
+                Vs[p, 0] = Vv[p, 0] + k3[p, 2]
+                Vs[p, 1] = Vv[p, 1] + k3[p, 3]
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            fx_ = fixed[b]
+            for i in range(nd):
+                p = dy[i]
+                if fx_[p]:
+                    Xs[p, 0] = X[p, 0]
+                    Xs[p, 1] = X[p, 1]
+                    continue
+                u0 = (((k1[p, 0] + 2 * k2[p, 0]) + 2 * k3[p, 0]) + Vs[p, 0] * DT) / 6
+                u1 = (((k1[p, 1] + 2 * k2[p, 1]) + 2 * k3[p, 1]) + Vs[p, 1] * DT) / 6
+                u2 = (((k1[p, 2] + 2 * k2[p, 2]) + 2 * k3[p, 2]) + F[p, 0] * DT) / 6
+                u3 = (((k1[p, 3] + 2 * k2[p, 3]) + 2 * k3[p, 3]) + F[p, 1] * DT) / 6
+                X[p, 0] += u0
+                X[p, 1] += u1
+                Vv[p, 0] += u2
+                Vv[p, 1] += u3
+                Xs[p, 0] = X[p, 0]
+                Xs[p, 1] = X[p, 1]
+
+            # ---- resolve_edge_constraints: Jacobi +-25 % on all springs, then rigid +-3 %
+            for s in range(ns):
+                a = sa[s]
+                c = sb[s]
+                qx = X[a, 0] - X[c, 0]
+                qy = X[a, 1] - X[c, 1]
+                d = math.sqrt(qx * qx + qy * qy)
+                stress = d / L0[s]
+                if stress > OVER:
+                    m = (d - L0[s] * OVER) / (d * 2)
+                    corr[s, 0] = (qx * m + 0.0) * 0.8
+                    corr[s, 1] = (qy * m + 0.0) * 0.8
+                elif stress < UNDER:
+                    m = (d - L0[s] * UNDER) / (d * 2)
+                    corr[s, 0] = (0.0 + qx * m) * 0.8
+                    corr[s, 1] = (0.0 + qy * m) * 0.8
+                else:
+                    corr[s, 0] = 0.0
+                    corr[s, 1] = 0.0
+            for s in range(ns):
+                a = sa[s]
+                if not fx_[a]:
+                    X[a, 0] -= corr[s, 0]
+                    X[a, 1] -= corr[s, 1]
+            for s in range(ns):
+                c = sb[s]
+                if not fx_[c]:
+                    X[c, 0] += corr[s, 0]
+                    X[c, 1] += corr[s, 1]
+            for q in range(n_rigid[b]):
+                v = rigid[b, q]
+                for j in range(4):
+                    s = vx_[v, 4 + j]
+                    a = sa[s]
+                    c = sb[s]
+                    qx = X[a, 0] - X[c, 0]
+                    qy = X[a, 1] - X[c, 1]
+                    d = math.sqrt(qx * qx + qy * qy)
+                    stress = d / L0[s]
+                    if not (stress < OVER_RIGID):
+                        m = (d - L0[s] * OVER_RIGID) / (d * 2)
+                        cx = (qx * m + 0.0) * 0.5
+                        cy = (qy * m + 0.0) * 0.5
+                    elif not (stress > UNDER_RIGID):
+                        m = (d - L0[s] * UNDER_RIGID) / (d * 2)
+                        cx = (0.0 + qx * m) * 0.5
+                        cy = (0.0 + qy * m) * 0.5
+                    else:
+                        continue
+                    X[a, 0] -= cx
+                    X[a, 1] -= cy
+                    X[c, 0] += cx
+                    X[c, 1] += cy
+
+            # ---- update_true_vel
+            for i in range(nd):
+                p = dy[i]
+                VT[p, 0] = (X[p, 0] - PL[p, 0]) / DT
+                VT[p, 1] = (X[p, 1] - PL[p, 1]) / DT
+                PL[p, 0] = X[p, 0]
+                PL[p, 1] = X[p, 1]
+                Xs[p, 0] = X[p, 0]
+                Xs[p, 1] = X[p, 1]
+
+            # ---- is_any_robot_self_colliding: stop at once, no snapshot
+            if count * 1.0 > n_surface[b]:
+                unstable_out[b] = True
+                return step
+        # ---- Sim::step end: snapshot
+        for i in range(nr):
+            snap_pos[b, i, 0] = X[i, 0]
+            snap_pos[b, i, 1] = X[i, 1]
+            snap_vel[b, i, 0] = Vv[i, 0]
+            snap_vel[b, i, 1] = Vv[i, 1]
+        sx = 0.0
+        for i in range(nr):
+            sx += (X[i, 0] / VOXEL) * VOXEL
+        com_out[b, step] = sx / nr
+    return n_steps
+
+
+@njit(cache=True)
+def _scan_columns(vi, q, s0, box, vox, ts, t_relevant, col_start, col_len, col_vox, ncols, cmin,
+                  cmax, pmax, smin, X, VT, sa, sb, surf, cf, times):
+    """Contacts of voxel vi with the terrain surface voxels whose AABBs overlap its own.
+
+    Columns are scanned outward from s0 and the scan stops where the running column bounds
+    prove that no further column can overlap, so exactly evogym's leaf pairs are found.
+    q >= 0: vi is terrain voxel q itself (terrain self-contact, skip q and pairs done from the
+    other side); q < 0: vi is a robot voxel.
+    """
+    x0 = box[vi, 0]
+    x1 = box[vi, 2]
+    if s0 < 0:
+        s0 = 0
+    if s0 > ncols - 1:
+        s0 = ncols - 1
+    c = s0
+    while c >= 0 and pmax[c] >= x0:
+        if cmax[c] >= x0 and cmin[c] <= x1:
+            _column_pairs(c, vi, q, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT,
+                          sa, sb, surf, cf, times)
+        c -= 1
+    c = s0 + 1
+    while c < ncols and smin[c] <= x1:
+        if cmax[c] >= x0 and cmin[c] <= x1:
+            _column_pairs(c, vi, q, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT,
+                          sa, sb, surf, cf, times)
+        c += 1
+
+
+@njit(cache=True)
+def _column_pairs(c, vi, q, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT, sa, sb,
+                  surf, cf, times):
+    for w in range(col_start[c], col_start[c] + col_len[c]):
+        r = col_vox[w]
+        if q >= 0 and (r == q or (t_relevant[r] and r < q)):
+            continue
+        vj = ts[r]
+        if _overlap(box, vi, vj):
+            _resolve_boxels(vox[vi], vox[vj], X, VT, sa, sb, surf, cf, times)
+            _resolve_boxels(vox[vj], vox[vi], X, VT, sa, sb, surf, cf, times)
+
+
+@njit(cache=True, parallel=True)
+def step_batch(
+    active, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
+    unstable_out, steps_done,
+    n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
+    vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
+    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving,
+):
+    """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel."""
+    for j in prange(active.shape[0]):
+        b = active[j]
+        steps_done[b] = _robot_env(
+            b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
+            unstable_out, n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf,
+            n_springs, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
+            t_relevant, col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving,
+        )

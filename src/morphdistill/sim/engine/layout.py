@@ -1,0 +1,243 @@
+"""Packing: one evogym mesh per robot, pruned exactly, padded into batch arrays for the kernels.
+
+Exact pruning (see docs/engine.md): fixed points never move at the end of an update, and inside
+the RK4 stages a fixed point's stage-3/4 position depends only on its own stage-1/2 acceleration.
+So only free points and fixed points with a spring to a free point ("anchors") are integrated;
+every other fixed point is static geometry. Springs with no integrated endpoint are dropped;
+terrain voxels with no integrated corner only take part in contacts as colliders.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from morphdistill.sim.engine.builder import CELL, CELL_ACT_H, CELL_ACT_V, CELL_RIGID, Mesh
+
+
+@dataclass
+class Packed:
+    """Batch arrays (first axis = robot). Index spaces are per robot: points as in evogym's global
+    order, edges and voxels local. Padding is -1 / 0."""
+
+    n_pts: np.ndarray
+    n_robot_pts: np.ndarray
+    pos0: np.ndarray
+    fixed: np.ndarray
+    dyn: np.ndarray
+    n_dyn: np.ndarray
+    e_a: np.ndarray
+    e_b: np.ndarray
+    e_l0: np.ndarray
+    e_k: np.ndarray
+    e_surf: np.ndarray
+    n_springs: np.ndarray
+    vox: np.ndarray
+    v_gx: np.ndarray
+    v_gy: np.ndarray
+    rs: np.ndarray
+    n_rs: np.ndarray
+    n_surface: np.ndarray
+    rigid: np.ndarray
+    n_rigid: np.ndarray
+    ts: np.ndarray
+    n_ts: np.ndarray
+    t_moving: np.ndarray
+    t_relevant: np.ndarray
+    col_start: np.ndarray
+    col_len: np.ndarray
+    col_vox: np.ndarray
+    n_cols: np.ndarray
+    col_origin: np.ndarray
+    t_col: np.ndarray
+    any_moving: np.ndarray
+    ag_edge: np.ndarray
+    ag_a0: np.ndarray
+    ag_a1: np.ndarray
+    ag_fac: np.ndarray
+    n_ag: np.ndarray
+    n_act: np.ndarray
+    actuator_grid: list[np.ndarray]
+
+
+def _pad(rows: list[list], dtype, fill) -> np.ndarray:
+    width = max(1, max((len(r) for r in rows), default=1))
+    out = np.full((len(rows), width), fill, dtype=dtype)
+    for i, r in enumerate(rows):
+        if len(r):
+            out[i, : len(r)] = r
+    return out
+
+
+def _pad3(rows: list[np.ndarray], width: int, fill, dtype) -> np.ndarray:
+    n = max(1, max(len(r) for r in rows))
+    out = np.full((len(rows), n, width), fill, dtype=dtype)
+    for i, r in enumerate(rows):
+        if len(r):
+            out[i, : len(r)] = r
+    return out
+
+
+def pack(meshes: list[Mesh]) -> Packed:
+    """Prune and pad `meshes` (one per robot, robot object first)."""
+    cols: dict[str, list] = {k: [] for k in Packed.__dataclass_fields__}
+    for mesh in meshes:
+        robot = mesh.objects[0]
+        nr = robot.max_point + 1
+        n = mesh.pos.shape[0]
+        free = ~mesh.fixed
+        touches_free = np.zeros(n, dtype=bool)
+        ea, eb = mesh.edge_a, mesh.edge_b
+        for a, b in zip(ea, eb):
+            if free[a]:
+                touches_free[b] = True
+            if free[b]:
+                touches_free[a] = True
+        dyn_mask = free | (mesh.fixed & touches_free)
+        dyn = np.flatnonzero(dyn_mask)
+        springs = [e for e in range(len(ea)) if dyn_mask[ea[e]] or dyn_mask[eb[e]]]
+
+        local = {e: i for i, e in enumerate(springs)}
+        order = list(springs)
+
+        def ledge(e: int) -> int:
+            if e not in local:
+                local[e] = len(order)
+                order.append(e)
+            return local[e]
+
+        v_pts, v_edges, v_gx, v_gy = [], [], [], []
+        rs, rigid = [], []
+        for i, bx in enumerate(robot.boxels):
+            v_pts.append(bx.points)
+            v_edges.append([ledge(e) for e in bx.edges])
+            v_gx.append(bx.grid_index % robot.grid_w)
+            v_gy.append(bx.grid_index // robot.grid_w)
+            if bx.cell_type == CELL_RIGID:
+                rigid.append(i)
+        rs = list(robot.surface_boxels)
+
+        ts, t_moving, t_relevant, t_col = [], [], [], []
+        for obj in mesh.objects[1:]:
+            for j in obj.surface_boxels:
+                bx = obj.boxels[j]
+                ts.append(len(v_pts))
+                v_pts.append(bx.points)
+                v_edges.append([ledge(e) for e in bx.edges])
+                v_gx.append(0)
+                v_gy.append(0)
+                corners = list(bx.points)
+                t_moving.append(bool(free[corners].any()))
+                t_relevant.append(bool(dyn_mask[corners].any()))
+                t_col.append(int(round(mesh.pos[bx.tl, 0] / CELL)))
+        # terrain surface voxels grouped by world column, in voxel order within a column
+        if ts:
+            c0 = min(t_col)
+            ncols = max(t_col) - c0 + 1
+            buckets: list[list[int]] = [[] for _ in range(ncols)]
+            for k, c in enumerate(t_col):
+                buckets[c - c0].append(k)
+        else:
+            ncols, buckets = 0, []
+        col_start, col_len, col_vox = [], [], []
+        for bucket in buckets:
+            col_start.append(len(col_vox))
+            col_len.append(len(bucket))
+            col_vox.extend(bucket)
+
+        # actuator goals: evogym's update_actuator_goals, per actuated edge
+        act_boxels = [robot.boxels[j] for j in robot.actuators]
+        edge_acts: dict[int, list[int]] = {}
+        for ai, bx in enumerate(act_boxels):
+            sides = (bx.e_top, bx.e_bot) if bx.cell_type == CELL_ACT_H else (bx.e_left, bx.e_right)
+            for e in sides:
+                edge_acts.setdefault(e, []).append(ai)
+        ag_edge, ag_a0, ag_a1, ag_fac = [], [], [], []
+        for e, acts in edge_acts.items():
+            ag_edge.append(local[e])
+            ag_a0.append(acts[0])
+            ag_a1.append(acts[1] if len(acts) > 1 else -1)
+            ag_fac.append(mesh.edge_l0[e] / len(acts))
+
+        order_arr = np.array(order, dtype=np.int64)
+        cols["n_pts"].append(n)
+        cols["n_robot_pts"].append(nr)
+        cols["pos0"].append(mesh.pos)
+        cols["fixed"].append(list(mesh.fixed))
+        cols["dyn"].append(list(dyn))
+        cols["n_dyn"].append(len(dyn))
+        cols["e_a"].append(list(ea[order_arr]))
+        cols["e_b"].append(list(eb[order_arr]))
+        cols["e_l0"].append(list(mesh.edge_l0[order_arr]))
+        cols["e_k"].append(list(mesh.edge_k[order_arr]))
+        cols["e_surf"].append(list(mesh.edge_surface[order_arr]))
+        cols["n_springs"].append(len(springs))
+        cols["vox"].append(np.concatenate([np.array(v_pts), np.array(v_edges)], axis=1).astype(np.int64))
+        cols["v_gx"].append(v_gx)
+        cols["v_gy"].append(v_gy)
+        cols["rs"].append(rs)
+        cols["n_rs"].append(len(rs))
+        cols["n_surface"].append(robot.n_surface)
+        cols["rigid"].append(rigid)
+        cols["n_rigid"].append(len(rigid))
+        cols["ts"].append(ts)
+        cols["n_ts"].append(len(ts))
+        cols["t_moving"].append(t_moving)
+        cols["t_relevant"].append(t_relevant)
+        cols["col_start"].append(col_start)
+        cols["col_len"].append(col_len)
+        cols["col_vox"].append(col_vox)
+        cols["n_cols"].append(ncols)
+        cols["col_origin"].append(min(t_col) if t_col else 0)
+        cols["t_col"].append([c - min(t_col) for c in t_col])
+        cols["any_moving"].append(bool(any(t_moving)))
+        cols["ag_edge"].append(ag_edge)
+        cols["ag_a0"].append(ag_a0)
+        cols["ag_a1"].append(ag_a1)
+        cols["ag_fac"].append(ag_fac)
+        cols["n_ag"].append(len(ag_edge))
+        cols["n_act"].append(len(act_boxels))
+        cols["actuator_grid"].append(np.array([bx.grid_index for bx in act_boxels], dtype=np.int64))
+
+    i64, f64 = np.int64, np.float64
+    return Packed(
+        n_pts=np.array(cols["n_pts"], dtype=i64),
+        n_robot_pts=np.array(cols["n_robot_pts"], dtype=i64),
+        pos0=_pad3(cols["pos0"], 2, 0.0, f64),
+        fixed=_pad(cols["fixed"], np.bool_, True),
+        dyn=_pad(cols["dyn"], i64, -1),
+        n_dyn=np.array(cols["n_dyn"], dtype=i64),
+        e_a=_pad(cols["e_a"], i64, 0),
+        e_b=_pad(cols["e_b"], i64, 0),
+        e_l0=_pad(cols["e_l0"], f64, 1.0),
+        e_k=_pad(cols["e_k"], f64, 0.0),
+        e_surf=_pad(cols["e_surf"], np.bool_, False),
+        n_springs=np.array(cols["n_springs"], dtype=i64),
+        vox=_pad3(cols["vox"], 8, 0, i64),
+        v_gx=_pad(cols["v_gx"], i64, 0),
+        v_gy=_pad(cols["v_gy"], i64, 0),
+        rs=_pad(cols["rs"], i64, -1),
+        n_rs=np.array(cols["n_rs"], dtype=i64),
+        n_surface=np.array(cols["n_surface"], dtype=i64),
+        rigid=_pad(cols["rigid"], i64, -1),
+        n_rigid=np.array(cols["n_rigid"], dtype=i64),
+        ts=_pad(cols["ts"], i64, -1),
+        n_ts=np.array(cols["n_ts"], dtype=i64),
+        t_moving=_pad(cols["t_moving"], np.bool_, False),
+        t_relevant=_pad(cols["t_relevant"], np.bool_, False),
+        col_start=_pad(cols["col_start"], i64, 0),
+        col_len=_pad(cols["col_len"], i64, 0),
+        col_vox=_pad(cols["col_vox"], i64, -1),
+        n_cols=np.array(cols["n_cols"], dtype=i64),
+        col_origin=np.array(cols["col_origin"], dtype=i64),
+        t_col=_pad(cols["t_col"], i64, 0),
+        any_moving=np.array(cols["any_moving"], dtype=np.bool_),
+        ag_edge=_pad(cols["ag_edge"], i64, -1),
+        ag_a0=_pad(cols["ag_a0"], i64, -1),
+        ag_a1=_pad(cols["ag_a1"], i64, -1),
+        ag_fac=_pad(cols["ag_fac"], f64, 0.0),
+        n_ag=np.array(cols["n_ag"], dtype=i64),
+        n_act=np.array(cols["n_act"], dtype=i64),
+        actuator_grid=cols["actuator_grid"],
+    )
