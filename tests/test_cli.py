@@ -83,8 +83,22 @@ def test_evaluate_unreadable_and_mismatched_controller(tmp_path):
 
 @pytest.mark.evogym
 def test_evaluate_json_is_finite_and_repeatable():
-    args = ["evaluate", "--task", "walker", "--body", "biped", "--controller", "random",
-            "--repeats", "2", "--seed", "0", "--json", "--max-decisions", "10"]
+    args = [
+        "evaluate",
+        "--task",
+        "walker",
+        "--body",
+        "biped",
+        "--controller",
+        "random",
+        "--repeats",
+        "2",
+        "--seed",
+        "0",
+        "--json",
+        "--max-decisions",
+        "10",
+    ]
     first, second = run(*args), run(*args)
     assert first.returncode == 0, first.stderr
     a, b = json.loads(first.stdout), json.loads(second.stdout)
@@ -99,8 +113,20 @@ def test_evaluate_saved_controller(tmp_path):
 
     from morphdistill.controllers import init_params, save_controller
 
-    path = save_controller(tmp_path / "c.npz", "global_fc", init_params("global_fc", np.random.default_rng(1)))
-    out = run("evaluate", "--body", "worm", "--controller", str(path), "--repeats", "1",
-              "--max-decisions", "3", "--json")
+    path = save_controller(
+        tmp_path / "c.npz", "global_fc", init_params("global_fc", np.random.default_rng(1))
+    )
+    out = run(
+        "evaluate",
+        "--body",
+        "worm",
+        "--controller",
+        str(path),
+        "--repeats",
+        "1",
+        "--max-decisions",
+        "3",
+        "--json",
+    )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["results"][0]["decisions"] == [3]

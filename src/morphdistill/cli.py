@@ -7,8 +7,6 @@ import sys
 from collections.abc import Callable, Sequence
 
 from morphdistill import __version__
-
-
 from morphdistill.errors import UsageError
 
 __all__ = ["UsageError", "build_parser", "main"]
@@ -35,7 +33,9 @@ def _add_body(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("body", help="inspect 5x5 voxel bodies")
     bsub = p.add_subparsers(dest="body_command", required=True, metavar="COMMAND")
     check = bsub.add_parser("check", help="validate a body and print its grid and descriptors")
-    check.add_argument("body", metavar="BODY", help="a name (biped, worm, triped, block) or text form")
+    check.add_argument(
+        "body", metavar="BODY", help="a name (biped, worm, triped, block) or text form"
+    )
     check.set_defaults(func=_body_check)
 
 
@@ -64,6 +64,7 @@ _EXTRA_COMMANDS.append(_add_evaluate)
 
 
 from morphdistill.search.cli import add_commands as _add_search  # noqa: E402
+
 _EXTRA_COMMANDS.append(_add_search)
 
 

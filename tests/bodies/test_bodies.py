@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -56,7 +58,7 @@ def test_path_endpoints_and_one_voxel_steps(seed):
     for body in path:
         assert B.is_valid(body)
     # Each step only moves cells toward b, never back; consecutive bodies differ.
-    for prev, nxt in zip(path, path[1:], strict=False):
+    for prev, nxt in itertools.pairwise(path):
         changed = prev != nxt
         assert changed.any()
         assert np.all(nxt[changed] == b[changed])
@@ -69,7 +71,7 @@ def test_path_yields_every_valid_single_voxel_step():
     path = list(B.body_path(a, b, np.random.default_rng(0)))
     # Material changes never disconnect, and b keeps >= 1 actuator: one voxel per step.
     assert len(path) == B.hamming(a, b) + 1
-    assert all(B.hamming(p, q) == 1 for p, q in zip(path, path[1:], strict=False))
+    assert all(B.hamming(p, q) == 1 for p, q in itertools.pairwise(path))
 
 
 def test_path_is_seeded():

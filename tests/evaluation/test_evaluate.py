@@ -12,7 +12,9 @@ TINY = dict(repeats=2, max_decisions=6)
 
 def _batch(n=4, seed=0):
     rng = np.random.default_rng(seed)
-    bodies = [B.named_body("biped"), B.named_body("worm")] + [B.random_body(rng) for _ in range(n - 2)]
+    bodies = [B.named_body("biped"), B.named_body("worm")] + [
+        B.random_body(rng) for _ in range(n - 2)
+    ]
     params = np.stack([init_params("global_fc", rng) for _ in bodies])
     return bodies, params
 
@@ -23,7 +25,11 @@ def test_result_shapes_and_fitness():
     assert res.returns.shape == (4, 2) and np.all(np.isfinite(res.returns))
     np.testing.assert_allclose(res.fitness, res.returns.mean(axis=1))
     assert res.decisions.max() <= 6 and res.errors == [None] * 4
-    assert res.env_steps == int(res.decisions.sum() * 5) or res.reached_goal.any() or res.unstable.any()
+    assert (
+        res.env_steps == int(res.decisions.sum() * 5)
+        or res.reached_goal.any()
+        or res.unstable.any()
+    )
 
 
 def test_same_seed_same_result_different_seed_differs():

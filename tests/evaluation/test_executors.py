@@ -98,8 +98,9 @@ def test_worker_killed_mid_batch_still_completes():
         victim = ex.worker_pids()[0]
         killer = threading.Timer(1.5, os.kill, (victim, signal.SIGKILL))
         killer.start()
-        res = evaluate("walker", bodies, params, repeats=1, max_decisions=40, seed=2,
-                       executor=ex, chunk_size=1)
+        res = evaluate(
+            "walker", bodies, params, repeats=1, max_decisions=40, seed=2, executor=ex, chunk_size=1
+        )
         killer.join()
         assert victim not in ex.worker_pids()
     assert res.errors == [None] * 8
@@ -124,15 +125,46 @@ def test_dask_executor_on_a_loopback_cluster(tmp_path):
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--dashboard-address", ":0", "--no-show"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    procs = [
+        subprocess.Popen(
+            [
+                dask,
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--dashboard-address",
+                ":0",
+                "--no-show",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+    ]
     try:
         for _ in range(2):
-            procs.append(subprocess.Popen(
-                [dask, "worker", addr, "--nthreads", "1", "--nworkers", "1",
-                 "--host", "127.0.0.1", "--no-dashboard"],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp_path))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        dask,
+                        "worker",
+                        addr,
+                        "--nthreads",
+                        "1",
+                        "--nworkers",
+                        "1",
+                        "--host",
+                        "127.0.0.1",
+                        "--no-dashboard",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=env,
+                    cwd=tmp_path,
+                )
+            )
         ex = DaskExecutor(address=addr)
         deadline = time.time() + 60
         while len(ex.client.scheduler_info()["workers"]) < 2:

@@ -66,8 +66,15 @@ class FakeBatch:
 def test_rollout_shaping_with_fake_backend():
     bodies = [B.named_body("worm")] * 2
     fake = FakeBatch(2)
-    res = rollout("walker", bodies, const(1.0), [np.random.default_rng(i) for i in range(2)],
-                  backend=fake, max_decisions=4, record=True)
+    res = rollout(
+        "walker",
+        bodies,
+        const(1.0),
+        [np.random.default_rng(i) for i in range(2)],
+        backend=fake,
+        max_decisions=4,
+        record=True,
+    )
     # robot 0: 4 decisions x 5 steps x 0.01 - 4 x 0.05
     assert res.returns[0] == pytest.approx(20 * 0.01 - 4 * 0.05)
     # robot 1: goal mid-way through decision 2 (its 7th step): stops, pays 2 penalties
@@ -130,8 +137,9 @@ def test_reward_matches_evogym_env_step():
 @pytest.mark.evogym
 def test_batched_rollout_equals_one_by_one():
     bodies = [B.named_body(n) for n in ("biped", "worm", "block")]
-    batch = rollout("walker", bodies, osc(), [np.random.default_rng(i) for i in range(3)],
-                    max_decisions=12)
+    batch = rollout(
+        "walker", bodies, osc(), [np.random.default_rng(i) for i in range(3)], max_decisions=12
+    )
     for i, body in enumerate(bodies):
         one = rollout("walker", [body], osc(), [np.random.default_rng(i)], max_decisions=12)
         assert one.returns[0] == batch.returns[i]

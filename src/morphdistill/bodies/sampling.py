@@ -21,7 +21,7 @@ _MAX_TRIES = 10_000
 
 
 def random_body(rng: np.random.Generator) -> np.ndarray:
-    """Uniform materials, keep the largest component, need >= 2 actuators, shift bottom-left."""
+    """Uniform materials; keep the largest component with >= 2 actuators; shift bottom-left."""
     for _ in range(_MAX_TRIES):
         body = largest_component(rng.integers(0, N_MATERIALS, size=SHAPE).astype(np.int8))
         if n_active(body) >= MIN_ACTUATORS and is_connected(body):
@@ -32,7 +32,7 @@ def random_body(rng: np.random.Generator) -> np.ndarray:
 def mutate_body(
     parent: np.ndarray, rng: np.random.Generator, rate: float = MUTATION_RATE
 ) -> np.ndarray:
-    """Per voxel, with probability `rate`, switch to a different material; keep it only if connected.
+    """Per voxel, with probability `rate`, switch to another material; keep it if still connected.
 
     Repeated until the child has >= 5 voxels and >= 2 actuators and differs from the parent.
     """

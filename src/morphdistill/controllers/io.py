@@ -17,12 +17,16 @@ class ControllerFileError(ValueError):
     """A controller file that is missing, unreadable or inconsistent."""
 
 
-def save_controller(path: str | Path, kind: str, params: np.ndarray, meta: dict | None = None) -> Path:
+def save_controller(
+    path: str | Path, kind: str, params: np.ndarray, meta: dict | None = None
+) -> Path:
     """Write atomically (temp file + rename) and return the path."""
     path = Path(path)
     params = np.asarray(params, dtype=np.float64)
     if params.shape != (n_params(kind),):
-        raise ValueError(f"{kind} parameters must have shape ({n_params(kind)},); got {params.shape}")
+        raise ValueError(
+            f"{kind} parameters must have shape ({n_params(kind)},); got {params.shape}"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)

@@ -31,7 +31,9 @@ class GlobalFC(nn.Module):
 
     def __init__(self, hidden: int = 32) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(GLOBAL_OBS, hidden), nn.ReLU(), nn.Linear(hidden, N_CELLS))
+        self.net = nn.Sequential(
+            nn.Linear(GLOBAL_OBS, hidden), nn.ReLU(), nn.Linear(hidden, N_CELLS)
+        )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return _squash(self.net(obs))

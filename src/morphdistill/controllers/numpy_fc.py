@@ -18,7 +18,9 @@ def unpack(params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     """Split (B, 7289) parameters into W1 (B, 32, 201), b1 (B, 32), W2 (B, 25, 32), b2 (B, 25)."""
     params = np.asarray(params, dtype=np.float64)
     if params.ndim != 2 or params.shape[1] != N_PARAMS:
-        raise ValueError(f"Global FC parameters must have shape (B, {N_PARAMS}); got {params.shape}")
+        raise ValueError(
+            f"Global FC parameters must have shape (B, {N_PARAMS}); got {params.shape}"
+        )
     b = params.shape[0]
     o = np.cumsum((0, *_SIZES))
     return (

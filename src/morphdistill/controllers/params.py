@@ -54,9 +54,7 @@ def set_flat(model, params: np.ndarray) -> None:
     params = np.asarray(params, dtype=np.float64)
     expected = sum(p.numel() for p in model.parameters())
     if params.shape != (expected,):
-        raise ValueError(
-            f"controller parameters must have shape ({expected},); got {params.shape}"
-        )
+        raise ValueError(f"controller parameters must have shape ({expected},); got {params.shape}")
     with torch.no_grad():
         vector_to_parameters(torch.from_numpy(params.copy()), model.parameters())
 

@@ -11,16 +11,30 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `evaluate` subcommand."""
     p = sub.add_parser("evaluate", help="evaluate a controller on bodies in a task")
     p.add_argument("--task", default="walker", help="walker or bridgewalker (default: walker)")
-    p.add_argument("--body", action="append", required=True,
-                   help="a body name or text form; repeat for several bodies")
-    p.add_argument("--controller", default="random",
-                   help="'random' (seeded default init) or a saved controller .npz file")
-    p.add_argument("--kind", default="global_fc",
-                   help="controller kind for --controller random (global_fc, modular_fc, global_tx)")
+    p.add_argument(
+        "--body",
+        action="append",
+        required=True,
+        help="a body name or text form; repeat for several bodies",
+    )
+    p.add_argument(
+        "--controller",
+        default="random",
+        help="'random' (seeded default init) or a saved controller .npz file",
+    )
+    p.add_argument(
+        "--kind",
+        default="global_fc",
+        help="controller kind for --controller random (global_fc, modular_fc, global_tx)",
+    )
     p.add_argument("--repeats", type=int, default=5, help="episodes per body (default 5)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-decisions", type=int, default=None,
-                   help="shorter episodes (default: the task's 100 decisions)")
+    p.add_argument(
+        "--max-decisions",
+        type=int,
+        default=None,
+        help="shorter episodes (default: the task's 100 decisions)",
+    )
     p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--address", default=None, help="Dask scheduler address (with --executor dask)")
@@ -65,25 +79,46 @@ def _evaluate(args: argparse.Namespace) -> int:
     except (ControllerFileError, UnknownControllerError) as exc:
         raise UsageError(str(exc)) from None
     with make_executor(args.executor, workers=args.workers, address=args.address) as ex:
-        res = evaluate(task, body_list, np.tile(params, (len(body_list), 1)), kind=kind,
-                       repeats=args.repeats, seed=args.seed, executor=ex, backend=backend,
-                       max_decisions=args.max_decisions)
+        res = evaluate(
+            task,
+            body_list,
+            np.tile(params, (len(body_list), 1)),
+            kind=kind,
+            repeats=args.repeats,
+            seed=args.seed,
+            executor=ex,
+            backend=backend,
+            max_decisions=args.max_decisions,
+        )
     rows = []
     for i, spec in enumerate(args.body):
-        rows.append({
-            "body": B.format_body(body_list[i]),
-            "name": spec,
-            "fitness": None if np.isnan(res.fitness[i]) else float(res.fitness[i]),
-            "returns": [None if np.isnan(v) else float(v) for v in res.returns[i]],
-            "decisions": res.decisions[i].tolist(),
-            "reached_goal": res.reached_goal[i].tolist(),
-            "unstable": res.unstable[i].tolist(),
-            "error": res.errors[i],
-        })
+        rows.append(
+            {
+                "body": B.format_body(body_list[i]),
+                "name": spec,
+                "fitness": None if np.isnan(res.fitness[i]) else float(res.fitness[i]),
+                "returns": [None if np.isnan(v) else float(v) for v in res.returns[i]],
+                "decisions": res.decisions[i].tolist(),
+                "reached_goal": res.reached_goal[i].tolist(),
+                "unstable": res.unstable[i].tolist(),
+                "error": res.errors[i],
+            }
+        )
     if args.json:
-        json.dump({"task": task.task_id, "controller": args.controller, "kind": kind,
-                   "seed": args.seed, "repeats": args.repeats, "backend": backend,
-                   "env_steps": res.env_steps, "results": rows}, sys.stdout, indent=2)
+        json.dump(
+            {
+                "task": task.task_id,
+                "controller": args.controller,
+                "kind": kind,
+                "seed": args.seed,
+                "repeats": args.repeats,
+                "backend": backend,
+                "env_steps": res.env_steps,
+                "results": rows,
+            },
+            sys.stdout,
+            indent=2,
+        )
         print()
     else:
         for r in rows:

@@ -151,8 +151,7 @@ def evaluate(
                 bodies=np.stack([bodies[b] for b, _ in idx]),
                 params=np.stack([params[b] for b, _ in idx]),
                 seeds=tuple(
-                    (item_seed(root, b, r).entropy, item_seed(root, b, r).spawn_key)
-                    for b, r in idx
+                    (item_seed(root, b, r).entropy, item_seed(root, b, r).spawn_key) for b, r in idx
                 ),
                 backend=backend,
                 max_decisions=max_decisions,

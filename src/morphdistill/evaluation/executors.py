@@ -225,8 +225,9 @@ class DaskExecutor:
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or workers)
 
     def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Outcome]:
-        futures = self.client.map(_call, [fn] * len(items), list(items), pure=False,
-                                  retries=self.retries)
+        futures = self.client.map(
+            _call, [fn] * len(items), list(items), pure=False, retries=self.retries
+        )
         out = []
         for fut in futures:
             try:

@@ -57,9 +57,7 @@ def make_policy(kind: str, params: np.ndarray, bodies: Sequence[np.ndarray]):
     params = np.asarray(params, dtype=np.float64)
     expected = n_params(kind)
     if params.ndim != 2 or params.shape[1] != expected:
-        raise ValueError(
-            f"{kind} parameters must have shape (B, {expected}); got {params.shape}"
-        )
+        raise ValueError(f"{kind} parameters must have shape (B, {expected}); got {params.shape}")
     if kind == "global_fc":
         return GlobalFCPolicy(params)
     return TorchPolicy(kind, params, bodies)

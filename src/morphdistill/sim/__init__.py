@@ -13,7 +13,14 @@ from morphdistill.sim.backend import (
     make_batch,
 )
 from morphdistill.sim.rollout import Policy, RolloutResult, rollout
-from morphdistill.sim.tasks import BRIDGE_WALKER, TASKS, WALKER, TaskSpec, UnknownTaskError, get_task
+from morphdistill.sim.tasks import (
+    BRIDGE_WALKER,
+    TASKS,
+    WALKER,
+    TaskSpec,
+    UnknownTaskError,
+    get_task,
+)
 
 __all__ = [
     "BACKENDS",

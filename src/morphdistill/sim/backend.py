@@ -1,4 +1,4 @@
-"""The physics-backend interface: a batch of robots in one evogym world, stepped one env step at a time.
+"""The physics-backend interface: a batch of robots, each in its own world, stepped in lock-step.
 
 Everything the paper adds on top (observations, noise, action repeat, penalties, episode limits)
 lives in `morphdistill.sim.rollout` and is shared by every backend, so a backend only moves physics:

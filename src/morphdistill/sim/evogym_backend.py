@@ -19,7 +19,7 @@ def _import_evogym():
             # evogym imports pkg_resources, deprecated upstream; harmless while setuptools<81.
             warnings.simplefilter("ignore", UserWarning)
             import evogym
-            import evogym.envs  # noqa: F401  (registers the gymnasium environments)
+            import evogym.envs
             import gymnasium as gym
             from evogym.envs.base import EvoGymBase
     except ImportError as exc:  # pragma: no cover - depends on the install

@@ -28,7 +28,7 @@ def corner_table(body: np.ndarray) -> np.ndarray:
 
     Follows evogym's ObjectCreator (full connectivity): voxels in reading order reuse the corner
     points of already-built neighbours above, left and diagonal (a diagonal only through a shared
-    edge neighbour, so corner-only contacts get duplicated points); new points are numbered in order.
+    edge neighbour, so corner-only contacts get duplicated points); new points numbered in order.
     """
     return _corner_table(as_body(body).tobytes()).copy()
 

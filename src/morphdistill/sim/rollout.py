@@ -108,7 +108,9 @@ def rollout(
                 obs[j] = clean + rngs[b].normal(0.0, spec.obs_noise_std, GLOBAL_SIZE)
             actions = np.asarray(policy(rows, obs), dtype=np.float64)
             if actions.shape != (rows.size, N_CELLS):
-                raise ValueError(f"policy returned shape {actions.shape}; expected ({rows.size}, 25)")
+                raise ValueError(
+                    f"policy returned shape {actions.shape}; expected ({rows.size}, 25)"
+                )
             for j, b in enumerate(rows):
                 actions[j] += rngs[b].normal(0.0, spec.act_noise_std, N_CELLS)
                 if record:
@@ -138,8 +140,10 @@ def rollout(
     transitions = None
     if record:
         transitions = [
-            (np.asarray(o, dtype=np.float64).reshape(-1, GLOBAL_SIZE),
-             np.asarray(a, dtype=np.float64).reshape(-1, N_CELLS))
+            (
+                np.asarray(o, dtype=np.float64).reshape(-1, GLOBAL_SIZE),
+                np.asarray(a, dtype=np.float64).reshape(-1, N_CELLS),
+            )
             for o, a in logs
         ]
     return RolloutResult(returns, decisions, goal, unstable, sim_steps, transitions)
