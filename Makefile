@@ -1,5 +1,5 @@
 # Two commands from a fresh clone: `make demo` (set up, run the main job small) and `make test`.
-PYTHON ?= python3.11
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.morphdistill-installed
