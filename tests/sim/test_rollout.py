@@ -143,3 +143,23 @@ def test_batched_rollout_equals_one_by_one():
     for i, body in enumerate(bodies):
         one = rollout("walker", [body], osc(), [np.random.default_rng(i)], max_decisions=12)
         assert one.returns[0] == batch.returns[i]
+
+
+@pytest.mark.evogym
+@pytest.mark.parametrize("env_id", ["Walker-v0", "BridgeWalker-v0"])
+def test_named_bodies_make_reset_and_step_on_real_evogym(env_id):
+    import gymnasium as gym
+    from evogym import get_full_connectivity
+
+    from morphdistill.sim import evogym_backend
+
+    evogym_backend._import_evogym()  # registers the environments
+    for name in B.NAMED_BODIES:
+        body = B.named_body(name)
+        env = gym.make(env_id, body=body, connections=get_full_connectivity(body))
+        obs, _ = env.reset(seed=0)
+        assert np.all(np.isfinite(obs))
+        for _ in range(5):
+            obs, reward, terminated, truncated, _ = env.step(np.full(B.n_active(body), 1.2))
+            assert np.isfinite(reward) and not terminated
+        env.close()
