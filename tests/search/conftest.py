@@ -1,4 +1,4 @@
-"""Fixtures for the search tests: a cheap controller initialiser and a deterministic fake evaluate."""
+"""Search test fixtures: a cheap controller initialiser and a deterministic fake evaluate."""
 
 from __future__ import annotations
 
@@ -31,8 +31,18 @@ class FakeResult:
         return self.returns.mean(axis=1)
 
 
-def fake_evaluate(task, bodies, params, *, kind, repeats, seed, executor=None, backend="evogym",
-                  max_decisions=None):
+def fake_evaluate(
+    task,
+    bodies,
+    params,
+    *,
+    kind,
+    repeats,
+    seed,
+    executor=None,
+    backend="evogym",
+    max_decisions=None,
+):
     """Fitness = a function of body and weights, plus noise from `seed`: deterministic per seed."""
     bodies = np.asarray(bodies)
     params = np.asarray(params)

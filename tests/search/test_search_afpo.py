@@ -104,7 +104,8 @@ def test_rank_bias_favours_better_ranks():
     for _ in range(2000):
         for i in select_survivors([float(f) for f in fit], age, 2, rng)[1:]:
             counts[i] += 1
-    # rank 1 (index 6) is picked with prob log(2)/log(8) = 1/3, rank 7 (index 0) with log(8/7)/log(8)
+    # rank 1 (index 6) is picked with prob log(2)/log(8) = 1/3,
+    # rank 7 (index 0) with log(8/7)/log(8)
     assert counts[6] / 2000 == pytest.approx(1 / 3, abs=0.04)
     assert counts[0] / 2000 == pytest.approx(math.log(8 / 7) / math.log(8), abs=0.03)
     assert counts[7] == 0  # rank 0 only enters as the level's first member
@@ -126,8 +127,12 @@ def test_selection_needs_enough_individuals():
 
 
 def test_generation_zero_then_children_inherit_age_and_newcomers_are_zero(fake_init):
-    a = Afpo(AfpoParams(population=4, n_random=1), seed=0, fixed_bodies=named_body("biped"),
-             init_params=fake_init)
+    a = Afpo(
+        AfpoParams(population=4, n_random=1),
+        seed=0,
+        fixed_bodies=named_body("biped"),
+        init_params=fake_init,
+    )
     first = a.ask()
     assert len(first) == 4 and set(first.origin) == {"random"}
     a.tell(np.array([0.1, 0.4, 0.2, 0.3]))
@@ -146,8 +151,9 @@ def test_generation_zero_then_children_inherit_age_and_newcomers_are_zero(fake_i
 
 def test_fixed_bodies_mutate_only_the_controller_and_evaluate_jointly(fake_init):
     bodies = np.stack([named_body("biped"), named_body("worm")])
-    a = Afpo(AfpoParams(population=3, n_random=1), seed=1, fixed_bodies=bodies,
-             init_params=fake_init)
+    a = Afpo(
+        AfpoParams(population=3, n_random=1), seed=1, fixed_bodies=bodies, init_params=fake_init
+    )
     b0 = a.ask()
     items_b, items_p = a.eval_items(b0)
     assert items_b.shape == (6, 5, 5) and items_p.shape == (6, b0.params.shape[1])
@@ -165,9 +171,12 @@ def test_fixed_bodies_mutate_only_the_controller_and_evaluate_jointly(fake_init)
 
 def test_joint_mean_and_max(fake_init):
     for how, expect in (("mean", [0.3, 0.25]), ("max", [0.5, 0.3])):
-        a = Afpo(AfpoParams(population=2), seed=0,
-                 fixed_bodies=np.stack([named_body("biped"), named_body("worm")]),
-                 init_params=fake_init)
+        a = Afpo(
+            AfpoParams(population=2),
+            seed=0,
+            fixed_bodies=np.stack([named_body("biped"), named_body("worm")]),
+            init_params=fake_init,
+        )
         a.ask()
         a.tell(np.array([[0.5, 0.1], [0.2, 0.3]]), joint=how)
         assert sorted(a.pop.fitness.tolist(), reverse=True) == pytest.approx(expect)
@@ -175,8 +184,13 @@ def test_joint_mean_and_max(fake_init):
 
 def test_start_params_seed_every_initial_individual_and_newcomer(fake_init):
     start = np.arange(12, dtype=float)
-    a = Afpo(AfpoParams(population=3, n_random=2), seed=0, fixed_bodies=named_body("worm"),
-             init_params=fake_init, start_params=start)
+    a = Afpo(
+        AfpoParams(population=3, n_random=2),
+        seed=0,
+        fixed_bodies=named_body("worm"),
+        init_params=fake_init,
+        start_params=start,
+    )
     first = a.ask()
     assert all(np.array_equal(p, start) for p in first.params)
     a.tell(np.zeros(3))
@@ -200,13 +214,15 @@ def test_evolving_bodies_when_none_are_fixed(fake_init):
 
 
 def test_state_dict_round_trip(fake_init):
-    a = Afpo(AfpoParams(population=5), seed=3, fixed_bodies=named_body("biped"),
-             init_params=fake_init)
+    a = Afpo(
+        AfpoParams(population=5), seed=3, fixed_bodies=named_body("biped"), init_params=fake_init
+    )
     rng = np.random.default_rng(0)
     for _ in range(3):
         a.tell(rng.normal(size=len(a.ask())))
-    b = Afpo(AfpoParams(population=5), seed=99, fixed_bodies=named_body("biped"),
-             init_params=fake_init)
+    b = Afpo(
+        AfpoParams(population=5), seed=99, fixed_bodies=named_body("biped"), init_params=fake_init
+    )
     b.load_state_dict(a.state_dict())
     x, y = a.ask(), b.ask()
     assert np.array_equal(x.params, y.params) and np.array_equal(x.parent, y.parent)

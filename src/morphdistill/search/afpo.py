@@ -5,7 +5,8 @@ mutated child (it inherits the parent's age), `n_random` newcomers of age 0 join
 ones are evaluated, and 16 survivors are chosen:
 
 * an individual's level is the *number* of individuals dominating it (B dominates A if
-  B.fitness >= A.fitness and B.age <= A.age; exact ties go to the later one in the age-sorted order);
+  B.fitness >= A.fitness and B.age <= A.age; exact ties go to the later one in the age-sorted
+  order);
 * the population is sorted by level, then fitness (descending), then age (ascending);
 * levels 0, 1, 2, ... are added whole while they fit; the first level that does not fit gives its
   first member, then rank-biased random picks: rank i (1 <= i < L) is chosen when
@@ -271,10 +272,12 @@ class Afpo:
             "ids": np.array(ids, np.int64),
             "parent": np.array(parent, np.int64),
         }
-        shown = body_arr if body_arr is not None else np.repeat(
-            self.fixed_bodies[:1], len(params), axis=0
+        shown = (
+            body_arr
+            if body_arr is not None
+            else np.repeat(self.fixed_bodies[:1], len(params), axis=0)
         )
-        return Genomes(shown, self._pending["params"], tuple(origin))
+        return Genomes(shown, self._pending["params"], tuple(origin), self._pending["parent"])
 
     def eval_items(self, batch: Genomes) -> tuple[np.ndarray, np.ndarray]:
         """(B*K, 5, 5) bodies and (B*K, P) params: genome i on body k is item i*K + k."""

@@ -129,7 +129,9 @@ def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise CheckpointError(f"checkpoint {path} is truncated or corrupt ({exc})") from None
     if header.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {path} has format {header.get('format')!r}; expected {FORMAT}")
+        raise CheckpointError(
+            f"checkpoint {path} has format {header.get('format')!r}; expected {FORMAT}"
+        )
     missing = sorted(set(header["arrays"]) - set(members))
     if missing:
         raise CheckpointError(f"checkpoint {path} lacks arrays {missing}")

@@ -12,20 +12,34 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `explore`, `evolve` and `archive`."""
     p = sub.add_parser("explore", help="MAP-Elites over bodies and Global FC controllers")
     _common(p)
-    p.add_argument("--n-random", type=int, default=None,
-                   help="random newcomers per generation (default 0)")
+    p.add_argument(
+        "--n-random", type=int, default=None, help="random newcomers per generation (default 0)"
+    )
     p.set_defaults(func=_explore)
 
     p = sub.add_parser("evolve", help="AFPO on a fixed body, or several bodies jointly")
     _common(p)
-    p.add_argument("--body", action="append", default=None,
-                   help="a body name (biped, worm, triped, block) or text form; repeat for joint")
-    p.add_argument("--joint", choices=("min", "mean", "max"), default=None,
-                   help="combine per-body fitness (default min, as in the paper)")
-    p.add_argument("--init-params", default=None, metavar="FILE",
-                   help="controller .npz to start every individual from (finetuning)")
-    p.add_argument("--n-random", type=int, default=None,
-                   help="random newcomers per generation (default 1)")
+    p.add_argument(
+        "--body",
+        action="append",
+        default=None,
+        help="a body name (biped, worm, triped, block) or text form; repeat for joint",
+    )
+    p.add_argument(
+        "--joint",
+        choices=("min", "mean", "max"),
+        default=None,
+        help="combine per-body fitness (default min, as in the paper)",
+    )
+    p.add_argument(
+        "--init-params",
+        default=None,
+        metavar="FILE",
+        help="controller .npz to start every individual from (finetuning)",
+    )
+    p.add_argument(
+        "--n-random", type=int, default=None, help="random newcomers per generation (default 1)"
+    )
     p.set_defaults(func=_evolve)
 
     p = sub.add_parser("archive", help="look at a run's map: show, export, plot")
@@ -46,15 +60,27 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default=None, help="walker or bridgewalker (default walker)")
-    p.add_argument("--preset", default=None, choices=("smoke", "demo", "paper"),
-                   help="budget preset (default paper)")
-    p.add_argument("--config", default=None, metavar="FILE.toml",
-                   help="TOML file of config keys, applied over the preset")
+    p.add_argument(
+        "--preset",
+        default=None,
+        choices=("smoke", "demo", "paper"),
+        help="budget preset (default paper)",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE.toml",
+        help="TOML file of config keys, applied over the preset",
+    )
     p.add_argument("--generations", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--repeats", type=int, default=None, help="episodes per evaluation")
-    p.add_argument("--max-decisions", type=int, default=None,
-                   help="decisions per episode (default: the task's 100)")
+    p.add_argument(
+        "--max-decisions",
+        type=int,
+        default=None,
+        help="decisions per episode (default: the task's 100)",
+    )
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="N")
     p.add_argument("--backend", default=None, help="physics backend: evogym (default) or engine")
     p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
@@ -62,25 +88,45 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=None, help="Dask scheduler address")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
-    p.add_argument("--resume", default=None, metavar="RUN",
-                   help="continue the run in RUN from its own config")
+    p.add_argument(
+        "--resume", default=None, metavar="RUN", help="continue the run in RUN from its own config"
+    )
 
 
 # Options that define a run; with --resume the run's own config is used instead.
-_RUN_OPTIONS = ("task", "preset", "config", "seed", "repeats", "max_decisions", "backend",
-                "checkpoint_every", "body", "joint", "init_params", "n_random")
+_RUN_OPTIONS = (
+    "task",
+    "preset",
+    "config",
+    "seed",
+    "repeats",
+    "max_decisions",
+    "backend",
+    "checkpoint_every",
+    "body",
+    "joint",
+    "init_params",
+    "n_random",
+)
 
 
 def _overrides(args: argparse.Namespace, kind: str) -> dict:
     o = {
-        "task": args.task, "generations": args.generations, "seed": args.seed,
-        "repeats": args.repeats, "max_decisions": args.max_decisions,
-        "checkpoint_every": args.checkpoint_every, "backend": args.backend,
+        "task": args.task,
+        "generations": args.generations,
+        "seed": args.seed,
+        "repeats": args.repeats,
+        "max_decisions": args.max_decisions,
+        "checkpoint_every": args.checkpoint_every,
+        "backend": args.backend,
         "n_random": args.n_random,
     }
     if kind == "evolve":
-        o.update(bodies=tuple(args.body) if args.body else None, joint=args.joint,
-                 init_params=args.init_params)
+        o.update(
+            bodies=tuple(args.body) if args.body else None,
+            joint=args.joint,
+            init_params=args.init_params,
+        )
     return o
 
 
@@ -113,9 +159,14 @@ def _run(args: argparse.Namespace, kind: str) -> int:
             if kind == "evolve":
                 _check_bodies(cfg.bodies)
         result = run_search(
-            kind, args.resume or args.out, cfg, resume=bool(args.resume),
+            kind,
+            args.resume or args.out,
+            cfg,
+            resume=bool(args.resume),
             generations=args.generations if args.resume else None,
-            executor=args.executor, workers=args.workers, address=args.address,
+            executor=args.executor,
+            workers=args.workers,
+            address=args.address,
             progress=False if args.no_progress else None,
         )
     except (ConfigError, RunError) as exc:
@@ -138,12 +189,16 @@ def _check_bodies(specs) -> None:
 def _summary(kind: str, result) -> None:
     st = result.searcher.stats()
     if kind == "explore":
-        print(f"{result.run}: generation {result.generation}, {st['filled']} cells "
-              f"(coverage {st['coverage']:.3f}), QD score {st['qd_score']:.2f}, "
-              f"best {st['max_fitness']:.4f}")
+        print(
+            f"{result.run}: generation {result.generation}, {st['filled']} cells "
+            f"(coverage {st['coverage']:.3f}), QD score {st['qd_score']:.2f}, "
+            f"best {st['max_fitness']:.4f}"
+        )
     else:
-        print(f"{result.run}: generation {result.generation}, best {st['max_fitness']:.4f}, "
-              f"population mean {st['mean_fitness']:.4f}")
+        print(
+            f"{result.run}: generation {result.generation}, best {st['max_fitness']:.4f}, "
+            f"population mean {st['mean_fitness']:.4f}"
+        )
 
 
 def _explore(args: argparse.Namespace) -> int:

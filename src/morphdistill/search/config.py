@@ -146,9 +146,7 @@ def _coerce(cls: type[C], values: dict[str, Any], source: str) -> dict[str, Any]
             if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
                 v = float(v)
             else:
-                raise ConfigError(
-                    f"{source}: {k} must be {type(default).__name__}; got {v!r}"
-                )
+                raise ConfigError(f"{source}: {k} must be {type(default).__name__}; got {v!r}")
         out[k] = v
     return out
 
@@ -184,7 +182,9 @@ def build_config(
     values = _coerce(cls, preset_values(kind, preset), f"preset {preset!r}")
     if file is not None:
         values.update(_coerce(cls, read_toml(file), str(file)))
-    values.update(_coerce(cls, {k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
+    values.update(
+        _coerce(cls, {k: v for k, v in (overrides or {}).items() if v is not None}, "option")
+    )
     try:
         return cls(**values)
     except TypeError as exc:  # pragma: no cover - _coerce checks names

@@ -56,11 +56,13 @@ class Genomes:
         bodies: (B, 5, 5) int8.
         params: (B, P) float64 flat controller weights.
         origin: (B,) str, how each was made: "random", "body" or "controller" (mutation), "init".
+        parent: (B,) int64, the parent's map cell (MAP-Elites) or id (AFPO); -1 for newcomers.
     """
 
     bodies: np.ndarray
     params: np.ndarray
     origin: tuple[str, ...]
+    parent: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.bodies)
@@ -142,8 +144,8 @@ def random_genomes(n: int, rng: np.random.Generator, init_params: InitParamsFn) 
         bodies.append(random_body(rng))
         params.append(init_params(rng))
     if n == 0:
-        return Genomes(np.zeros((0, 5, 5), np.int8), np.zeros((0, 0)), ())
-    return Genomes(np.stack(bodies), np.stack(params), ("random",) * n)
+        return Genomes(np.zeros((0, 5, 5), np.int8), np.zeros((0, 0)), (), np.zeros(0, np.int64))
+    return Genomes(np.stack(bodies), np.stack(params), ("random",) * n, np.full(n, -1, np.int64))
 
 
 def pick_parent_cells(filled: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -210,13 +212,14 @@ class MapElites:
                 sigma=p.sigma,
                 voxel_mutation_rate=p.voxel_mutation_rate,
             )
-            batch = children
+            batch = Genomes(children.bodies, children.params, children.origin, cells)
             if p.n_random:
                 extra = random_genomes(p.n_random, self.rng, self._init_params)
                 batch = Genomes(
                     np.concatenate([children.bodies, extra.bodies]),
                     np.concatenate([children.params, extra.params]),
                     children.origin + extra.origin,
+                    np.concatenate([cells, np.full(p.n_random, -1, np.int64)]),
                 )
         self._pending = batch
         return batch

@@ -31,8 +31,13 @@ def plot_map(voxels, active, fitness, path: str | Path, title: str = "") -> Path
     plt = _plt()
     grid = fitness_grid(voxels, active, fitness)
     fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
-    im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", extent=(0.5, 25.5, 0.5, 25.5),
-                   cmap="viridis", interpolation="nearest")
+    im = ax.imshow(
+        np.ma.masked_invalid(grid),
+        origin="lower",
+        extent=(0.5, 25.5, 0.5, 25.5),
+        cmap="viridis",
+        interpolation="nearest",
+    )
     ax.set_xlabel("number of voxels")
     ax.set_ylabel("number of active voxels")
     ax.set_xticks([1, 5, 10, 15, 20, 25])
@@ -75,8 +80,15 @@ def plot_run(run: str | Path) -> list[Path]:
     out = []
     if kind == "explore":
         t = elites_table(kind, cfg, state)
-        out.append(plot_map(t["voxels"], t["active"], t["fitness"], run / MAP_PNG,
-                            f"{cfg.task}: {len(t['fitness'])} cells, generation {state['generation']}"))
+        out.append(
+            plot_map(
+                t["voxels"],
+                t["active"],
+                t["fitness"],
+                run / MAP_PNG,
+                f"{cfg.task}: {len(t['fitness'])} cells, generation {state['generation']}",
+            )
+        )
     recs = [r for r in read_metrics(run) if r["generation"] <= state["generation"]]
     out.append(plot_curve(recs, run / CURVE_PNG))
     return out

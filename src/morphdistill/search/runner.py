@@ -147,8 +147,12 @@ def _make_searcher(kind: str, cfg: Any) -> Any:
                 f"{cfg.init_params} holds a {ckind} controller; this run evolves {cfg.controller}"
             )
     return Afpo(
-        AfpoParams(population=cfg.population, n_random=cfg.n_random, sigma=cfg.sigma,
-                   controller=cfg.controller),
+        AfpoParams(
+            population=cfg.population,
+            n_random=cfg.n_random,
+            sigma=cfg.sigma,
+            controller=cfg.controller,
+        ),
         seed=searcher_seed(cfg.seed),
         fixed_bodies=bodies,
         start_params=start,
@@ -244,7 +248,10 @@ def run_search(
     if resume:
         kind_found, config = read_run_config(run)
         if kind_found != kind:
-            raise RunError(f"{run} is a `{kind_found}` run; resume it with `morphdistill {kind_found} --resume`")
+            raise RunError(
+                f"{run} is a `{kind_found}` run; resume it with "
+                f"`morphdistill {kind_found} --resume`"
+            )
         if generations is not None and generations != config.generations:
             import dataclasses
 
@@ -254,28 +261,56 @@ def run_search(
         if config is None:
             raise ValueError("config is required for a new run")
         if (run / CONFIG_FILE).exists():
-            raise RunError(f"{run} already holds a run; continue it with --resume or pick a new --out")
+            raise RunError(
+                f"{run} already holds a run; continue it with --resume or pick a new --out"
+            )
         if run.exists() and any(run.iterdir()):
             raise RunError(f"{run} exists and is not empty; pick a new --out")
         run.mkdir(parents=True, exist_ok=True)
         _write_config(run, kind, config)
     handler = _attach_log(run)
     try:
-        return _loop(kind, run, config, resume, executor, workers, address, evaluate_fn, progress,
-                     stop_after, plots)
+        return _loop(
+            kind,
+            run,
+            config,
+            resume,
+            executor,
+            workers,
+            address,
+            evaluate_fn,
+            progress,
+            stop_after,
+            plots,
+        )
     finally:
         log.removeHandler(handler)
         handler.close()
 
 
 def _write_config(run: Path, kind: str, config: Any) -> None:
-    doc = {"kind": kind, "config": config_to_dict(config), "seed": config.seed,
-           "versions": _versions()}
+    doc = {
+        "kind": kind,
+        "config": config_to_dict(config),
+        "seed": config.seed,
+        "versions": _versions(),
+    }
     atomic_write_text(run / CONFIG_FILE, json.dumps(doc, indent=2, sort_keys=True) + "\n")
 
 
-def _loop(kind, run, cfg, resume, executor_name, workers, address, evaluate_fn, progress,
-          stop_after, plots) -> RunResult:
+def _loop(
+    kind,
+    run,
+    cfg,
+    resume,
+    executor_name,
+    workers,
+    address,
+    evaluate_fn,
+    progress,
+    stop_after,
+    plots,
+) -> RunResult:
     from morphdistill.sim import get_task
 
     task = get_task(cfg.task)
@@ -316,8 +351,9 @@ def _loop(kind, run, cfg, resume, executor_name, workers, address, evaluate_fn, 
     if show:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.generations, initial=start_gen, unit="gen", desc=kind,
-                   dynamic_ncols=True)
+        bar = tqdm(
+            total=cfg.generations, initial=start_gen, unit="gen", desc=kind, dynamic_ncols=True
+        )
     t0 = time.monotonic()
     last_ckpt = start_gen
     interrupted = False
@@ -332,7 +368,7 @@ def _loop(kind, run, cfg, resume, executor_name, workers, address, evaluate_fn, 
     max_dec = cfg.max_decisions or None
     try:
         with _sigterm_as_interrupt():
-            metrics = open(run / METRICS_FILE, "a")  # noqa: SIM115 - closed in finally
+            metrics = open(run / METRICS_FILE, "a")
             try:
                 while searcher.generation < end:
                     gen = searcher.generation + 1
@@ -342,8 +378,14 @@ def _loop(kind, run, cfg, resume, executor_name, workers, address, evaluate_fn, 
                     else:
                         bodies, params = searcher.eval_items(batch)
                     res = evaluate_fn(
-                        task, bodies, params, kind=cfg.controller, repeats=cfg.repeats,
-                        seed=eval_seed(cfg.seed, gen), executor=ex, backend=cfg.backend,
+                        task,
+                        bodies,
+                        params,
+                        kind=cfg.controller,
+                        repeats=cfg.repeats,
+                        seed=eval_seed(cfg.seed, gen),
+                        executor=ex,
+                        backend=cfg.backend,
                         max_decisions=max_dec,
                     )
                     fit = np.asarray(res.fitness, dtype=np.float64)
@@ -354,9 +396,14 @@ def _loop(kind, run, cfg, resume, executor_name, workers, address, evaluate_fn, 
                         info = searcher.tell(fit)
                     else:
                         info = searcher.tell(fit.reshape(len(batch), searcher.n_bodies), cfg.joint)
-                    rec = {"generation": gen, "evaluations": searcher.n_evaluations,
-                           "env_steps": env_steps, **info, **searcher.stats(),
-                           "wall_time": round(wall0 + time.monotonic() - t0, 3)}
+                    rec = {
+                        "generation": gen,
+                        "evaluations": searcher.n_evaluations,
+                        "env_steps": env_steps,
+                        **info,
+                        **searcher.stats(),
+                        "wall_time": round(wall0 + time.monotonic() - t0, 3),
+                    }
                     metrics.write(json.dumps({k: _clean(v) for k, v in rec.items()}) + "\n")
                     metrics.flush()
                     if bar is not None:

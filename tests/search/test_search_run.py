@@ -1,0 +1,316 @@
+"""Runs: resume equivalence (real evogym), Ctrl-C, SIGKILL, CLI smoke and CLI errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from morphdistill.cli import main
+from morphdistill.search.checkpoint import list_checkpoints, load_latest
+from morphdistill.search.config import EvolveConfig, ExploreConfig
+from morphdistill.search.runner import RunError, run_search
+
+TINY = dict(task="walker", repeats=1, max_decisions=5, seed=11)
+
+
+def _final(run: Path) -> dict:
+    state, _, _ = load_latest(run / "checkpoints")
+    return state
+
+
+def _metrics(run: Path) -> list[dict]:
+    recs = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    for r in recs:
+        r.pop("wall_time")
+    return recs
+
+
+def _assert_same_run(a: Path, b: Path, keys=("index", "fitness", "bodies", "params")) -> None:
+    sa, sb = _final(a), _final(b)
+    assert sa["generation"] == sb["generation"]
+    assert sa["rng"] == sb["rng"]
+    for k in keys:
+        assert sa[k].dtype == sb[k].dtype
+        assert np.array_equal(sa[k], sb[k], equal_nan=True), k  # bit for bit
+    assert _metrics(a) == _metrics(b)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """A 4-generation MAP-Elites run with the real simulator (shared by the resume tests)."""
+    run = tmp_path_factory.mktemp("me") / "full"
+    cfg = ExploreConfig(generations=4, checkpoint_every=2, **TINY)
+    run_search("explore", run, cfg, progress=False, plots=False)
+    return run, cfg
+
+
+@pytest.mark.evogym
+def test_resume_equivalence_real_evaluate(uninterrupted, tmp_path):
+    full, cfg = uninterrupted
+    half = tmp_path / "half"
+    res = run_search("explore", half, cfg, stop_after=2, progress=False, plots=False)
+    assert res.generation == 2 and len(_metrics(half)) == 2
+    res = run_search("explore", half, resume=True, progress=False, plots=False)
+    assert res.generation == 4
+    _assert_same_run(full, half)
+    assert len(_final(full)["index"]) > 10  # a map, not an empty archive
+
+
+@pytest.mark.evogym
+def test_lost_generations_are_recomputed_and_metrics_not_duplicated(uninterrupted, tmp_path):
+    """As after SIGKILL between checkpoints: generation 3 was logged but not checkpointed."""
+    full, cfg = uninterrupted
+    run = tmp_path / "killed"
+    run_search("explore", run, cfg, stop_after=3, progress=False, plots=False)
+    gens = [g for g, _ in list_checkpoints(run / "checkpoints")]
+    assert gens == [2, 3]
+    (run / "checkpoints" / "ckpt-00000003.npz").unlink()
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"generation": 4, "torn')  # a half-written line
+    run_search("explore", run, resume=True, progress=False, plots=False)
+    _assert_same_run(full, run)
+    assert [r["generation"] for r in _metrics(run)] == [1, 2, 3, 4]
+
+
+def test_ctrl_c_checkpoints_and_resume_continues(tmp_path, fake_eval, monkeypatch):
+    import morphdistill.search.map_elites as me
+
+    monkeypatch.setattr(me, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    cfg = ExploreConfig(generations=6, checkpoint_every=4, **TINY)
+    run_search("explore", tmp_path / "a", cfg, evaluate_fn=fake_eval, progress=False, plots=False)
+
+    calls = {"n": 0}
+
+    def interrupting(*args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return fake_eval(*args, **kw)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_search(
+            "explore", tmp_path / "b", cfg, evaluate_fn=interrupting, progress=False, plots=False
+        )
+    # generation 2 completed (not a checkpoint multiple): Ctrl-C wrote it before exiting
+    assert [g for g, _ in list_checkpoints(tmp_path / "b" / "checkpoints")] == [2]
+    run_search(
+        "explore", tmp_path / "b", resume=True, evaluate_fn=fake_eval, progress=False, plots=False
+    )
+    _assert_same_run(tmp_path / "a", tmp_path / "b")
+
+
+def test_afpo_resume_equivalence(tmp_path, fake_eval, monkeypatch):
+    import morphdistill.search.afpo as afpo
+
+    monkeypatch.setattr(afpo, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    cfg = EvolveConfig(
+        generations=6, bodies=("biped", "worm"), population=5, checkpoint_every=1, **TINY
+    )
+    run_search("evolve", tmp_path / "a", cfg, evaluate_fn=fake_eval, progress=False, plots=False)
+    run_search(
+        "evolve",
+        tmp_path / "b",
+        cfg,
+        evaluate_fn=fake_eval,
+        progress=False,
+        plots=False,
+        stop_after=3,
+    )
+    run_search(
+        "evolve", tmp_path / "b", resume=True, evaluate_fn=fake_eval, progress=False, plots=False
+    )
+    _assert_same_run(tmp_path / "a", tmp_path / "b", keys=("params", "fitness", "age", "ids"))
+
+
+def test_new_run_refuses_an_existing_run(tmp_path, fake_eval, monkeypatch):
+    import morphdistill.search.map_elites as me
+
+    monkeypatch.setattr(me, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    cfg = ExploreConfig(generations=1, **TINY)
+    run_search("explore", tmp_path / "r", cfg, evaluate_fn=fake_eval, progress=False, plots=False)
+    with pytest.raises(RunError, match="already holds a run; continue it with --resume"):
+        run_search("explore", tmp_path / "r", cfg, evaluate_fn=fake_eval, progress=False)
+    with pytest.raises(RunError, match="is a `explore` run"):
+        run_search("evolve", tmp_path / "r", resume=True, evaluate_fn=fake_eval)
+
+
+# -- the command line, with the real simulator ----------------------------------------------
+
+
+@pytest.mark.evogym
+def test_cli_explore_resume_show_export_plot(tmp_path, capsys):
+    run = tmp_path / "run"
+    args = [
+        "explore",
+        "--task",
+        "walker",
+        "--preset",
+        "smoke",
+        "--generations",
+        "2",
+        "--max-decisions",
+        "5",
+        "--seed",
+        "3",
+        "--no-progress",
+    ]
+    assert main([*args, "--out", str(run)]) == 0
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["kind"] == "explore" and cfg["config"]["generations"] == 2
+    assert cfg["seed"] == 3 and "numpy" in cfg["versions"]
+    assert (run / "map.png").stat().st_size > 0 and (run / "fitness.png").stat().st_size > 0
+    assert (run / "log.txt").read_text().count("checkpoint") >= 2
+    assert main(["explore", "--resume", str(run), "--generations", "3", "--no-progress"]) == 0
+    assert [r["generation"] for r in _metrics(run)] == [1, 2, 3]
+    rec = _metrics(run)[-1]
+    assert {"coverage", "filled", "qd_score", "max_fitness", "mean_fitness", "evaluations"} <= set(
+        rec
+    )
+    capsys.readouterr()
+
+    assert main(["archive", "show", str(run)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    state = _final(run)
+    assert len(out) == 2 + len(state["index"])  # summary, header, one line per elite
+    assert "generation 3" in out[0] and "cell" in out[1] and "/" in out[2]
+
+    assert main(["archive", "export", str(run), "--format", "csv"]) == 0
+    lines = (run / "archive.csv").read_text().splitlines()
+    assert lines[0] == "voxels,active,fitness,body" and len(lines) == 1 + len(state["index"])
+    assert (
+        main(["archive", "export", str(run), "--format", "npz", "-o", str(tmp_path / "m.npz")]) == 0
+    )
+    with np.load(tmp_path / "m.npz") as z:
+        assert z["params"].shape == (len(state["index"]), 7289)
+        assert sorted(z["fitness"].tolist(), reverse=True) == z["fitness"].tolist()
+    (run / "map.png").unlink()
+    assert main(["archive", "plot", str(run)]) == 0
+    assert (run / "map.png").exists()
+
+
+@pytest.mark.evogym
+def test_cli_evolve_joint(tmp_path, capsys):
+    run = tmp_path / "ev"
+    assert (
+        main(
+            [
+                "evolve",
+                "--task",
+                "walker",
+                "--body",
+                "biped",
+                "--body",
+                "worm",
+                "--joint",
+                "mean",
+                "--preset",
+                "smoke",
+                "--generations",
+                "2",
+                "--max-decisions",
+                "5",
+                "--no-progress",
+                "--out",
+                str(run),
+            ]
+        )
+        == 0
+    )
+    recs = _metrics(run)
+    assert [r["generation"] for r in recs] == [1, 2]
+    assert (
+        recs[0]["evaluations"] == 32 and recs[1]["evaluations"] == 32 + 34
+    )  # 16 and 17 x 2 bodies
+    capsys.readouterr()
+    assert main(["archive", "show", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "biped, worm (joint mean)" in out and "population 16" in out
+
+
+@pytest.mark.evogym
+@pytest.mark.slow
+def test_sigkill_half_way_then_resume_matches_uninterrupted(tmp_path):
+    args = [
+        "explore",
+        "--task",
+        "walker",
+        "--preset",
+        "smoke",
+        "--generations",
+        "8",
+        "--max-decisions",
+        "5",
+        "--checkpoint-every",
+        "2",
+        "--seed",
+        "5",
+        "--no-progress",
+    ]
+    assert main([*args, "--out", str(tmp_path / "full")]) == 0
+
+    killed = tmp_path / "killed"
+    entry = "import sys; from morphdistill.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", entry, *args, "--out", str(killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    metrics = killed / "metrics.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if metrics.exists() and len(metrics.read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.stderr.read().decode()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = len(metrics.read_text().splitlines())
+    assert 3 <= done < 8  # really killed before the end
+    assert main(["explore", "--resume", str(killed), "--no-progress"]) == 0
+    _assert_same_run(tmp_path / "full", killed)
+
+
+# -- bad input: exit 2, one clear line -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["explore", "--task", "swimmer", "--preset", "smoke", "--out", "{d}/x"],
+            "unknown task 'swimmer'",
+        ),
+        (
+            ["evolve", "--body", "33/33", "--preset", "smoke", "--out", "{d}/x"],
+            "invalid body '33/33'",
+        ),
+        (["evolve", "--body", "....../.", "--preset", "smoke", "--out", "{d}/x"], "invalid body"),
+        (["explore", "--resume", "{d}/nothing"], "run folder .*nothing does not exist"),
+        (["explore", "--resume", "{d}"], "is not a run folder"),
+        (
+            ["explore", "--preset", "smoke", "--config", "{d}/bad.toml", "--out", "{d}/x"],
+            "bad TOML in",
+        ),
+        (["explore", "--preset", "smoke"], "exactly one of --out RUN"),
+        (["explore", "--resume", "{d}", "--task", "walker"], "drop --task"),
+        (["archive", "show", "{d}/nothing"], "does not exist"),
+    ],
+)
+def test_cli_errors_exit_2_with_one_line(tmp_path, capsys, argv, message):
+    import re
+
+    (tmp_path / "bad.toml").write_text("[[[")
+    code = main([a.replace("{d}", str(tmp_path)) for a in argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and re.search(message, err), err
+    assert not (tmp_path / "x").exists()
