@@ -10,7 +10,7 @@ from morphdistill.bodies import validate
 from morphdistill.sim.backend import StepResult
 from morphdistill.sim.engine import kernels
 from morphdistill.sim.engine.layout import Packed, pack
-from morphdistill.sim.engine.world import build_world, env_spec
+from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
 
 VOXEL_SIZE = 0.1
 UNSTABLE_PENALTY = 3.0
@@ -29,14 +29,19 @@ class EngineBatch:
         bodies: (5, 5) int bodies, row 0 on top, each with at least one actuator.
     """
 
-    def __init__(self, env_id: str, bodies: Sequence[np.ndarray]) -> None:
-        self.spec = env_spec(env_id)
-        self.env_id = env_id
+    def __init__(self, env_id: str, bodies: Sequence[np.ndarray], *, _meshes=None) -> None:
         self.bodies = [validate(b) for b in bodies]
         if not self.bodies:
             raise ValueError("bodies must hold at least one body; got an empty sequence")
+        if _meshes is None:
+            self.spec = env_spec(env_id)
+            meshes = [build_world(env_id, b) for b in self.bodies]
+        else:  # test hook: a world of the caller's (e.g. the robot alone, free fall)
+            self.spec = EnvSpec(env_id, "", (0, 0), np.inf)
+            meshes = _meshes
+        self.env_id = env_id
         self.n = len(self.bodies)
-        self.packed: Packed = pack([build_world(env_id, b) for b in self.bodies])
+        self.packed: Packed = pack(meshes)
         p = self.packed
         self.n_actuators = p.n_act.copy()
         self._nr_max = int(p.n_robot_pts.max())

@@ -107,3 +107,9 @@ def build_world(env_id: str, body: np.ndarray) -> Mesh:
         n, g, c, p = by_name[name]
         objects.append((n, g, c, p, flag == 0))
     return build_mesh(objects)
+
+
+def build_free_fall(body: np.ndarray, robot_pos: tuple[int, int] = (1, 1)) -> Mesh:
+    """The robot alone (no terrain), as an evogym `EvoWorld` holding only the robot."""
+    body = np.asarray(body).astype(np.int64)
+    return build_mesh([("robot", body, full_connectivity(body), robot_pos, True)])
