@@ -38,6 +38,7 @@ def action(kind: str, seed: int, n_act: int, t: int) -> np.ndarray:
 
     - "osc": noisy oscillation, new noise every step;
     - "bang": bang-bang, each actuator flips between 0.6 and 1.6 every few steps;
+    - "rand": random bang-bang, a fresh random 0.6 / 1.6 per actuator every step;
     - "policy": like the pipeline's controllers: one decision held for 5 steps, a rectified-sine
       time signal of period 25 decisions mixed per actuator, plus N(0, 0.01) action noise.
     """
@@ -52,6 +53,8 @@ def action(kind: str, seed: int, n_act: int, t: int) -> np.ndarray:
         period = int(base.integers(1, 6))
         phase = base.integers(0, 2, n_act)
         return np.where((t // period + phase) % 2 == 0, 0.6, 1.6)
+    if kind == "rand":
+        return np.where(np.random.default_rng([seed, t]).random(n_act) < 0.5, 0.6, 1.6)
     if kind == "policy":
         k = t // 5
         w = base.normal(0, 1.5, (n_act, 2))
