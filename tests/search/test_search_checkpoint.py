@@ -124,7 +124,7 @@ def test_a_crash_mid_write_leaves_the_old_file(tmp_path, monkeypatch):
 
 def test_presets_and_overrides(tmp_path):
     smoke = build_config(ExploreConfig, "smoke")
-    assert (smoke.generations, smoke.repeats, smoke.max_decisions) == (3, 1, 10)
+    assert (smoke.generations, smoke.repeats, smoke.max_decisions) == (6, 1, 10)
     paper = build_config(ExploreConfig, "paper")
     assert (paper.generations, paper.repeats, paper.batch_size, paper.n_random) == (20000, 5, 16, 0)
     f = tmp_path / "c.toml"

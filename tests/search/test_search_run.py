@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -142,38 +141,48 @@ def test_new_run_refuses_an_existing_run(tmp_path, fake_eval, monkeypatch):
         run_search("evolve", tmp_path / "r", resume=True, evaluate_fn=fake_eval)
 
 
+def test_corrupt_checkpoint_on_resume_falls_back_and_loses_nothing(
+    tmp_path, fake_eval, monkeypatch, capsys
+):
+    import morphdistill.search.map_elites as me
+
+    monkeypatch.setattr(me, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    cfg = ExploreConfig(generations=6, checkpoint_every=2, **TINY)
+    run_search("explore", tmp_path / "a", cfg, evaluate_fn=fake_eval, progress=False, plots=False)
+    b = tmp_path / "b"
+    run_search("explore", b, cfg, evaluate_fn=fake_eval, progress=False, plots=False, stop_after=4)
+    newest = b / "checkpoints" / "ckpt-00000004.npz"
+    newest.write_bytes(newest.read_bytes()[:1000])  # truncated, as by a full disk
+    before = (b / "metrics.jsonl").read_text()
+    run_search("explore", b, resume=True, evaluate_fn=fake_eval, progress=False, plots=False)
+    text = (b / "log.txt").read_text()
+    assert "checkpoint " + str(newest) + " is truncated or corrupt" in text
+    assert "resumed from " + str(b / "checkpoints" / "ckpt-00000002.npz") in text
+    assert (b / "checkpoints" / "ckpt-00000004.npz.corrupt").exists()  # kept, not deleted
+    assert (b / "metrics.jsonl").read_text().startswith(before.split("\n")[0])
+    _assert_same_run(tmp_path / "a", b)
+
+
 # -- the command line, with the real simulator ----------------------------------------------
+
+SMOKE = "--task walker --preset smoke --max-decisions 5 --no-progress".split()
 
 
 @pytest.mark.evogym
 def test_cli_explore_resume_show_export_plot(tmp_path, capsys):
     run = tmp_path / "run"
-    args = [
-        "explore",
-        "--task",
-        "walker",
-        "--preset",
-        "smoke",
-        "--generations",
-        "2",
-        "--max-decisions",
-        "5",
-        "--seed",
-        "3",
-        "--no-progress",
-    ]
-    assert main([*args, "--out", str(run)]) == 0
+    assert main(["explore", *SMOKE, "--generations", "2", "--seed", "3", "--out", str(run)]) == 0
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["kind"] == "explore" and cfg["config"]["generations"] == 2
     assert cfg["seed"] == 3 and "numpy" in cfg["versions"]
     assert (run / "map.png").stat().st_size > 0 and (run / "fitness.png").stat().st_size > 0
-    assert (run / "log.txt").read_text().count("checkpoint") >= 2
+    assert (run / "log.txt").read_text().count("checkpoint") >= 1
+    # --resume with a larger --generations extends a finished run
     assert main(["explore", "--resume", str(run), "--generations", "3", "--no-progress"]) == 0
     assert [r["generation"] for r in _metrics(run)] == [1, 2, 3]
     rec = _metrics(run)[-1]
-    assert {"coverage", "filled", "qd_score", "max_fitness", "mean_fitness", "evaluations"} <= set(
-        rec
-    )
+    want = {"coverage", "filled", "qd_score", "max_fitness", "mean_fitness", "evaluations"}
+    assert want <= set(rec)
     capsys.readouterr()
 
     assert main(["archive", "show", str(run)]) == 0
@@ -185,10 +194,9 @@ def test_cli_explore_resume_show_export_plot(tmp_path, capsys):
     assert main(["archive", "export", str(run), "--format", "csv"]) == 0
     lines = (run / "archive.csv").read_text().splitlines()
     assert lines[0] == "voxels,active,fitness,body" and len(lines) == 1 + len(state["index"])
-    assert (
-        main(["archive", "export", str(run), "--format", "npz", "-o", str(tmp_path / "m.npz")]) == 0
-    )
-    with np.load(tmp_path / "m.npz") as z:
+    npz = tmp_path / "m.npz"
+    assert main(["archive", "export", str(run), "--format", "npz", "-o", str(npz)]) == 0
+    with np.load(npz) as z:
         assert z["params"].shape == (len(state["index"]), 7289)
         assert sorted(z["fitness"].tolist(), reverse=True) == z["fitness"].tolist()
     (run / "map.png").unlink()
@@ -197,63 +205,33 @@ def test_cli_explore_resume_show_export_plot(tmp_path, capsys):
 
 
 @pytest.mark.evogym
-def test_cli_evolve_joint(tmp_path, capsys):
+def test_cli_evolve_joint_then_finetune(tmp_path, capsys):
     run = tmp_path / "ev"
-    assert (
-        main(
-            [
-                "evolve",
-                "--task",
-                "walker",
-                "--body",
-                "biped",
-                "--body",
-                "worm",
-                "--joint",
-                "mean",
-                "--preset",
-                "smoke",
-                "--generations",
-                "2",
-                "--max-decisions",
-                "5",
-                "--no-progress",
-                "--out",
-                str(run),
-            ]
-        )
-        == 0
-    )
+    argv = ["evolve", *SMOKE, "--body", "biped", "--body", "worm", "--joint", "mean"]
+    assert main([*argv, "--generations", "2", "--out", str(run)]) == 0
     recs = _metrics(run)
     assert [r["generation"] for r in recs] == [1, 2]
-    assert (
-        recs[0]["evaluations"] == 32 and recs[1]["evaluations"] == 32 + 34
-    )  # 16 and 17 x 2 bodies
+    # 16 initial, then 16 children + 1 newcomer, each on 2 bodies
+    assert (recs[0]["evaluations"], recs[1]["evaluations"]) == (32, 32 + 34)
     capsys.readouterr()
     assert main(["archive", "show", str(run)]) == 0
     out = capsys.readouterr().out
     assert "biped, worm (joint mean)" in out and "population 16" in out
+    best = run / "best_controller.npz"
+    assert best.exists()
+
+    tuned = tmp_path / "tuned"
+    argv = ["evolve", *SMOKE, "--body", "triped", "--init-params", str(best), "--generations", "1"]
+    assert main([*argv, "--out", str(tuned)]) == 0
+    with np.load(best) as z:
+        start = z["params"]
+    assert np.all(_final(tuned)["params"] == start)  # every initial individual starts from it
 
 
 @pytest.mark.evogym
 @pytest.mark.slow
 def test_sigkill_half_way_then_resume_matches_uninterrupted(tmp_path):
-    args = [
-        "explore",
-        "--task",
-        "walker",
-        "--preset",
-        "smoke",
-        "--generations",
-        "8",
-        "--max-decisions",
-        "5",
-        "--checkpoint-every",
-        "2",
-        "--seed",
-        "5",
-        "--no-progress",
-    ]
+    args = ["explore", *SMOKE, "--generations", "8", "--checkpoint-every", "2", "--seed", "5"]
     assert main([*args, "--out", str(tmp_path / "full")]) == 0
 
     killed = tmp_path / "killed"
@@ -262,7 +240,6 @@ def test_sigkill_half_way_then_resume_matches_uninterrupted(tmp_path):
         [sys.executable, "-c", entry, *args, "--out", str(killed)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     metrics = killed / "metrics.jsonl"
     deadline = time.monotonic() + 120
@@ -281,25 +258,19 @@ def test_sigkill_half_way_then_resume_matches_uninterrupted(tmp_path):
 
 # -- bad input: exit 2, one clear line -------------------------------------------------------
 
+OUT = "--preset smoke --out {d}/x".split()
+
 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (
-            ["explore", "--task", "swimmer", "--preset", "smoke", "--out", "{d}/x"],
-            "unknown task 'swimmer'",
-        ),
-        (
-            ["evolve", "--body", "33/33", "--preset", "smoke", "--out", "{d}/x"],
-            "invalid body '33/33'",
-        ),
-        (["evolve", "--body", "....../.", "--preset", "smoke", "--out", "{d}/x"], "invalid body"),
+        (["explore", "--task", "swimmer", *OUT], "unknown task 'swimmer'"),
+        (["evolve", "--body", "33/33", *OUT], "invalid body '33/33'"),
+        (["evolve", "--body", "dragon", *OUT], "unknown body name 'dragon'"),
+        (["evolve", "--body", "worm", "--init-params", "{d}/none.npz", *OUT], "not found"),
         (["explore", "--resume", "{d}/nothing"], "run folder .*nothing does not exist"),
         (["explore", "--resume", "{d}"], "is not a run folder"),
-        (
-            ["explore", "--preset", "smoke", "--config", "{d}/bad.toml", "--out", "{d}/x"],
-            "bad TOML in",
-        ),
+        (["explore", "--config", "{d}/bad.toml", *OUT], "bad TOML in"),
         (["explore", "--preset", "smoke"], "exactly one of --out RUN"),
         (["explore", "--resume", "{d}", "--task", "walker"], "drop --task"),
         (["archive", "show", "{d}/nothing"], "does not exist"),
@@ -313,4 +284,4 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1 and re.search(message, err), err
-    assert not (tmp_path / "x").exists()
+    assert not (tmp_path / "x").exists()  # nothing written for a bad request

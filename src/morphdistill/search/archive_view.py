@@ -58,6 +58,7 @@ def elites_table(kind: str, cfg: Any, state: dict[str, Any]) -> dict[str, np.nda
     return {
         "age": np.asarray(state["age"], np.int64)[order],
         "fitness": fit[order],
+        "detail": np.asarray(state["detail"], np.float64)[order],
         "body": np.array([text] * len(fit), dtype=object),
         "params": np.asarray(state["params"], np.float64)[order],
     }
@@ -88,9 +89,16 @@ def show(run: str | Path, top: int | None = None) -> str:
             f"{run}: AFPO generation {state['generation']} on {', '.join(cfg.bodies)} "
             f"(joint {cfg.joint}), population {n}  [{path.name}]"
         )
-        out.append(f"{'rank':>4}  {'age':>5}  {'fitness':>9}")
+        names = [b if len(b) <= 9 else b[:8] + "~" for b in cfg.bodies]
+        head = f"{'rank':>4}  {'age':>5}  {'fitness':>9}"
+        if len(names) > 1:
+            head += "  " + "  ".join(f"{n:>9}" for n in names)
+        out.append(head)
         for i in rows:
-            out.append(f"{i:>4}  {t['age'][i]:>5}  {t['fitness'][i]:9.4f}")
+            line = f"{i:>4}  {t['age'][i]:>5}  {t['fitness'][i]:9.4f}"
+            if len(names) > 1:
+                line += "  " + "  ".join(f"{v:9.4f}" for v in t["detail"][i])
+            out.append(line)
     return "\n".join(out)
 
 

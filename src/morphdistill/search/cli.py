@@ -158,21 +158,36 @@ def _run(args: argparse.Namespace, kind: str) -> int:
                 raise UsageError(str(exc)) from None
             if kind == "evolve":
                 _check_bodies(cfg.bodies)
-        result = run_search(
-            kind,
-            args.resume or args.out,
-            cfg,
-            resume=bool(args.resume),
-            generations=args.generations if args.resume else None,
-            executor=args.executor,
-            workers=args.workers,
-            address=args.address,
-            progress=False if args.no_progress else None,
-        )
+        import logging
+        import sys
+
+        # warnings and errors (a corrupt checkpoint, failed evaluations) also reach the terminal
+        echo = logging.StreamHandler(sys.stderr)
+        echo.setLevel(logging.WARNING)
+        echo.setFormatter(logging.Formatter("morphdistill: %(message)s"))
+        logging.getLogger("morphdistill.search").addHandler(echo)
+        try:
+            result = _call_run(run_search, kind, args, cfg)
+        finally:
+            logging.getLogger("morphdistill.search").removeHandler(echo)
     except (ConfigError, RunError) as exc:
         raise UsageError(str(exc)) from None
     _summary(kind, result)
     return 0
+
+
+def _call_run(run_search, kind: str, args: argparse.Namespace, cfg):
+    return run_search(
+        kind,
+        args.resume or args.out,
+        cfg,
+        resume=bool(args.resume),
+        generations=args.generations if args.resume else None,
+        executor=args.executor,
+        workers=args.workers,
+        address=args.address,
+        progress=False if args.no_progress else None,
+    )
 
 
 def _check_bodies(specs) -> None:

@@ -282,7 +282,11 @@ class MapElites:
 
     def stats(self) -> dict[str, float]:
         """Coverage, filled cells, QD score (see QD_OFFSET), max and mean elite fitness."""
-        return map_stats(self.elites()["fitness"])
+        if self.archive is None or self.archive.empty:
+            return map_stats(np.zeros(0))
+        d = self.archive.data(["index", "objective"])
+        # summed in cell order, so the score does not depend on the store's internal order
+        return map_stats(np.asarray(d["objective"])[np.argsort(d["index"])])
 
     # -- state ------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -10,6 +10,17 @@ MAP_PNG = "map.png"
 CURVE_PNG = "fitness.png"
 
 
+def _save(fig, path: str | Path) -> Path:
+    """Write a figure atomically (temp file + rename)."""
+    import os
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    fig.savefig(tmp)
+    os.replace(tmp, path)
+    return path
+
+
 def _plt():
     import matplotlib
 
@@ -45,10 +56,9 @@ def plot_map(voxels, active, fitness, path: str | Path, title: str = "") -> Path
     ax.set_title(title or f"MAP-Elites map: {np.isfinite(grid).sum()} cells")
     fig.colorbar(im, ax=ax, label="fitness")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
-    return path
+    return Path(path)
 
 
 def plot_curve(records: list[dict], path: str | Path, title: str = "") -> Path:
@@ -65,10 +75,9 @@ def plot_curve(records: list[dict], path: str | Path, title: str = "") -> Path:
     ax.set_title(title or "fitness over generations")
     ax.legend()
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
-    return path
+    return Path(path)
 
 
 def plot_run(run: str | Path) -> list[Path]:

@@ -112,6 +112,16 @@ def read_run_config(run: Path) -> tuple[str, ExploreConfig | EvolveConfig]:
         raise RunError(f"cannot read {path}: {exc}") from None
 
 
+def _validate(kind: str, cfg: Any) -> None:
+    from morphdistill.sim import UnknownTaskError, get_task
+
+    try:
+        get_task(cfg.task)
+    except UnknownTaskError as exc:
+        raise RunError(str(exc)) from None
+    _make_searcher(kind, cfg)
+
+
 def _make_searcher(kind: str, cfg: Any) -> Any:
     if kind == "explore":
         from morphdistill.search.map_elites import MapElites, MapElitesParams
@@ -266,6 +276,7 @@ def run_search(
             )
         if run.exists() and any(run.iterdir()):
             raise RunError(f"{run} exists and is not empty; pick a new --out")
+        _validate(kind, config)  # before anything is written
         run.mkdir(parents=True, exist_ok=True)
         _write_config(run, kind, config)
     handler = _attach_log(run)
@@ -286,6 +297,31 @@ def run_search(
     finally:
         log.removeHandler(handler)
         handler.close()
+
+
+BEST_CONTROLLER = "best_controller.npz"
+
+
+def _save_best(run: Path, cfg: Any, searcher: Any) -> None:
+    """AFPO: the population's fittest controller as a controller file (for finetuning, distill)."""
+    from morphdistill.controllers import save_controller
+
+    _, params, fitness = searcher.best()
+    try:
+        save_controller(
+            run / BEST_CONTROLLER,
+            cfg.controller,
+            params,
+            {
+                "fitness": fitness,
+                "bodies": list(cfg.bodies),
+                "joint": cfg.joint,
+                "task": cfg.task,
+                "generation": searcher.generation,
+            },
+        )
+    except ValueError as exc:  # e.g. a test's fake controller of another size
+        log.warning("could not save %s: %s", BEST_CONTROLLER, exc)
 
 
 def _write_config(run: Path, kind: str, config: Any) -> None:
@@ -317,6 +353,10 @@ def _loop(
     searcher = _make_searcher(kind, cfg)
     wall0, env_steps = 0.0, 0
     if resume:
+        # temp files of a checkpoint write that was killed half-way: never complete, safe to drop
+        for stale in (run / CKPT_DIR).glob(".ckpt-*.tmp-*") if (run / CKPT_DIR).is_dir() else []:
+            log.info("removing %s (an interrupted checkpoint write)", stale.name)
+            stale.unlink()
         try:
             found = load_latest(run / CKPT_DIR)
         except CheckpointError as exc:
@@ -408,14 +448,17 @@ def _loop(
                     metrics.flush()
                     if bar is not None:
                         bar.update(1)
-                        bar.set_postfix(best=f"{rec['max_fitness']:.3f}", refresh=False)
+                        post = {"best": f"{rec['max_fitness']:.3f}"}
+                        if "filled" in rec:
+                            post["cells"] = rec["filled"]
+                        bar.set_postfix(post, refresh=False)
                     if gen % cfg.checkpoint_every == 0 or gen == end:
                         checkpoint()
             finally:
                 metrics.close()
     except KeyboardInterrupt:
         interrupted = True
-        log.warning("interrupted at generation %d; writing a checkpoint", searcher.generation)
+        log.warning("interrupted after generation %d", searcher.generation)
         if searcher.generation != last_ckpt:
             checkpoint()
     finally:
@@ -425,6 +468,8 @@ def _loop(
             ex.close()
     if not interrupted and searcher.generation >= cfg.generations:
         log.info("finished: %d generations", searcher.generation)
+        if kind == "evolve":
+            _save_best(run, cfg, searcher)
         if plots:
             try:
                 from morphdistill.search.plots import plot_run
