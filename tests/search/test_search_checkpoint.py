@@ -97,6 +97,14 @@ def test_corrupt_newest_falls_back_to_previous(tmp_path, caplog, damage):
     assert [g for g, _ in list_checkpoints(tmp_path)] == [1, 2]
 
 
+def test_read_only_fallback_leaves_files_alone(tmp_path):
+    save_checkpoint(tmp_path, _state(1))
+    bad = save_checkpoint(tmp_path, _state(2))
+    bad.write_bytes(b"PK\x03\x04 torn")
+    state, _, path = load_latest(tmp_path, quarantine=False)
+    assert state["generation"] == 1 and path.name == "ckpt-00000001.npz" and bad.exists()
+
+
 def test_all_corrupt_is_an_error_naming_the_files(tmp_path):
     p = save_checkpoint(tmp_path, _state(5))
     p.write_bytes(b"not a zip")

@@ -285,3 +285,12 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, capsys, argv, message):
     assert code == 2
     assert len(err.splitlines()) == 1 and re.search(message, err), err
     assert not (tmp_path / "x").exists()  # nothing written for a bad request
+
+
+def test_cli_module_imports_nothing_heavy():
+    code = (
+        "import sys, morphdistill.search.cli; "
+        "print([m for m in ('numpy', 'ribs', 'matplotlib', 'torch', 'evogym') if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

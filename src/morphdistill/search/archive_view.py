@@ -24,7 +24,7 @@ def load_run_state(run: str | Path) -> tuple[str, Any, dict[str, Any], Path]:
     run = Path(run)
     kind, cfg = read_run_config(run)
     try:
-        found = load_latest(run / CKPT_DIR)
+        found = load_latest(run / CKPT_DIR, quarantine=False)
     except CheckpointError as exc:
         raise RunError(str(exc)) from None
     if found is None:

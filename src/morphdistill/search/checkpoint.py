@@ -144,10 +144,13 @@ def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     return state, header["run"]
 
 
-def load_latest(folder: Path) -> tuple[dict[str, Any], dict[str, Any], Path] | None:
+def load_latest(
+    folder: Path, quarantine: bool = True
+) -> tuple[dict[str, Any], dict[str, Any], Path] | None:
     """The newest readable checkpoint in `folder` as (state, run meta, path), or None if none.
 
-    Unreadable ones are logged with their file name and renamed `*.corrupt`.
+    Unreadable ones are logged with their file name and, with `quarantine` (resume), renamed
+    `*.corrupt` so that the resumed run never overwrites them. Read-only views pass False.
 
     Raises:
         CheckpointError: there are checkpoints but none is readable.
@@ -160,9 +163,10 @@ def load_latest(folder: Path) -> tuple[dict[str, Any], dict[str, Any], Path] | N
         except CheckpointError as exc:
             log.error("%s; falling back to the previous checkpoint", exc)
             errors.append(str(exc))
-            bad = path.with_name(path.name + ".corrupt")
-            os.replace(path, bad)
-            log.error("kept the unreadable file as %s", bad)
+            if quarantine:
+                bad = path.with_name(path.name + ".corrupt")
+                os.replace(path, bad)
+                log.error("kept the unreadable file as %s", bad)
             continue
         return state, meta, path
     if errors:
