@@ -46,9 +46,7 @@ class EngineBatch:
         self.n_actuators = p.n_act.copy()
         self._nr_max = int(p.n_robot_pts.max())
         self.goal = p.e_l0.copy()
-        self._ag_has1 = p.ag_a1 >= 0
-        self._ag_a1 = np.where(self._ag_has1, p.ag_a1, 0)
-        self._ag_a0 = np.where(p.ag_a0 >= 0, p.ag_a0, 0)
+        self._actions = np.zeros((self.n, max(1, int(p.n_act.max()))))
         self.reset()
 
     # ------------------------------------------------------------------ PhysicsBatch
@@ -63,14 +61,19 @@ class EngineBatch:
         self.snap_vel = np.zeros_like(self.snap_pos)
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
+        self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
+        self.colb = np.zeros((self.n, 4, max(1, p.col_start.shape[1])))
+        kernels.init_static(
+            self.pos, p.vox, p.ts, p.n_ts, p.col_start, p.col_len, p.col_vox, p.n_cols,
+            self.boxes, self.colb,
+        )
 
     def step(self, actions: Sequence[np.ndarray | None]) -> StepResult:
         """One env step (30 updates) for every robot whose action is not None."""
         if len(actions) != self.n:
             raise ValueError(f"actions must have one entry per robot ({self.n}); got {len(actions)}")
         active = [b for b, a in enumerate(actions) if a is not None]
-        for b in active:
-            self.set_action(b, actions[b])
+        self.set_actions(active, [actions[b] for b in active])
         com1 = self.com.copy()
         com2, unstable, _ = self._advance(np.array(active, dtype=np.int64), 1)
         reward = np.full(self.n, np.nan)
@@ -100,21 +103,25 @@ class EngineBatch:
 
     # ------------------------------------------------------------------ engine extras
     def set_action(self, b: int, action: np.ndarray) -> None:
-        """evogym's set_action: actuator goals = mean action of the edge's actuators x L0."""
+        """evogym's set_action for robot b: actuator goals = mean action of the edge's actuators x L0."""
+        self.set_actions([b], [action])
+
+    def set_actions(self, robots: Sequence[int], actions: Sequence[np.ndarray]) -> None:
+        """set_action for several robots at once (clip to [0.6, 1.6], |a| < 1e-8 -> 0)."""
         p = self.packed
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape[0] != p.n_act[b]:
-            raise ValueError(
-                f"action for robot {b} must have {p.n_act[b]} values (its actuators); got {a.shape[0]}"
-            )
-        a = np.clip(a, 0.6, 1.6)
-        a[abs(a) < 1e-8] = 0
-        m = p.n_ag[b]
-        g = 0.0 + a[self._ag_a0[b, :m]]
-        has1 = self._ag_has1[b, :m]
-        g[has1] = g[has1] + a[self._ag_a1[b, :m][has1]]
-        g = g * p.ag_fac[b, :m]
-        self.goal[b, p.ag_edge[b, :m]] = g
+        mat = self._actions
+        for b, a in zip(robots, actions):
+            a = np.asarray(a, dtype=np.float64).reshape(-1)
+            if a.shape[0] != p.n_act[b]:
+                raise ValueError(
+                    f"action for robot {b} must have {p.n_act[b]} values (its actuators); "
+                    f"got {a.shape[0]}"
+                )
+            mat[b, : a.shape[0]] = a
+        kernels.set_goals(
+            np.asarray(robots, dtype=np.int64), mat, p.n_act, p.ag_edge, p.ag_a0, p.ag_a1,
+            p.ag_fac, p.n_ag, self.goal,
+        )
 
     def run(self, active: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance `active` robots by `n_steps` env steps holding their current actions.
@@ -136,14 +143,14 @@ class EngineBatch:
                 p.n_pts, p.n_robot_pts, p.fixed, p.dyn, p.n_dyn, p.e_a, p.e_b, p.e_l0, p.e_k,
                 p.e_surf, p.n_springs, p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, p.n_surface, p.rigid,
                 p.n_rigid, p.ts, p.n_ts, p.t_moving, p.t_relevant, p.col_start, p.col_len,
-                p.col_vox, p.n_cols, p.col_origin, p.t_col, p.any_moving,
+                p.col_vox, p.n_cols, p.col_origin, p.t_col, p.any_moving, self.boxes, self.colb,
             )
-        for b in active:
-            k = steps[b]
-            if k < n_steps:
+            short = active[steps[active] < n_steps]
+            for b in short:  # stopped by instability: stale COM from then on, as evogym's
+                k = steps[b]
                 com[b, k:] = com[b, k - 1] if k > 0 else self.com[b]
-            self.com[b] = com[b, n_steps - 1]
-            self.time[b] += k
+            self.com[active] = com[active, n_steps - 1]
+            self.time[active] += steps[active]
         return com, unstable, steps
 
 

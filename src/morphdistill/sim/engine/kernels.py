@@ -289,9 +289,13 @@ def _robot_env(
     b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out, unstable_out,
     n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
     vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
-    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving,
+    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
 ):
-    """Advance robot b by n_updates // 30 env steps (stopping at instability)."""
+    """Advance robot b by n_updates // 30 env steps (stopping at instability).
+
+    boxes[b] (voxel AABBs) and colb[b] (terrain column bounds) persist between calls: the static
+    terrain's entries are computed once, by `init_static`.
+    """
     P = n_pts[b]
     nd = n_dyn[b]
     ns = n_springs[b]
@@ -322,17 +326,12 @@ def _robot_env(
     k1 = np.zeros((P, 4))
     k2 = np.zeros((P, 4))
     k3 = np.zeros((P, 4))
-    box = np.zeros((nvox, 4))
+    box = boxes[b]
     corr = np.zeros((max(ns, 1), 2))
-    cmin = np.empty(max(ncols, 1))
-    cmax = np.empty(max(ncols, 1))
-    pmax = np.empty(max(ncols, 1))
-    smin = np.empty(max(ncols, 1))
-
-    # terrain AABBs and column bounds (static part once)
-    for q in range(nts):
-        _aabb(X, vx_[ts[b, q]], box, ts[b, q])
-    _column_bounds(box, ts[b], col_start[b], col_len[b], col_vox[b], ncols, cmin, cmax, pmax, smin)
+    cmin = colb[b, 0]
+    cmax = colb[b, 1]
+    pmax = colb[b, 2]
+    smin = colb[b, 3]
 
     n_steps = n_updates // UPDATES_PER_STEP
     for step in range(n_steps):
@@ -581,7 +580,7 @@ def step_batch(
     unstable_out, steps_done,
     n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
     vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
-    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving,
+    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel."""
     for j in prange(active.shape[0]):
@@ -590,5 +589,41 @@ def step_batch(
             b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
             unstable_out, n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf,
             n_springs, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
-            t_relevant, col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving,
+            t_relevant, col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes,
+            colb,
         )
+
+
+@njit(cache=True)
+def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, colb):
+    """Terrain voxel AABBs and column bounds from the current positions (after reset)."""
+    for b in range(pos.shape[0]):
+        for q in range(n_ts[b]):
+            _aabb(pos[b], vox[b, ts[b, q]], boxes[b], ts[b, q])
+        _column_bounds(boxes[b], ts[b], col_start[b], col_len[b], col_vox[b], n_cols[b],
+                       colb[b, 0], colb[b, 1], colb[b, 2], colb[b, 3])
+
+
+@njit(cache=True)
+def set_goals(active, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal):
+    """evogym's set_action + update_actuator_goals for the active robots.
+
+    Actions are clipped to [0.6, 1.6] and |a| < 1e-8 set to 0 (EvoGymBase.step); an actuated
+    edge's goal is (0 + a_i [+ a_j]) * (L0 / count), in actuator order.
+    """
+    for j in range(active.shape[0]):
+        b = active[j]
+        for i in range(n_act[b]):
+            a = actions[b, i]
+            if a < 0.6:
+                a = 0.6
+            if a > 1.6:
+                a = 1.6
+            if abs(a) < 1e-8:
+                a = 0.0
+            actions[b, i] = a
+        for m in range(n_ag[b]):
+            g = 0.0 + actions[b, ag_a0[b, m]]
+            if ag_a1[b, m] >= 0:
+                g = g + actions[b, ag_a1[b, m]]
+            goal[b, ag_edge[b, m]] = g * ag_fac[b, m]

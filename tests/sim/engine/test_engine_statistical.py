@@ -1,0 +1,74 @@
+"""(d) Statistical parity over many (body, controller) episodes on Walker-v0.
+
+evogym is chaotic (spec section 7): shifting the robot by 1e-14 m at t = 0 changes returns by
+millimetres. The engine must be no further from evogym than that: at every checked quantile the
+|return difference| engine vs evogym is at most evogym vs its own shifted run, and the Spearman
+rank correlation of returns engine vs evogym is >= 0.99.
+
+Budget: 200 pairs; episodes of N_STEPS env steps (default 100 = 20 decisions of 5 steps;
+MORPHDISTILL_PARITY_STEPS=500 runs full 500-step episodes, ~5 min on 2 cores, see docs/engine.md).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from engine_parity_helpers import engine_episodes, run_evogym
+
+from morphdistill.bodies import random_body
+
+pytestmark = pytest.mark.evogym
+
+N_PAIRS = 200
+N_STEPS = int(os.environ.get("MORPHDISTILL_PARITY_STEPS", "100"))
+SHIFT = 1e-14
+QUANTILES = (0.5, 0.75, 0.9)
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    order = np.argsort(x, kind="stable")
+    r = np.empty(len(x))
+    r[order] = np.arange(len(x))
+    return r
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation (returns have no exact ties in practice)."""
+    return float(np.corrcoef(_ranks(a), _ranks(b))[0, 1])
+
+
+def test_spearman_helper():
+    a = np.array([0.1, 0.5, 0.2, 0.9])
+    assert spearman(a, a * 3 + 1) == pytest.approx(1.0)
+    assert spearman(a, -a) == pytest.approx(-1.0)
+
+
+def test_returns_statistically_equal_to_evogym():
+    env_id = "Walker-v0"
+    rng = np.random.default_rng(404)
+    bodies = [random_body(rng) for _ in range(N_PAIRS)]
+    ctrl = [("policy", 9000 + i) for i in range(N_PAIRS)]
+    jobs = [(env_id, b, k, s, N_STEPS, 0.0, False) for b, (k, s) in zip(bodies, ctrl)]
+    ref = run_evogym(jobs)
+    shifted = run_evogym([j[:5] + (SHIFT, False) for j in jobs])
+    eng = engine_episodes(env_id, bodies, ctrl, N_STEPS)
+
+    r_ref = np.array([r["rewards"].sum() for r in ref])
+    r_shift = np.array([r["rewards"].sum() for r in shifted])
+    r_eng = np.array([r["rewards"].sum() for r in eng])
+    d_eng = np.abs(r_eng - r_ref)
+    d_shift = np.abs(r_shift - r_ref)
+    q_eng = np.quantile(d_eng, QUANTILES)
+    q_shift = np.quantile(d_shift, QUANTILES)
+    rho = spearman(r_eng, r_ref)
+    print(
+        f"\n{N_PAIRS} pairs x {N_STEPS} steps: |dR| engine quantiles {QUANTILES} = {q_eng}, "
+        f"evogym shifted = {q_shift}; max {d_eng.max():.3g} vs {d_shift.max():.3g}; "
+        f"spearman {rho:.6f}"
+    )
+    assert np.all(q_eng <= q_shift), (q_eng, q_shift)
+    assert rho >= 0.99
+    # the baseline itself must be the chaotic spread, not zero (else the check is vacuous)
+    assert q_shift[0] > 0
