@@ -112,6 +112,7 @@ def test_first_generation_is_random_then_children_of_distinct_elites(fake_init):
 
 def test_random_newcomers_are_appended(fake_init):
     me = _filled(MapElites(MapElitesParams(n_random=3), seed=0, init_params=fake_init))
+    assert len(MapElites(MapElitesParams(n_random=3), init_params=fake_init).ask()) == 16 + 3
     batch = me.ask()
     assert batch.origin[-3:] == ("random",) * 3
     assert np.all(batch.parent[-3:] == -1)

@@ -129,6 +129,30 @@ def test_afpo_resume_equivalence(tmp_path, fake_eval, monkeypatch):
     _assert_same_run(tmp_path / "a", tmp_path / "b", keys=("params", "fitness", "age", "ids"))
 
 
+def test_resume_cannot_shrink_below_done(tmp_path, fake_eval, monkeypatch):
+    import morphdistill.search.map_elites as me
+
+    monkeypatch.setattr(me, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    cfg = ExploreConfig(generations=3, checkpoint_every=1, **TINY)
+    run = tmp_path / "r"
+    run_search("explore", run, cfg, evaluate_fn=fake_eval, progress=False, plots=False)
+    before = (run / "config.json").read_text()
+    with pytest.raises(RunError, match="already run 3 generations; --generations 2"):
+        run_search("explore", run, resume=True, generations=2, evaluate_fn=fake_eval)
+    assert (run / "config.json").read_text() == before  # untouched
+    res = run_search(
+        "explore",
+        run,
+        resume=True,
+        generations=5,
+        evaluate_fn=fake_eval,
+        progress=False,
+        plots=False,
+    )
+    assert res.generation == 5
+    assert json.loads((run / "config.json").read_text())["config"]["generations"] == 5
+
+
 def test_new_run_refuses_an_existing_run(tmp_path, fake_eval, monkeypatch):
     import morphdistill.search.map_elites as me
 

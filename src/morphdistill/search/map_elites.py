@@ -194,13 +194,14 @@ class MapElites:
 
     # -- ask / tell -------------------------------------------------------------------------
     def ask(self) -> Genomes:
-        """The next batch: 16 random genomes while the map is empty, else mutated elites
-        (plus `n_random` newcomers)."""
+        """The next batch: 16 random genomes while the map is empty, else one mutated child of
+        each of min(16, filled) distinct elites; `n_random` random newcomers are appended."""
         # Asking again without telling discards the earlier batch and starts from the same state.
         self.rng.bit_generator.state = self._committed_rng
         p = self.params
         if self.archive is None or self.archive.empty:
-            batch = random_genomes(p.batch_size, self.rng, self._init_params)
+            # as the authors' code: the initial parents plus the per-generation newcomers
+            batch = random_genomes(p.batch_size + p.n_random, self.rng, self._init_params)
         else:
             cells = pick_parent_cells(self.filled_cells(), p.batch_size, self.rng)
             _, elites = self.archive.retrieve(self.cell_measures(cells))

@@ -265,8 +265,10 @@ def run_search(
         if generations is not None and generations != config.generations:
             import dataclasses
 
-            config = dataclasses.replace(config, generations=generations)
-            _write_config(run, kind, config)
+            try:
+                config = dataclasses.replace(config, generations=generations)
+            except ConfigError as exc:
+                raise RunError(str(exc)) from None
     else:
         if config is None:
             raise ValueError("config is required for a new run")
@@ -369,8 +371,16 @@ def _loop(
         else:
             state, meta, path = found
             searcher.load_state_dict(state)
+            if searcher.generation > cfg.generations:
+                raise RunError(
+                    f"{run} has already run {searcher.generation} generations; "
+                    f"--generations {cfg.generations} would end before that"
+                )
             wall0, env_steps = float(meta.get("wall_time", 0.0)), int(meta.get("env_steps", 0))
             log.info("resumed from %s (generation %d)", path, searcher.generation)
+        if cfg != read_run_config(run)[1]:  # --generations extended the run
+            _write_config(run, kind, cfg)
+            log.info("generations set to %d", cfg.generations)
         dropped = _truncate_metrics(run / METRICS_FILE, searcher.generation)
         if dropped:
             log.info("dropped %d metrics line(s) after generation %d", dropped, searcher.generation)
