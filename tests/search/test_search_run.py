@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -104,6 +105,27 @@ def test_ctrl_c_checkpoints_and_resume_continues(tmp_path, fake_eval, monkeypatc
         "explore", tmp_path / "b", resume=True, evaluate_fn=fake_eval, progress=False, plots=False
     )
     _assert_same_run(tmp_path / "a", tmp_path / "b")
+
+
+def test_a_signal_while_recording_a_generation_waits_for_it(tmp_path, fake_eval, monkeypatch):
+    """SIGINT between tell and the metrics line: the generation is still recorded whole."""
+    import morphdistill.search.map_elites as me
+
+    monkeypatch.setattr(me, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    real_stats = me.MapElites.stats
+
+    def stats_then_signal(self):
+        if self.generation == 2:
+            os.kill(os.getpid(), signal.SIGINT)  # arrives inside the critical section
+        return real_stats(self)
+
+    monkeypatch.setattr(me.MapElites, "stats", stats_then_signal)
+    cfg = ExploreConfig(generations=6, checkpoint_every=4, **TINY)
+    with pytest.raises(KeyboardInterrupt):
+        run_search("explore", tmp_path / "r", cfg, evaluate_fn=fake_eval, progress=False)
+    assert [r["generation"] for r in _metrics(tmp_path / "r")] == [1, 2]
+    assert [g for g, _ in list_checkpoints(tmp_path / "r" / "checkpoints")] == [2]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
 def test_afpo_resume_equivalence(tmp_path, fake_eval, monkeypatch):

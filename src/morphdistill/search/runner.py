@@ -207,22 +207,45 @@ def _clean(v: Any) -> Any:
     return v
 
 
-@contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM (e.g. a cluster's pre-emption) stops the run like Ctrl-C: checkpoint, exit."""
+class _StopSignals:
+    """Ctrl-C (SIGINT) and SIGTERM (e.g. a cluster's pre-emption) stop the run cleanly.
 
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+    During an evaluation they raise KeyboardInterrupt at once (the generation in flight is
+    dropped). Inside `critical()` (tell, metrics line, checkpoint) they are held until the block
+    ends, so a generation is never half recorded.
+    """
 
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    def __init__(self) -> None:
+        self.requested = False
+        self._critical = False
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.requested = True
+        if not self._critical:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> _StopSignals:
+        try:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        except ValueError:  # not the main thread: keep Python's defaults
+            pass
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    @contextmanager
+    def critical(self):
+        self._critical = True
+        try:
+            yield
+        finally:
+            self._critical = False
+        if self.requested:
+            raise KeyboardInterrupt
 
 
 def run_search(
@@ -417,30 +440,32 @@ def _loop(
 
     max_dec = cfg.max_decisions or None
     try:
-        with _sigterm_as_interrupt():
-            metrics = open(run / METRICS_FILE, "a")
-            try:
-                while searcher.generation < end:
-                    gen = searcher.generation + 1
-                    batch = searcher.ask()
-                    if kind == "explore":
-                        bodies, params = batch.bodies, batch.params
-                    else:
-                        bodies, params = searcher.eval_items(batch)
-                    res = evaluate_fn(
-                        task,
-                        bodies,
-                        params,
-                        kind=cfg.controller,
-                        repeats=cfg.repeats,
-                        seed=eval_seed(cfg.seed, gen),
-                        executor=ex,
-                        backend=cfg.backend,
-                        max_decisions=max_dec,
-                    )
-                    fit = np.asarray(res.fitness, dtype=np.float64)
-                    for e in {e for e in res.errors if e}:
-                        log.warning("generation %d: evaluation failed: %s", gen, e)
+        with _StopSignals() as stop, open(run / METRICS_FILE, "a") as metrics:
+            while searcher.generation < end:
+                gen = searcher.generation + 1
+                batch = searcher.ask()
+                if kind == "explore":
+                    bodies, params = batch.bodies, batch.params
+                else:
+                    bodies, params = searcher.eval_items(batch)
+                res = evaluate_fn(
+                    task,
+                    bodies,
+                    params,
+                    kind=cfg.controller,
+                    repeats=cfg.repeats,
+                    seed=eval_seed(cfg.seed, gen),
+                    executor=ex,
+                    backend=cfg.backend,
+                    max_decisions=max_dec,
+                )
+                if stop.requested:  # workers may have seen the Ctrl-C first: drop this generation
+                    raise KeyboardInterrupt
+                fit = np.asarray(res.fitness, dtype=np.float64)
+                for e in sorted({e for e in res.errors if e}):
+                    log.warning("generation %d: evaluation failed: %s", gen, e)
+                # tell + metrics line + checkpoint happen together or not at all
+                with stop.critical():
                     env_steps += int(res.env_steps)
                     if kind == "explore":
                         info = searcher.tell(fit)
@@ -456,16 +481,14 @@ def _loop(
                     }
                     metrics.write(json.dumps({k: _clean(v) for k, v in rec.items()}) + "\n")
                     metrics.flush()
-                    if bar is not None:
-                        bar.update(1)
-                        post = {"best": f"{rec['max_fitness']:.3f}"}
-                        if "filled" in rec:
-                            post["cells"] = rec["filled"]
-                        bar.set_postfix(post, refresh=False)
                     if gen % cfg.checkpoint_every == 0 or gen == end:
                         checkpoint()
-            finally:
-                metrics.close()
+                if bar is not None:
+                    bar.update(1)
+                    post = {"best": f"{rec['max_fitness']:.3f}"}
+                    if "filled" in rec:
+                        post["cells"] = rec["filled"]
+                    bar.set_postfix(post, refresh=False)
     except KeyboardInterrupt:
         interrupted = True
         log.warning("interrupted after generation %d", searcher.generation)
