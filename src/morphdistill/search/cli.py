@@ -6,6 +6,7 @@ Imports nothing heavy at module import; numpy, ribs and matplotlib load inside t
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -125,7 +126,8 @@ def _overrides(args: argparse.Namespace, kind: str) -> dict:
         o.update(
             bodies=tuple(args.body) if args.body else None,
             joint=args.joint,
-            init_params=args.init_params,
+            # absolute: newcomers need it on every resume, from whatever directory
+            init_params=str(Path(args.init_params).resolve()) if args.init_params else None,
         )
     return o
 

@@ -78,8 +78,8 @@ class EvolveConfig:
         n_random: random newcomers per generation.
         sigma: standard deviation of N(0, sigma) added to every weight.
         controller: evolved controller kind.
-        init_params: path of a .npy (P,) float64 controller to start every individual from
-            (finetuning); empty for random initialisation.
+        init_params: path of a controller file (`morphdistill.controllers.save_controller`)
+            every initial individual and newcomer starts from (finetuning); empty: random init.
         backend: physics backend.
         checkpoint_every: generations between checkpoints.
         keep_checkpoints: how many recent checkpoints to keep.
@@ -133,9 +133,10 @@ def _coerce(cls: type[C], values: dict[str, Any], source: str) -> dict[str, Any]
         raise ConfigError(
             f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}"
         )
+    defaults = cls()
     out = {}
     for k, v in values.items():
-        default = getattr(cls(), k) if k != "bodies" else ("biped",)
+        default = getattr(defaults, k)
         if isinstance(default, tuple):
             if isinstance(v, str):
                 v = (v,)
