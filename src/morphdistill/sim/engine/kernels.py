@@ -36,7 +36,7 @@ FLOOR_FRICTION = -10 * DYN_FRICTION
 VOXEL = 0.1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _normalized(x, y):
     z = x * x + y * y
     if z > 0.0:
@@ -45,17 +45,21 @@ def _normalized(x, y):
     return x, y
 
 
-@njit(cache=True)
-def _point_in_boxel(px, py, pos, v):
+@njit(cache=True, inline="always")
+def _point_in_boxel(px, py, pos, vox, b, v):
     """Boxel::point_in_boxel: union of triangles TL-TR-BR and TL-BR-BL, zero tolerance."""
-    tlx = pos[v[0], 0] - px
-    tly = pos[v[0], 1] - py
-    trx = pos[v[1], 0] - px
-    tr_y = pos[v[1], 1] - py
-    brx = pos[v[2], 0] - px
-    bry = pos[v[2], 1] - py
-    blx = pos[v[3], 0] - px
-    bly = pos[v[3], 1] - py
+    i0 = vox[b, v, 0]
+    i1 = vox[b, v, 1]
+    i2 = vox[b, v, 2]
+    i3 = vox[b, v, 3]
+    tlx = pos[i0, 0] - px
+    tly = pos[i0, 1] - py
+    trx = pos[i1, 0] - px
+    tr_y = pos[i1, 1] - py
+    brx = pos[i2, 0] - px
+    bry = pos[i2, 1] - py
+    blx = pos[i3, 0] - px
+    bly = pos[i3, 1] - py
     a = tlx * tr_y - tly * trx
     b = trx * bry - tr_y * brx
     c = brx * tly - bry * tlx
@@ -66,7 +70,7 @@ def _point_in_boxel(px, py, pos, v):
     return c * d >= 0.0 and c * e >= 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _intersecting(pos, e_a, e_b, e1, e2):
     """PhysicsEngine::get_intersecting (zero tolerance, |det| < 1e-4 rejected)."""
     a1 = e_a[e1]
@@ -85,7 +89,7 @@ def _intersecting(pos, e_a, e_b, e1, e2):
     return 0.0 <= t and t <= 1.0 and 0.0 <= s and s <= 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dist_point_edge(pos, e_a, e_b, p, e):
     a = e_a[e]
     bx = pos[e_b[e], 0] - pos[a, 0]
@@ -99,28 +103,28 @@ def _dist_point_edge(pos, e_a, e_b, p, e):
 
 
 @njit(cache=True)
-def _resolve_point(p, k, main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times):
-    """resolve_point_boxel_collisions for corner k (0 TL, 1 TR, 2 BR, 3 BL) of the main voxel.
+def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
+    """resolve_point_boxel_collisions for corner k (0 TL, 1 TR, 2 BR, 3 BL) of main voxel mv.
 
-    main_v / ref_v: rows [TL, TR, BR, BL, top, right, bottom, left]. Forces added `times` times.
+    vox[b, v] rows: [TL, TR, BR, BL, top, right, bottom, left]. Forces added `times` times.
     """
     # main edges at p: TL -> top, left; TR -> top, right; BR -> bottom, right; BL -> bottom, left
     if k == 0:
-        m0 = main_v[4]
-        m1 = main_v[7]
+        m0 = vox[b, mv, 4]
+        m1 = vox[b, mv, 7]
     elif k == 1:
-        m0 = main_v[4]
-        m1 = main_v[5]
+        m0 = vox[b, mv, 4]
+        m1 = vox[b, mv, 5]
     elif k == 2:
-        m0 = main_v[6]
-        m1 = main_v[5]
+        m0 = vox[b, mv, 6]
+        m1 = vox[b, mv, 5]
     else:
-        m0 = main_v[6]
-        m1 = main_v[7]
+        m0 = vox[b, mv, 6]
+        m1 = vox[b, mv, 7]
     best = -1
     best_d = 0.0
     for i in range(4):
-        re = ref_v[4 + i]
+        re = vox[b, rv, 4 + i]
         if not e_surf[re]:
             continue
         if _intersecting(pos, e_a, e_b, m0, re) or _intersecting(pos, e_a, e_b, m1, re):
@@ -131,16 +135,16 @@ def _resolve_point(p, k, main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times):
     if best < 0:
         return
     a = e_a[best]
-    b = e_b[best]
-    sx = pos[b, 0] - pos[a, 0]
-    sy = pos[b, 1] - pos[a, 1]
+    q = e_b[best]
+    sx = pos[q, 0] - pos[a, 0]
+    sy = pos[q, 1] - pos[a, 1]
     nx, ny = _normalized(-sy, sx)
     nfx = nx * K_OBJ * (CONTACT_BASE + best_d)
     nfy = ny * K_OBJ * (CONTACT_BASE + best_d)
     ux, uy = _normalized(nx, ny)
     dp = ux * vt[p, 0] + uy * vt[p, 1]
     da = ux * vt[a, 0] + uy * vt[a, 1]
-    db = ux * vt[b, 0] + uy * vt[b, 1]
+    db = ux * vt[q, 0] + uy * vt[q, 1]
     v1x = -ux * dp * CONTACT_DAMPING
     v1y = -uy * dp * CONTACT_DAMPING
     v2x = ux * da * CONTACT_DAMPING
@@ -163,36 +167,57 @@ def _resolve_point(p, k, main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times):
         cf[p, 1] += nfy + v1y
         cf[a, 0] -= nfx / 2 + v2x / 2
         cf[a, 1] -= nfy / 2 + v2y / 2
-        cf[b, 0] -= nfx / 2 + v3x / 2
-        cf[b, 1] -= nfy / 2 + v3y / 2
+        cf[q, 0] -= nfx / 2 + v3x / 2
+        cf[q, 1] -= nfy / 2 + v3y / 2
         cf[p, 0] += frx
         cf[p, 1] += fry
         cf[a, 0] -= frx / 2
         cf[a, 1] -= fry / 2
-        cf[b, 0] -= frx / 2
-        cf[b, 1] -= fry / 2
+        cf[q, 0] -= frx / 2
+        cf[q, 1] -= fry / 2
 
 
 @njit(cache=True)
-def _resolve_boxels(main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times):
-    """resolve_boxel_collisions(main, ref): main's corners (not shared with ref) inside ref."""
+def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times):
+    """resolve_boxel_collisions(main, ref): main's corners (not shared with ref) inside ref.
+
+    Exact pre-filter before evogym's point-in-quad test: c = cross(BR - p, TL - p) == 0 makes the
+    test true whatever p (the diagonal-line quirk), so that case is kept; otherwise a point more
+    than 1e-9 m outside ref's AABB (this update's, from the same positions) cannot pass it.
+    """
+    r0 = vox[b, rv, 0]
+    r1 = vox[b, rv, 1]
+    r2 = vox[b, rv, 2]
+    r3 = vox[b, rv, 3]
     for k in range(4):
-        p = main_v[k]
-        if p == ref_v[0] or p == ref_v[1] or p == ref_v[2] or p == ref_v[3]:
+        p = vox[b, mv, k]
+        if p == r0 or p == r1 or p == r2 or p == r3:
             continue
-        if _point_in_boxel(pos[p, 0], pos[p, 1], pos, ref_v):
-            _resolve_point(p, k, main_v, ref_v, pos, vt, e_a, e_b, e_surf, cf, times)
+        px = pos[p, 0]
+        py = pos[p, 1]
+        c = (pos[r2, 0] - px) * (pos[r0, 1] - py) - (pos[r2, 1] - py) * (pos[r0, 0] - px)
+        if c != 0.0:
+            if px < box[rv, 0] - 1e-9 or px > box[rv, 2] + 1e-9:
+                continue
+            if py < box[rv, 1] - 1e-9 or py > box[rv, 3] + 1e-9:
+                continue
+            if not _point_in_boxel(px, py, pos, vox, b, rv):
+                continue
+        _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times)
 
 
-@njit(cache=True)
-def _aabb(pos, v, box, i):
-    x0 = pos[v[0], 0]
+@njit(cache=True, inline="always")
+def _aabb(pos, vox, b, i, box):
+    """Boxel::get_bounding_box of voxel i into box[i] = (xmin, ymin, xmax, ymax)."""
+    p = vox[b, i, 0]
+    x0 = pos[p, 0]
     x1 = x0
-    y0 = pos[v[0], 1]
+    y0 = pos[p, 1]
     y1 = y0
     for j in range(1, 4):
-        x = pos[v[j], 0]
-        y = pos[v[j], 1]
+        p = vox[b, i, j]
+        x = pos[p, 0]
+        y = pos[p, 1]
         if x < x0:
             x0 = x
         if x > x1:
@@ -207,7 +232,7 @@ def _aabb(pos, v, box, i):
     box[i, 3] = y1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _overlap(box, i, j):
     if box[i, 0] > box[j, 2] or box[i, 2] < box[j, 0]:
         return False
@@ -314,7 +339,6 @@ def _robot_env(
     L0 = e_l0[b]
     K = e_k[b]
     surf = e_surf[b]
-    vx_ = vox[b]
     G = goal[b]
 
     L = np.empty(ns)
@@ -339,11 +363,11 @@ def _robot_env(
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
             for q in range(nrs):
                 v = rs[b, q]
-                _aabb(X, vx_[v], box, v)
+                _aabb(X, vox, b, v, box)
             if any_moving[b]:
                 for q in range(nts):
                     if t_moving[b, q]:
-                        _aabb(X, vx_[ts[b, q]], box, ts[b, q])
+                        _aabb(X, vox, b, ts[b, q], box)
                 _column_bounds(box, ts[b], col_start[b], col_len[b], col_vox[b], ncols,
                                cmin, cmax, pmax, smin)
             for i in range(P):
@@ -356,21 +380,21 @@ def _robot_env(
                 for r in range(q + 1, nrs):
                     vj = rs[b, r]
                     if _overlap(box, vi, vj):
-                        _resolve_boxels(vx_[vi], vx_[vj], X, VT, sa, sb, surf, cf, 2)
-                        _resolve_boxels(vx_[vj], vx_[vi], X, VT, sa, sb, surf, cf, 2)
+                        _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2)
+                        _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2)
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
                 for q in range(nrs):
                     vi = rs[b, q]
                     s0 = int(math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL)) - col_origin[b]
-                    _scan_columns(vi, -1, s0, box, vx_, ts[b], t_relevant[b], col_start[b], col_len[b],
-                                  col_vox[b], ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf, cf, 1)
+                    _scan_columns(vi, -1, s0, b, box, vox, ts, t_relevant, col_start, col_len,
+                                  col_vox, ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf, cf, 1)
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
                 for q in range(nts):
                     if t_relevant[b, q]:
-                        _scan_columns(ts[b, q], q, t_col[b, q], box, vx_, ts[b], t_relevant[b],
-                                      col_start[b], col_len[b], col_vox[b], ncols, cmin, cmax,
+                        _scan_columns(ts[b, q], q, t_col[b, q], b, box, vox, ts, t_relevant,
+                                      col_start, col_len, col_vox, ncols, cmin, cmax,
                                       pmax, smin, X, VT, sa, sb, surf, cf, 2)
 
             # ---- instability count on the AABBs of this update's start
@@ -482,7 +506,7 @@ def _robot_env(
             for q in range(n_rigid[b]):
                 v = rigid[b, q]
                 for j in range(4):
-                    s = vx_[v, 4 + j]
+                    s = vox[b, v, 4 + j]
                     a = sa[s]
                     c = sb[s]
                     qx = X[a, 0] - X[c, 0]
@@ -532,7 +556,7 @@ def _robot_env(
 
 
 @njit(cache=True)
-def _scan_columns(vi, q, s0, box, vox, ts, t_relevant, col_start, col_len, col_vox, ncols, cmin,
+def _scan_columns(vi, q, s0, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, ncols, cmin,
                   cmax, pmax, smin, X, VT, sa, sb, surf, cf, times):
     """Contacts of voxel vi with the terrain surface voxels whose AABBs overlap its own.
 
@@ -550,28 +574,28 @@ def _scan_columns(vi, q, s0, box, vox, ts, t_relevant, col_start, col_len, col_v
     c = s0
     while c >= 0 and pmax[c] >= x0:
         if cmax[c] >= x0 and cmin[c] <= x1:
-            _column_pairs(c, vi, q, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT,
-                          sa, sb, surf, cf, times)
+            _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X,
+                          VT, sa, sb, surf, cf, times)
         c -= 1
     c = s0 + 1
     while c < ncols and smin[c] <= x1:
         if cmax[c] >= x0 and cmin[c] <= x1:
-            _column_pairs(c, vi, q, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT,
-                          sa, sb, surf, cf, times)
+            _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X,
+                          VT, sa, sb, surf, cf, times)
         c += 1
 
 
 @njit(cache=True)
-def _column_pairs(c, vi, q, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT, sa, sb,
-                  surf, cf, times):
-    for w in range(col_start[c], col_start[c] + col_len[c]):
-        r = col_vox[w]
-        if q >= 0 and (r == q or (t_relevant[r] and r < q)):
+def _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT, sa,
+                  sb, surf, cf, times):
+    for w in range(col_start[b, c], col_start[b, c] + col_len[b, c]):
+        r = col_vox[b, w]
+        if q >= 0 and (r == q or (t_relevant[b, r] and r < q)):
             continue
-        vj = ts[r]
+        vj = ts[b, r]
         if _overlap(box, vi, vj):
-            _resolve_boxels(vox[vi], vox[vj], X, VT, sa, sb, surf, cf, times)
-            _resolve_boxels(vox[vj], vox[vi], X, VT, sa, sb, surf, cf, times)
+            _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, times)
+            _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, times)
 
 
 @njit(cache=True, parallel=True)
@@ -599,7 +623,7 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
     """Terrain voxel AABBs and column bounds from the current positions (after reset)."""
     for b in range(pos.shape[0]):
         for q in range(n_ts[b]):
-            _aabb(pos[b], vox[b, ts[b, q]], boxes[b], ts[b, q])
+            _aabb(pos[b], vox, b, ts[b, q], boxes[b])
         _column_bounds(boxes[b], ts[b], col_start[b], col_len[b], col_vox[b], n_cols[b],
                        colb[b, 0], colb[b, 1], colb[b, 2], colb[b, 3])
 
