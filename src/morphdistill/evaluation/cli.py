@@ -38,6 +38,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--address", default=None, help="Dask scheduler address (with --executor dask)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        help="seconds per work item before a worker counts as hung (process, dask)",
+    )
     p.add_argument("--backend", default=None, help="physics backend: evogym or engine")
     p.add_argument("--json", action="store_true", help="print a JSON object")
     p.set_defaults(func=_evaluate)
@@ -78,7 +84,9 @@ def _evaluate(args: argparse.Namespace) -> int:
             kind, params, _ = load_controller(args.controller)
     except (ControllerFileError, UnknownControllerError) as exc:
         raise UsageError(str(exc)) from None
-    with make_executor(args.executor, workers=args.workers, address=args.address) as ex:
+    with make_executor(
+        args.executor, workers=args.workers, address=args.address, timeout=args.timeout
+    ) as ex:
         res = evaluate(
             task,
             body_list,
