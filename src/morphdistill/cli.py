@@ -62,6 +62,10 @@ from morphdistill.evaluation.cli import add_commands as _add_evaluate  # noqa: E
 
 _EXTRA_COMMANDS.append(_add_evaluate)
 
+from morphdistill.report.cli import add_commands as _add_render  # noqa: E402
+
+_EXTRA_COMMANDS.append(_add_render)
+
 
 from morphdistill.search.cli import add_commands as _add_search  # noqa: E402
 

@@ -160,6 +160,21 @@ def test_named_bodies_make_reset_and_step_on_real_evogym(env_id):
         obs, _ = env.reset(seed=0)
         assert np.all(np.isfinite(obs))
         for _ in range(5):
-            obs, reward, terminated, truncated, _ = env.step(np.full(B.n_active(body), 1.2))
+            obs, reward, terminated, _truncated, _ = env.step(np.full(B.n_active(body), 1.2))
             assert np.isfinite(reward) and not terminated
         env.close()
+
+
+@pytest.mark.evogym
+def test_record_points_gives_one_frame_per_decision_plus_end():
+    body = B.named_body("worm")
+    res = rollout(
+        "walker",
+        [body],
+        const(1.0),
+        [np.random.default_rng(0)],
+        max_decisions=3,
+        record_points=True,
+    )
+    assert res.points[0].shape[0] == 4 and res.points[0].shape[1] == 2
+    assert not np.array_equal(res.points[0][0], res.points[0][-1])

@@ -46,6 +46,8 @@ class RolloutResult:
         sim_steps: (B,) int64 simulation (env) steps taken.
         transitions: with `record`, per item (obs (T, 201), act (T, 25)) float64: the noisy
             global observation and the noisy 25-slot action of every decision.
+        points: with `record_points`, per item the robot's point positions (T + 1, 2, N) at
+            every decision and at the end (for rendering).
     """
 
     returns: np.ndarray
@@ -54,6 +56,7 @@ class RolloutResult:
     unstable: np.ndarray
     sim_steps: np.ndarray
     transitions: list[tuple[np.ndarray, np.ndarray]] | None = field(default=None)
+    points: list[np.ndarray] | None = field(default=None)
 
 
 def rollout(
@@ -65,6 +68,7 @@ def rollout(
     backend: str | PhysicsBatch = DEFAULT_BACKEND,
     max_decisions: int | None = None,
     record: bool = False,
+    record_points: bool = False,
 ) -> RolloutResult:
     """Run one episode per body, all in lock-step.
 
@@ -77,6 +81,7 @@ def rollout(
         backend: backend name, or an already built PhysicsBatch of these bodies.
         max_decisions: override the task's decision limit (short test episodes).
         record: keep the (observation, action) pairs.
+        record_points: keep the robot's point positions at every decision.
     """
     spec = get_task(task)
     bodies = [as_body(b) for b in bodies]
@@ -94,6 +99,7 @@ def rollout(
     unstable = np.zeros(n, bool)
     alive = np.ones(n, bool)
     logs: list[tuple[list, list]] = [([], []) for _ in range(n)]
+    frames: list[list[np.ndarray]] = [[] for _ in range(n)]
     try:
         sim.reset()
         for k in range(limit):
@@ -104,6 +110,8 @@ def rollout(
             obs = np.empty((rows.size, GLOBAL_SIZE))
             for j, b in enumerate(rows):
                 pos, vel = sim.robot_points(int(b))
+                if record_points:
+                    frames[b].append(pos.copy())
                 clean = global_view(cell_features(bodies[b], pos, vel), t)
                 obs[j] = clean + rngs[b].normal(0.0, spec.obs_noise_std, GLOBAL_SIZE)
             actions = np.asarray(policy(rows, obs), dtype=np.float64)
@@ -134,6 +142,9 @@ def rollout(
             returns[rows] -= spec.decision_penalty
             decisions[rows] += 1
             alive &= ~(goal | unstable)
+        if record_points:
+            for b in range(n):
+                frames[b].append(sim.robot_points(b)[0].copy())
     finally:
         if owns_sim:
             sim.close()
@@ -146,4 +157,5 @@ def rollout(
             )
             for o, a in logs
         ]
-    return RolloutResult(returns, decisions, goal, unstable, sim_steps, transitions)
+    points = [np.stack(f) for f in frames] if record_points else None
+    return RolloutResult(returns, decisions, goal, unstable, sim_steps, transitions, points)

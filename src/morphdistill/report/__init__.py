@@ -1,0 +1,1 @@
+"""Figures, statistics and robot GIFs. matplotlib and imageio load only when used."""

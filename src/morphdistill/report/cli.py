@@ -1,0 +1,70 @@
+"""`morphdistill render`: a GIF of one robot driven by one controller."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register the `render` subcommand."""
+    p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
+    p.add_argument("--task", default="walker")
+    p.add_argument("--body", required=True, help="a body name or text form")
+    p.add_argument("--controller", default="random", help="'random' or a controller .npz file")
+    p.add_argument("--kind", default="global_fc", help="kind for --controller random")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-decisions", type=int, default=None)
+    p.add_argument("--backend", default=None, help="physics backend: evogym or engine")
+    p.add_argument("--fps", type=int, default=20)
+    p.add_argument("--out", required=True, help="the GIF to write")
+    p.set_defaults(func=_render)
+
+
+def _render(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from morphdistill import bodies as B
+    from morphdistill.controllers import (
+        ControllerFileError,
+        UnknownControllerError,
+        init_params,
+        load_controller,
+    )
+    from morphdistill.errors import UsageError
+    from morphdistill.evaluation.evaluate import item_seed
+    from morphdistill.evaluation.policies import make_policy
+    from morphdistill.report.gif import save_gif
+    from morphdistill.sim import BACKENDS, DEFAULT_BACKEND, UnknownTaskError, get_task, rollout
+
+    try:
+        task = get_task(args.task)
+        body = B.resolve_body(args.body)
+    except UnknownTaskError as exc:
+        raise UsageError(str(exc)) from None
+    except B.InvalidBodyError as exc:
+        raise UsageError(f"invalid body: {exc}") from None
+    backend = args.backend or DEFAULT_BACKEND
+    if backend not in BACKENDS:
+        raise UsageError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    try:
+        if args.controller == "random":
+            kind, params = args.kind, init_params(args.kind, np.random.default_rng(args.seed))
+        else:
+            kind, params, _ = load_controller(args.controller)
+    except (ControllerFileError, UnknownControllerError) as exc:
+        raise UsageError(str(exc)) from None
+    # The same noise stream as `evaluate --seed S` uses for its first repeat of the first body.
+    rng = np.random.default_rng(item_seed(np.random.SeedSequence(args.seed), 0, 0))
+    res = rollout(
+        task,
+        [body],
+        make_policy(kind, params[None], [body]),
+        [rng],
+        backend=backend,
+        max_decisions=args.max_decisions,
+        record_points=True,
+    )
+    ground = 0.1 if task.env_id == "Walker-v0" else None  # the bridge moves: not drawn
+    path = save_gif(args.out, body, res.points[0], fps=args.fps, ground_y=ground)
+    print(f"{path}: {len(res.points[0])} frames, return {res.returns[0]:.4f}")
+    return 0
