@@ -13,8 +13,13 @@ def test_frames_follow_the_points():
     body = B.named_body("worm")
     from morphdistill.sim.observation import corner_table
 
-    n = corner_table(body).max() + 1
-    rest = np.zeros((2, n))
+    table = corner_table(body)
+    rest = np.zeros((2, table.max() + 1))
+    for cell in np.flatnonzero(body.ravel()):
+        r, c = divmod(int(cell), 5)
+        x0, y0 = 0.1 * c, 0.1 + 0.1 * (4 - r)
+        for k, (dx, dy) in enumerate([(0, 0.1), (0.1, 0.1), (0, 0), (0.1, 0)]):
+            rest[:, table[cell, k]] = (x0 + dx, y0 + dy)
     moved = rest.copy()
     moved[1] += 0.3  # the whole robot lifted: pixels must change
     frames = render_frames(body, np.stack([rest, rest, moved]), size=120)
