@@ -6,7 +6,12 @@ import argparse
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Register the `render` subcommand."""
+    """Register the `render` and `report` subcommands."""
+    r = sub.add_parser("report", help="one HTML page with figures and robot GIFs of run folders")
+    r.add_argument("runs", nargs="+", metavar="RUN", help="run folders (explore, evolve, distill)")
+    r.add_argument("--out", default=None, help="the HTML file (default: FIRST_RUN/report.html)")
+    r.add_argument("--gifs", type=int, default=3, help="GIFs of the best elites (default 3)")
+    r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
     p.add_argument("--task", default="walker")
     p.add_argument("--body", required=True, help="a body name or text form")
@@ -18,6 +23,22 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=int, default=20)
     p.add_argument("--out", required=True, help="the GIF to write")
     p.set_defaults(func=_render)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from morphdistill.errors import UsageError
+    from morphdistill.report.html import build_report
+    from morphdistill.search.runner import RunError
+
+    out = args.out or str(Path(args.runs[0]) / "report.html")
+    try:
+        path = build_report(args.runs, out, gifs=args.gifs)
+    except (FileNotFoundError, RunError) as exc:
+        raise UsageError(str(exc)) from None
+    print(path)
+    return 0
 
 
 def _render(args: argparse.Namespace) -> int:
