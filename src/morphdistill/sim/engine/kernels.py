@@ -102,7 +102,7 @@ def _dist_point_edge(pos, e_a, e_b, p, e):
     return abs(bx * sy - sx * by) / base
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
     """resolve_point_boxel_collisions for corner k (0 TL, 1 TR, 2 BR, 3 BL) of main voxel mv.
 
@@ -178,12 +178,22 @@ def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
 
 
 @njit(cache=True)
-def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times):
+def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf):
+    """Resolve the recorded (point, corner, main, ref, times) contacts, in the order found."""
+    for h in range(nh):
+        _resolve_point(hits[h, 0], hits[h, 1], vox, b, hits[h, 2], hits[h, 3], pos, vt, e_a, e_b,
+                       e_surf, cf, hits[h, 4])
+
+
+@njit(cache=True, inline="always")
+def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, hits, nh):
     """resolve_boxel_collisions(main, ref): main's corners (not shared with ref) inside ref.
 
-    Exact pre-filter before evogym's point-in-quad test: c = cross(BR - p, TL - p) == 0 makes the
-    test true whatever p (the diagonal-line quirk), so that case is kept; otherwise a point more
-    than 1e-9 m outside ref's AABB (this update's, from the same positions) cannot pass it.
+    Hits are recorded and resolved in order by `_apply_hits` (one call per update instead of one
+    per contact). Exact pre-filter before evogym's point-in-quad test: c = cross(BR - p, TL - p)
+    == 0 makes the test true whatever p (the diagonal-line quirk), so that case is kept; otherwise
+    a point more than 1e-9 m outside ref's AABB (this update's, same positions) cannot pass it.
+    Returns the new number of recorded hits.
     """
     r0 = vox[b, rv, 0]
     r1 = vox[b, rv, 1]
@@ -203,7 +213,16 @@ def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times):
                 continue
             if not _point_in_boxel(px, py, pos, vox, b, rv):
                 continue
-        _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times)
+        if nh == hits.shape[0]:
+            _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf)
+            nh = 0
+        hits[nh, 0] = p
+        hits[nh, 1] = k
+        hits[nh, 2] = mv
+        hits[nh, 3] = rv
+        hits[nh, 4] = times
+        nh += 1
+    return nh
 
 
 @njit(cache=True, inline="always")
@@ -352,6 +371,7 @@ def _robot_env(
     k3 = np.zeros((P, 4))
     box = boxes[b]
     corr = np.zeros((max(ns, 1), 2))
+    hits = np.empty((1024, 5), dtype=np.int64)
     cmin = colb[b, 0]
     cmax = colb[b, 1]
     pmax = colb[b, 2]
@@ -373,6 +393,7 @@ def _robot_env(
             for i in range(P):
                 cf[i, 0] = 0.0
                 cf[i, 1] = 0.0
+            nh = 0
             # robot self-contacts: each unordered overlapping pair is visited twice by evogym's
             # tree traversal, each visit testing both directions -> every force counted twice
             for q in range(nrs):
@@ -380,22 +401,25 @@ def _robot_env(
                 for r in range(q + 1, nrs):
                     vj = rs[b, r]
                     if _overlap(box, vi, vj):
-                        _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2)
-                        _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2)
+                        nh = _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh)
+                        nh = _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh)
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
                 for q in range(nrs):
                     vi = rs[b, q]
                     s0 = int(math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL)) - col_origin[b]
-                    _scan_columns(vi, -1, s0, b, box, vox, ts, t_relevant, col_start, col_len,
-                                  col_vox, ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf, cf, 1)
+                    nh = _scan_columns(vi, -1, s0, b, box, vox, ts, t_relevant, col_start, col_len,
+                                       col_vox, ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf,
+                                       cf, 1, hits, nh)
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
                 for q in range(nts):
                     if t_relevant[b, q]:
-                        _scan_columns(ts[b, q], q, t_col[b, q], b, box, vox, ts, t_relevant,
-                                      col_start, col_len, col_vox, ncols, cmin, cmax,
-                                      pmax, smin, X, VT, sa, sb, surf, cf, 2)
+                        nh = _scan_columns(ts[b, q], q, t_col[b, q], b, box, vox, ts, t_relevant,
+                                           col_start, col_len, col_vox, ncols, cmin, cmax,
+                                           pmax, smin, X, VT, sa, sb, surf, cf, 2, hits, nh)
+
+            _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
             # ---- instability count on the AABBs of this update's start
             count = 0
@@ -555,9 +579,9 @@ def _robot_env(
     return n_steps
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _scan_columns(vi, q, s0, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, ncols, cmin,
-                  cmax, pmax, smin, X, VT, sa, sb, surf, cf, times):
+                  cmax, pmax, smin, X, VT, sa, sb, surf, cf, times, hits, nh):
     """Contacts of voxel vi with the terrain surface voxels whose AABBs overlap its own.
 
     Columns are scanned outward from s0 and the scan stops where the running column bounds
@@ -574,28 +598,30 @@ def _scan_columns(vi, q, s0, b, box, vox, ts, t_relevant, col_start, col_len, co
     c = s0
     while c >= 0 and pmax[c] >= x0:
         if cmax[c] >= x0 and cmin[c] <= x1:
-            _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X,
-                          VT, sa, sb, surf, cf, times)
+            nh = _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox,
+                               X, VT, sa, sb, surf, cf, times, hits, nh)
         c -= 1
     c = s0 + 1
     while c < ncols and smin[c] <= x1:
         if cmax[c] >= x0 and cmin[c] <= x1:
-            _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X,
-                          VT, sa, sb, surf, cf, times)
+            nh = _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox,
+                               X, VT, sa, sb, surf, cf, times, hits, nh)
         c += 1
+    return nh
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT, sa,
-                  sb, surf, cf, times):
+                  sb, surf, cf, times, hits, nh):
     for w in range(col_start[b, c], col_start[b, c] + col_len[b, c]):
         r = col_vox[b, w]
         if q >= 0 and (r == q or (t_relevant[b, r] and r < q)):
             continue
         vj = ts[b, r]
         if _overlap(box, vi, vj):
-            _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, times)
-            _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, times)
+            nh = _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, times, hits, nh)
+            nh = _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, times, hits, nh)
+    return nh
 
 
 @njit(cache=True, parallel=True)
