@@ -72,6 +72,11 @@ from morphdistill.search.cli import add_commands as _add_search  # noqa: E402
 _EXTRA_COMMANDS.append(_add_search)
 
 
+from morphdistill.distill.cli import add_commands as _add_distill  # noqa: E402
+
+_EXTRA_COMMANDS.append(_add_distill)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     parser = build_parser()

@@ -1,0 +1,174 @@
+"""The distillation run's config: one frozen dataclass, TOML presets (`presets/distill.toml`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+PRESETS = ("smoke", "paper")
+MODELS = ("global_fc", "global_tx", "modular_fc")
+
+
+class DistillConfigError(ValueError):
+    """A config value, preset or TOML file that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """Everything that decides a distillation run's result (executors do not).
+
+    Attributes:
+        teachers: which map elites teach: `all`, `top:K%` (floor(K% x n) fittest), `spread:N`
+            (N elites spread over the descriptor plane) or `best:N`.
+        model: the student: global_fc, global_tx or modular_fc.
+        episodes: noisy episodes recorded per teacher (paper: 100).
+        max_decisions: decisions per episode when recording and assessing; 0 keeps the task's (100).
+        train_fraction: share of the pooled, shuffled pairs used for training; the rest validates
+            (paper: 0.8, split at the pair level).
+        collect_block: teachers per `evaluate` call while recording. Part of the config because
+            each block gets its own noise stream; it bounds the memory of one call.
+        steps: Adam steps (paper: 100,000).
+        batch_size: samples per step, drawn uniformly with replacement (paper: 128). For the modular
+            student a sample is one active voxel, as in the authors' modular dataset.
+        lr: Adam learning rate (paper: 1e-3).
+        val_every: steps between validation MSEs in metrics.jsonl (paper: 100).
+        val_samples: validation pairs in the fixed, seeded validation subset; 0 uses all of them.
+        checkpoint_every: steps between checkpoints (the last step always gets one).
+        keep_checkpoints: how many recent checkpoints to keep.
+        seed: seeds the recording noise, the shuffle, torch's initialization and the batches.
+        backend: physics backend for recording and assessing (`evogym` is the reference).
+        assess_runs: noisy episodes per body for the student and for each teacher (paper: 10).
+        ratio_offset: relative performance is (student - offset) / (teacher - offset); the
+            default -10 is the search's QD offset, below the task's reward floor (about -8), so both
+            sides are positive (returns can be negative: -0.05 per decision).
+    """
+
+    teachers: str = "all"
+    model: str = "global_fc"
+    episodes: int = 100
+    max_decisions: int = 0
+    train_fraction: float = 0.8
+    collect_block: int = 32
+    steps: int = 100_000
+    batch_size: int = 128
+    lr: float = 1e-3
+    val_every: int = 100
+    val_samples: int = 4096
+    checkpoint_every: int = 5000
+    keep_checkpoints: int = 2
+    seed: int = 0
+    backend: str = "evogym"
+    assess_runs: int = 10
+    ratio_offset: float = -10.0
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise DistillConfigError(
+                f"unknown model {self.model!r}; choose one of {', '.join(MODELS)}"
+            )
+        for name in (
+            "episodes",
+            "collect_block",
+            "steps",
+            "batch_size",
+            "val_every",
+            "checkpoint_every",
+            "keep_checkpoints",
+            "assess_runs",
+        ):
+            if getattr(self, name) < 1:
+                raise DistillConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
+        if self.max_decisions < 0:
+            raise DistillConfigError(
+                f"max_decisions must be >= 0 (0: the task's); got {self.max_decisions}"
+            )
+        if self.val_samples < 0:
+            raise DistillConfigError(f"val_samples must be >= 0 (0: all); got {self.val_samples}")
+        if not 0.0 < self.train_fraction < 1.0:
+            raise DistillConfigError(f"train_fraction must be in (0, 1); got {self.train_fraction}")
+        if not self.lr > 0:
+            raise DistillConfigError(f"lr must be > 0; got {self.lr}")
+        from morphdistill.distill.teachers import parse_spec
+
+        parse_spec(self.teachers)
+
+
+def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
+    known = {f.name: f for f in fields(DistillConfig)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise DistillConfigError(
+            f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}"
+        )
+    defaults = DistillConfig()
+    out = {}
+    for k, v in values.items():
+        default = getattr(defaults, k)
+        if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if isinstance(v, bool) or not isinstance(v, type(default)):
+            raise DistillConfigError(f"{source}: {k} must be {type(default).__name__}; got {v!r}")
+        out[k] = v
+    return out
+
+
+def preset_values(preset: str) -> dict[str, Any]:
+    """The table `preset` of the packaged `presets/distill.toml`."""
+    if preset not in PRESETS:
+        raise DistillConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
+    text = (resources.files("morphdistill") / "presets" / "distill.toml").read_text()
+    return dict(tomllib.loads(text).get(preset, {}))
+
+
+def build_config(
+    preset: str = "paper",
+    file: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> DistillConfig:
+    """Dataclass defaults < preset < TOML file < overrides (None values skipped)."""
+    values = _coerce(preset_values(preset), f"preset {preset!r}")
+    if file is not None:
+        path = Path(file)
+        try:
+            table = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise DistillConfigError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise DistillConfigError(f"bad TOML in {path}: {exc}") from None
+        values.update(_coerce(table, str(path)))
+    values.update(_coerce({k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
+    return DistillConfig(**values)
+
+
+def config_to_dict(cfg: DistillConfig) -> dict[str, Any]:
+    """JSON-ready dict."""
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(values: dict[str, Any], source: str = "config") -> DistillConfig:
+    """Inverse of `config_to_dict`."""
+    return DistillConfig(**_coerce(values, source))
+
+
+def to_json(cfg: DistillConfig) -> str:
+    """Pretty JSON of a config."""
+    return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
+
+
+def versions() -> dict[str, str]:
+    """Python and package versions, written into every run folder and dataset."""
+    import sys
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in ("morphdistill", "numpy", "torch", "h5py", "scipy", "evogym"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out

@@ -1,0 +1,353 @@
+"""Distillation datasets: record the teachers, pool and split the pairs, store them in HDF5.
+
+Collection follows the authors' `create_dataset.py` (reference-facts section 7.1): every teacher
+is replayed `episodes` times with observation and action noise on, each decision gives one
+(noisy global observation (201,), noisy 25-slot action) pair, the pairs of all teachers are
+pooled, shuffled with a seeded Generator and split 80/20 at the pair level.
+
+File layout (`dataset.h5`, float64 unless noted)::
+
+    obs_train (N, 201)   act_train (N, 25)   teacher_train (N,) int32   step_train (N,) int32
+    obs_val   (V, 201)   act_val   (V, 25)   teacher_val   (V,) int32   step_val   (V,) int32
+    teachers/bodies (T, 5, 5) int8    teachers/params (T, P)    teachers/fitness (T,) map fitness
+    teachers/cells (T, 2) int64 (voxels, active)    teachers/returns (T, episodes) recorded returns
+    attrs: format, config (JSON), versions (JSON), map, task, spec, seed, n_pairs
+
+`teacher_*` indexes `teachers/*`; `step_*` is the decision within its episode. The file is
+written to a temporary name in the same folder and renamed, so it is complete or absent.
+
+Students see the global pairs through `StudentData`, which builds the transformer tokens
+(N, 25, 9) and the modular rows (M, 73) -> (M, 1) per batch (reference-facts sections 1.6, 1.7).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from morphdistill.distill.teachers import Teachers
+
+log = logging.getLogger("morphdistill.distill")
+
+FORMAT = "morphdistill.distill.dataset/1"
+COLLECT_KEY, SHUFFLE_KEY = 1, 2  # SeedSequence spawn keys under the run seed
+GRID, CELL = 5, 8
+OBS_SIZE, ACT_SIZE = GRID * GRID * CELL + 1, GRID * GRID
+ACTIVE_THRESHOLD = 0.8  # one-hot index 3 or 4 above this marks an actuator (the authors' rule)
+_EMPTY = np.array([1, 0, 0, 0, 0, 0, 0, 0], dtype=np.float64)
+
+
+class DatasetError(RuntimeError):
+    """A dataset that cannot be collected or read; the message names the file or teacher."""
+
+
+@dataclass
+class Recorded:
+    """The pooled pairs of all teachers, in recording order (teacher, episode, decision)."""
+
+    obs: np.ndarray  # (N, 201) float64
+    act: np.ndarray  # (N, 25) float64
+    teacher: np.ndarray  # (N,) int32
+    step: np.ndarray  # (N,) int32
+    returns: np.ndarray  # (T, episodes) float64
+
+
+def collect(
+    task: str,
+    teachers: Teachers,
+    *,
+    episodes: int,
+    seed: int,
+    max_decisions: int | None = None,
+    backend: str = "evogym",
+    executor: Any = None,
+    block: int = 32,
+) -> Recorded:
+    """Replay every teacher `episodes` times with noise and pool the (obs, act) pairs.
+
+    Block k of `block` teachers is evaluated with noise seed SeedSequence(seed, (1, k)), so the
+    pairs do not depend on the executor or its worker count.
+
+    Raises:
+        DatasetError: a teacher's episodes failed (the reason is given); no pair is invented.
+    """
+    from morphdistill.evaluation import evaluate
+
+    obs, act, who, step = [], [], [], []
+    returns = np.full((len(teachers), episodes), np.nan)
+    for k, start in enumerate(range(0, len(teachers), block)):
+        stop = min(len(teachers), start + block)
+        res = evaluate(
+            task,
+            teachers.bodies[start:stop],
+            teachers.params[start:stop],
+            kind="global_fc",
+            repeats=episodes,
+            seed=np.random.SeedSequence(int(seed), spawn_key=(COLLECT_KEY, k)),
+            executor=executor,
+            record=True,
+            backend=backend,
+            max_decisions=max_decisions,
+        )
+        for j, err in enumerate(res.errors):
+            if err is not None:
+                raise DatasetError(f"recording teacher {start + j} failed: {err}")
+        returns[start:stop] = res.returns
+        for j in range(stop - start):
+            for o, a in res.transitions[j]:
+                obs.append(np.asarray(o, np.float64))
+                act.append(np.asarray(a, np.float64))
+                who.append(np.full(len(o), start + j, np.int32))
+                step.append(np.arange(len(o), dtype=np.int32))
+        log.info("recorded teachers %d-%d of %d", start, stop - 1, len(teachers))
+    if not obs:
+        raise DatasetError("no teacher was recorded")
+    return Recorded(
+        np.concatenate(obs), np.concatenate(act), np.concatenate(who), np.concatenate(step), returns
+    )
+
+
+def split(n: int, train_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded shuffle of range(n), cut into floor(train_fraction * n) train and the rest val."""
+    perm = rng.permutation(n)
+    n_train = int(np.floor(train_fraction * n))
+    return perm[:n_train], perm[n_train:]
+
+
+def write_dataset(
+    path: str | Path,
+    rec: Recorded,
+    teachers: Teachers,
+    train_idx: np.ndarray,
+    val_idx: np.ndarray,
+    attrs: dict[str, Any],
+) -> Path:
+    """Write the split pairs and the teachers to `path` atomically (temp file + rename)."""
+    import h5py
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with h5py.File(tmp, "w") as f:
+            for name, idx in (("train", train_idx), ("val", val_idx)):
+                f.create_dataset(f"obs_{name}", data=rec.obs[idx])
+                f.create_dataset(f"act_{name}", data=rec.act[idx])
+                f.create_dataset(f"teacher_{name}", data=rec.teacher[idx])
+                f.create_dataset(f"step_{name}", data=rec.step[idx])
+            g = f.create_group("teachers")
+            g.create_dataset("bodies", data=np.asarray(teachers.bodies, np.int8))
+            g.create_dataset("params", data=np.asarray(teachers.params, np.float64))
+            g.create_dataset("fitness", data=np.asarray(teachers.fitness, np.float64))
+            g.create_dataset("cells", data=np.asarray(teachers.cells, np.int64))
+            g.create_dataset("returns", data=rec.returns)
+            f.attrs["format"] = FORMAT
+            f.attrs["n_pairs"] = len(rec.obs)
+            for k, v in attrs.items():
+                f.attrs[k] = v if isinstance(v, str | int | float) else json.dumps(v)
+            f.flush()
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def build_dataset(
+    path: str | Path,
+    task: str,
+    teachers: Teachers,
+    *,
+    episodes: int,
+    seed: int,
+    train_fraction: float = 0.8,
+    max_decisions: int | None = None,
+    backend: str = "evogym",
+    executor: Any = None,
+    block: int = 32,
+    attrs: dict[str, Any] | None = None,
+) -> Path:
+    """Record, shuffle (SeedSequence(seed, (2,))), split and write a dataset; returns its path."""
+    rec = collect(
+        task,
+        teachers,
+        episodes=episodes,
+        seed=seed,
+        max_decisions=max_decisions,
+        backend=backend,
+        executor=executor,
+        block=block,
+    )
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SHUFFLE_KEY,)))
+    train_idx, val_idx = split(len(rec.obs), train_fraction, rng)
+    if len(train_idx) == 0 or len(val_idx) == 0:
+        raise DatasetError(
+            f"{len(rec.obs)} recorded pairs are too few to split {train_fraction:g} / "
+            f"{1 - train_fraction:g}; record more episodes or decisions"
+        )
+    meta = {"task": task, "spec": teachers.spec, "seed": int(seed), "episodes": int(episodes)}
+    meta.update(attrs or {})
+    return write_dataset(path, rec, teachers, train_idx, val_idx, meta)
+
+
+@dataclass
+class Dataset:
+    """A dataset file in memory (see the module docstring for the fields)."""
+
+    obs_train: np.ndarray
+    act_train: np.ndarray
+    teacher_train: np.ndarray
+    obs_val: np.ndarray
+    act_val: np.ndarray
+    teacher_val: np.ndarray
+    teachers: Teachers
+    teacher_returns: np.ndarray
+    attrs: dict[str, Any]
+
+
+def load_dataset(path: str | Path) -> Dataset:
+    """Read a whole dataset file.
+
+    Raises:
+        DatasetError: missing, unreadable or not a morphdistill dataset (the message names it).
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"dataset file not found: {path}")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT:
+                raise DatasetError(f"{path} is not a {FORMAT} file")
+            g = f["teachers"]
+            teachers = Teachers(
+                bodies=g["bodies"][()],
+                params=g["params"][()],
+                fitness=g["fitness"][()],
+                cells=g["cells"][()],
+                spec=str(f.attrs.get("spec", "all")),
+            )
+            return Dataset(
+                obs_train=f["obs_train"][()],
+                act_train=f["act_train"][()],
+                teacher_train=f["teacher_train"][()],
+                obs_val=f["obs_val"][()],
+                act_val=f["act_val"][()],
+                teacher_val=f["teacher_val"][()],
+                teachers=teachers,
+                teacher_returns=g["returns"][()],
+                attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()},
+            )
+    except (OSError, KeyError) as exc:
+        raise DatasetError(f"cannot read dataset {path}: {exc}") from None
+
+
+# ---- views of the global pairs for each student -------------------------------------------------
+
+
+def to_tokens(obs: np.ndarray) -> np.ndarray:
+    """Global views (B, 201) -> transformer tokens (B, 25, 9): each cell's 8 features + time."""
+    obs = np.asarray(obs, dtype=np.float64)
+    cells = obs[:, :-1].reshape(len(obs), GRID * GRID, CELL)
+    t = np.broadcast_to(obs[:, -1:, None], (len(obs), GRID * GRID, 1))
+    return np.concatenate([cells, t], axis=-1)
+
+
+def active_mask(obs: np.ndarray) -> np.ndarray:
+    """(B, 25) bool: the cells whose noisy one-hot index 3 or 4 exceeds 0.8 (actuators)."""
+    cells = np.asarray(obs)[:, :-1].reshape(len(obs), GRID * GRID, CELL)
+    return (cells[:, :, 3] > ACTIVE_THRESHOLD) | (cells[:, :, 4] > ACTIVE_THRESHOLD)
+
+
+def local_views(obs: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Row i's 3x3 neighbourhood of cell `cells[i]` in global view `obs[i]` -> (M, 73).
+
+    Neighbours in row offset -1..1 (outer), column offset -1..1 (inner) order; out-of-bounds ones
+    are a noise-free empty cell, in-bounds ones keep their noise; the time signal comes last.
+    """
+    obs = np.asarray(obs, dtype=np.float64)
+    cells = np.asarray(cells, dtype=np.int64)
+    m = len(obs)
+    padded = np.tile(_EMPTY, (m, GRID + 2, GRID + 2, 1))
+    padded[:, 1:-1, 1:-1] = obs[:, :-1].reshape(m, GRID, GRID, CELL)
+    r, c = np.divmod(cells, GRID)
+    off = np.arange(3)
+    rows = r[:, None, None] + off[None, :, None]
+    cols = c[:, None, None] + off[None, None, :]
+    win = padded[np.arange(m)[:, None, None], rows, cols]  # (M, 3, 3, 8)
+    return np.concatenate([win.reshape(m, 9 * CELL), obs[:, -1:]], axis=1)
+
+
+def modular_rows(obs: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All modular rows of a batch of global pairs: one per active voxel, pair by pair, each in
+    reading order -> (local views (M, 73), targets (M, 1)); the target is the teacher's output
+    for that voxel."""
+    pair, cell = np.nonzero(active_mask(obs))
+    return local_views(np.asarray(obs)[pair], cell), np.asarray(act)[pair, cell][:, None]
+
+
+class StudentData:
+    """The global pairs as a student of `kind` sees them, sample by sample.
+
+    global_fc: sample i is pair i, (201,) -> (25,). global_tx: pair i as tokens, (25, 9) -> (25,).
+    modular_fc: sample i is the i-th (pair, active voxel) row, as in the authors' modular dataset
+    (so uniform batches over samples weigh pairs by their number of actuators), (73,) -> (1,).
+    """
+
+    def __init__(self, kind: str, obs: np.ndarray, act: np.ndarray) -> None:
+        if kind not in ("global_fc", "global_tx", "modular_fc"):
+            raise ValueError(f"unknown student kind {kind!r}")
+        self.kind = kind
+        self.obs = np.asarray(obs, dtype=np.float64)
+        self.act = np.asarray(act, dtype=np.float64)
+        if kind == "modular_fc":
+            pair, cell = np.nonzero(active_mask(self.obs))
+            self.pair, self.cell = pair.astype(np.int64), cell.astype(np.int64)
+            self.n = len(pair)
+        else:
+            self.n = len(self.obs)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def batch(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(inputs, targets) float64 numpy arrays of samples `idx`."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if self.kind == "global_fc":
+            return self.obs[idx], self.act[idx]
+        if self.kind == "global_tx":
+            return to_tokens(self.obs[idx]), self.act[idx]
+        pair, cell = self.pair[idx], self.cell[idx]
+        return local_views(self.obs[pair], cell), self.act[pair, cell][:, None]
+
+
+def load_teachers(path: str | Path) -> Teachers:
+    """Only the teachers of a dataset file (bodies, params, fitness, cells), not its pairs."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"dataset file not found: {path}")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT:
+                raise DatasetError(f"{path} is not a {FORMAT} file")
+            g = f["teachers"]
+            return Teachers(
+                g["bodies"][()],
+                g["params"][()],
+                g["fitness"][()],
+                g["cells"][()],
+                str(f.attrs.get("spec", "all")),
+            )
+    except (OSError, KeyError) as exc:
+        raise DatasetError(f"cannot read dataset {path}: {exc}") from None

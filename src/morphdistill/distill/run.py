@@ -1,0 +1,190 @@
+"""The distillation run folder: select teachers, record the dataset, train; resume.
+
+A run folder holds::
+
+    RUN/config.json      kind "distill", the map run, its task, the resolved config, versions
+    RUN/log.txt          the run's log, appended across resumes
+    RUN/dataset.h5       the recorded pairs and the teachers (see `dataset`)
+    RUN/metrics.jsonl    one line per validation: step, train_loss, val_loss, wall_time
+    RUN/checkpoints/     ckpt-SSSSSSSSS.pt, the newest `keep_checkpoints`
+    RUN/student.npz      the student, a `morphdistill.controllers` file
+    RUN/loss.png         the loss curves
+    RUN/assessment.json, RUN/assessment.png   written by `morphdistill assess`
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from morphdistill.distill.config import (
+    DistillConfig,
+    DistillConfigError,
+    config_from_dict,
+    config_to_dict,
+    versions,
+)
+from morphdistill.distill.train import DATASET_FILE, TrainResult, train
+
+log = logging.getLogger("morphdistill.distill")
+
+CONFIG_FILE = "config.json"
+LOG_FILE = "log.txt"
+KIND = "distill"
+
+
+class DistillRunError(ValueError):
+    """A run folder that cannot be created, read or resumed; the message says what to do."""
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    from morphdistill.search.checkpoint import atomic_write_text
+
+    atomic_write_text(path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+
+def read_run(run: str | Path) -> tuple[dict[str, Any], DistillConfig]:
+    """(config.json document, config) of a distillation run folder.
+
+    Raises:
+        DistillRunError: not a distillation run folder, or its config is unreadable.
+    """
+    run = Path(run)
+    path = run / CONFIG_FILE
+    if not run.is_dir():
+        raise DistillRunError(f"run folder {run} does not exist")
+    if not path.is_file():
+        raise DistillRunError(f"{run} is not a run folder (no {CONFIG_FILE})")
+    try:
+        doc = json.loads(path.read_text())
+        if doc.get("kind") != KIND:
+            raise DistillRunError(
+                f"{run} is a {doc.get('kind')!r} run, not a distillation run (`morphdistill "
+                "distill --out`)"
+            )
+        return doc, config_from_dict(doc["config"], str(path))
+    except (json.JSONDecodeError, KeyError, TypeError, DistillConfigError) as exc:
+        raise DistillRunError(f"cannot read {path}: {exc}") from None
+
+
+def _attach_log(run: Path) -> logging.Handler:
+    handler = logging.FileHandler(run / LOG_FILE)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    logger = logging.getLogger("morphdistill.distill")
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    return handler
+
+
+def _record(run: Path, doc: dict, cfg: DistillConfig, teachers, executor: Any) -> None:
+    from morphdistill.distill.dataset import build_dataset
+
+    log.info("recording %d teachers x %d episodes", len(teachers), cfg.episodes)
+    build_dataset(
+        run / DATASET_FILE,
+        doc["task"],
+        teachers,
+        episodes=cfg.episodes,
+        seed=cfg.seed,
+        train_fraction=cfg.train_fraction,
+        max_decisions=cfg.max_decisions or None,
+        backend=cfg.backend,
+        executor=executor,
+        block=cfg.collect_block,
+        attrs={"map": doc["map"], "config": config_to_dict(cfg), "versions": doc["versions"]},
+    )
+
+
+def _executor(name: str, workers: int | None, address: str | None):
+    from morphdistill.evaluation.executors import make_executor
+
+    return make_executor(name, workers=workers, address=address)
+
+
+def run_distill(
+    out: str | Path,
+    map_run: str | Path,
+    cfg: DistillConfig,
+    *,
+    executor: str = "serial",
+    workers: int | None = None,
+    address: str | None = None,
+) -> TrainResult:
+    """Create run folder `out`: select the teachers of `map_run`, record the dataset, train.
+
+    Everything is checked (map, teacher spec, selection) before anything is written.
+
+    Raises:
+        DistillRunError: `out` already holds a run.
+        TeacherError: a missing map run, a bad spec or an empty selection.
+    """
+    from morphdistill.distill.teachers import map_task, select_teachers
+
+    out = Path(out)
+    if (out / CONFIG_FILE).exists():
+        raise DistillRunError(f"{out} already holds a run; continue it with --resume {out}")
+    map_run = Path(map_run).resolve()
+    task = map_task(map_run)
+    teachers = select_teachers(map_run, cfg.teachers)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {
+        "kind": KIND,
+        "map": str(map_run),
+        "task": task,
+        "n_teachers": len(teachers),
+        "config": config_to_dict(cfg),
+        "versions": versions(),
+    }
+    _write_json(out / CONFIG_FILE, doc)
+    handler = _attach_log(out)
+    try:
+        log.info("new run: %d teachers (%s) from %s", len(teachers), cfg.teachers, map_run)
+        ex = _executor(executor, workers, address)
+        try:
+            _record(out, doc, cfg, teachers, ex)
+        finally:
+            ex.close()
+        return train(out, cfg)
+    finally:
+        logging.getLogger("morphdistill.distill").removeHandler(handler)
+        handler.close()
+
+
+def resume_distill(
+    run: str | Path,
+    *,
+    steps: int | None = None,
+    executor: str = "serial",
+    workers: int | None = None,
+    address: str | None = None,
+) -> TrainResult:
+    """Continue a run: record the dataset if it is missing (same seed, same pairs), then train from
+    the newest readable checkpoint. `steps` extends (never shrinks below the checkpoint) the run."""
+    from morphdistill.distill.teachers import select_teachers
+
+    run = Path(run)
+    doc, cfg = read_run(run)
+    if steps is not None and steps != cfg.steps:
+        try:
+            cfg = dataclasses.replace(cfg, steps=steps)
+        except DistillConfigError as exc:
+            raise DistillRunError(str(exc)) from None
+        doc["config"] = config_to_dict(cfg)
+        _write_json(run / CONFIG_FILE, doc)
+    handler = _attach_log(run)
+    try:
+        if not (run / DATASET_FILE).is_file():
+            log.info("dataset missing: recording it again")
+            teachers = select_teachers(doc["map"], cfg.teachers)
+            ex = _executor(executor, workers, address)
+            try:
+                _record(run, doc, cfg, teachers, ex)
+            finally:
+                ex.close()
+        return train(run, cfg, resume=True)
+    finally:
+        logging.getLogger("morphdistill.distill").removeHandler(handler)
+        handler.close()

@@ -1,0 +1,311 @@
+"""Student training: one readable loop (CleanRL style), checkpoints and a bit-exact resume.
+
+As in the authors' `distill.py` (reference-facts section 7.2): Adam (lr 1e-3), plain MSE over every
+output element (no mask for empty or passive slots), batches of 128 drawn uniformly with
+replacement, float64 on the CPU. Validation MSE is measured every `val_every` steps on a fixed,
+seeded subset of the validation pairs (the authors used one random validation batch; a fixed
+subset makes the curve comparable from point to point).
+
+Randomness: torch's initialization is seeded with `torch.manual_seed(cfg.seed)` (inside
+`fork_rng`, so the caller's global state is untouched); batches come from
+`default_rng(SeedSequence(seed, (3,)))`; the validation subset from `SeedSequence(seed, (4,))`.
+A checkpoint holds the model, the Adam state, the batch generator's state and the step, so a
+resumed run ends on exactly the parameters of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from morphdistill.distill.config import DistillConfig
+from morphdistill.distill.dataset import StudentData, load_dataset
+
+log = logging.getLogger("morphdistill.distill")
+
+BATCH_KEY, VAL_KEY = 3, 4
+CKPT_DIR = "checkpoints"
+METRICS_FILE = "metrics.jsonl"
+STUDENT_FILE = "student.npz"
+LOSS_PNG = "loss.png"
+DATASET_FILE = "dataset.h5"
+CKPT_FORMAT = "morphdistill.distill.checkpoint/1"
+_CKPT = re.compile(r"^ckpt-(\d{9})\.pt$")
+_EVAL_CHUNK = 2048  # validation samples per forward pass (bounds the transformer's memory)
+
+
+class TrainError(ValueError):
+    """Training that cannot start: no samples, or a run asked to shrink below its checkpoint."""
+
+
+@dataclass
+class TrainResult:
+    """What `train` leaves behind."""
+
+    student: Path
+    step: int
+    val_loss: float
+    params: np.ndarray
+
+
+# ---- helpers the loop calls ---------------------------------------------------------------------
+
+
+def validation_subset(n_val: int, n_samples: int, seed: int) -> np.ndarray:
+    """Sorted indices of the fixed validation pairs (all when n_samples is 0 or >= n_val)."""
+    if n_samples == 0 or n_samples >= n_val:
+        return np.arange(n_val)
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(VAL_KEY,)))
+    return np.sort(rng.choice(n_val, size=n_samples, replace=False))
+
+
+def mse_over(model, data: StudentData) -> float:
+    """Mean squared error over every output element of every sample of `data`."""
+    import torch
+
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for s in range(0, len(data), _EVAL_CHUNK):
+            x, y = data.batch(np.arange(s, min(len(data), s + _EVAL_CHUNK)))
+            err = model(torch.from_numpy(x)) - torch.from_numpy(y)
+            total += float((err**2).sum())
+            count += err.numel()
+    return total / max(count, 1)
+
+
+def checkpoint_path(run: Path, step: int) -> Path:
+    """`RUN/checkpoints/ckpt-SSSSSSSSS.pt`."""
+    return Path(run) / CKPT_DIR / f"ckpt-{step:09d}.pt"
+
+
+def save_checkpoint(run: Path, state: dict, keep: int) -> Path:
+    """torch.save `state` to a temp file, fsync, rename; keep only the newest `keep`."""
+    import torch
+
+    path = checkpoint_path(run, state["step"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    found = sorted(p for p in path.parent.iterdir() if _CKPT.match(p.name))
+    for old in found[:-keep]:
+        old.unlink()
+    return path
+
+
+def load_latest_checkpoint(run: Path) -> dict | None:
+    """The newest readable checkpoint's state, or None if there is none.
+
+    An unreadable one is logged by name, renamed `*.corrupt` (kept) and the previous one is tried.
+    """
+    import torch
+
+    folder = Path(run) / CKPT_DIR
+    if not folder.is_dir():
+        return None
+    for path in sorted((p for p in folder.iterdir() if _CKPT.match(p.name)), reverse=True):
+        try:
+            state = torch.load(path, weights_only=True)
+            if state.get("format") != CKPT_FORMAT or state["step"] != int(
+                _CKPT.match(path.name).group(1)
+            ):
+                raise ValueError("not a distillation checkpoint of this step")
+            return state
+        except Exception as exc:  # any unreadable file: report it, keep it, fall back
+            log.warning(
+                "checkpoint %s is truncated or corrupt (%s); falling back to the previous one",
+                path,
+                exc,
+            )
+            path.rename(path.with_name(path.name + ".corrupt"))
+    return None
+
+
+def truncate_metrics(path: Path, step: int) -> None:
+    """Drop metrics lines past `step` (and a torn last line): they are recomputed on resume."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["step"] <= step:
+                keep.append(line)
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text("".join(k + "\n" for k in keep))
+    os.replace(tmp, path)
+
+
+def _append_metrics(path: Path, row: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+
+
+# ---- the loop -----------------------------------------------------------------------------------
+
+
+def train(run: str | Path, cfg: DistillConfig, *, resume: bool = False) -> TrainResult:
+    """Train the student of `cfg.model` on `RUN/dataset.h5`; write metrics, checkpoints, student.
+
+    Args:
+        run: the run folder (holds `dataset.h5`; gets `metrics.jsonl`, `checkpoints/`,
+            `student.npz`, `loss.png`).
+        cfg: the run's config.
+        resume: continue from the newest readable checkpoint (from step 0 if there is none).
+    """
+    import torch
+
+    from morphdistill.controllers import get_flat, make_model, save_controller
+
+    run = Path(run)
+    data = load_dataset(run / DATASET_FILE)
+    train_set = StudentData(cfg.model, data.obs_train, data.act_train)
+    val_idx = validation_subset(len(data.obs_val), cfg.val_samples, cfg.seed)
+    val_set = StudentData(cfg.model, data.obs_val[val_idx], data.act_val[val_idx])
+    if len(train_set) == 0:
+        raise TrainError(f"the training set has no {cfg.model} samples (no active voxel seen)")
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        model = make_model(cfg.model)  # float64, PyTorch's default initialization
+    model.train()
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(BATCH_KEY,)))
+    step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
+
+    metrics = run / METRICS_FILE
+    state = load_latest_checkpoint(run) if resume else None
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        rng.bit_generator.state = json.loads(state["rng"])
+        step, loss_sum, loss_count = state["step"], state["loss_sum"], state["loss_count"]
+        wall = state["wall_time"]
+        if step > cfg.steps:
+            raise TrainError(
+                f"the newest checkpoint is at step {step}, past steps = {cfg.steps}; "
+                "a run cannot shrink (give --steps >= the checkpoint's step)"
+            )
+        log.info("resumed from step %d", step)
+    if resume:
+        truncate_metrics(metrics, step)
+    else:
+        metrics.unlink(missing_ok=True)
+
+    val_loss = float("nan")
+    t0 = time.perf_counter() - wall
+    while step < cfg.steps:
+        idx = rng.integers(0, len(train_set), size=cfg.batch_size)
+        x, y = train_set.batch(idx)
+        pred = model(torch.from_numpy(x))
+        loss = torch.mean((pred - torch.from_numpy(y)) ** 2)  # every element, no mask
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        step += 1
+        loss_sum += loss.item()
+        loss_count += 1
+
+        last = step == cfg.steps
+        if step % cfg.val_every == 0 or last:
+            model.eval()
+            val_loss = mse_over(model, val_set)
+            model.train()
+            row = {
+                "step": step,
+                "train_loss": loss_sum / loss_count,
+                "val_loss": val_loss,
+                "wall_time": time.perf_counter() - t0,
+            }
+            _append_metrics(metrics, row)
+            log.info("step %d: train %.6g, val %.6g", step, row["train_loss"], val_loss)
+            loss_sum, loss_count = 0.0, 0
+        if step % cfg.checkpoint_every == 0 or last:
+            save_checkpoint(
+                run,
+                {
+                    "format": CKPT_FORMAT,
+                    "step": step,
+                    "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "rng": json.dumps(rng.bit_generator.state),
+                    "loss_sum": loss_sum,
+                    "loss_count": loss_count,
+                    "wall_time": time.perf_counter() - t0,
+                },
+                cfg.keep_checkpoints,
+            )
+
+    if not np.isfinite(val_loss):  # resumed a finished run: measure the final model again
+        model.eval()
+        val_loss = mse_over(model, val_set)
+    params = get_flat(model)
+    meta = {
+        "source": "distill",
+        "teachers": cfg.teachers,
+        "n_teachers": len(data.teachers),
+        "steps": step,
+        "val_loss": val_loss,
+        "seed": cfg.seed,
+    }
+    student = save_controller(run / STUDENT_FILE, cfg.model, params, meta)
+    title = f"{cfg.model} student, {len(data.teachers)} teachers"
+    plot_losses(metrics, run / LOSS_PNG, title=title)
+    return TrainResult(student, step, val_loss, params)
+
+
+def read_metrics(path: str | Path) -> list[dict]:
+    """Parsed `metrics.jsonl` lines (a torn last line is skipped)."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def plot_losses(metrics: str | Path, out: str | Path, title: str = "") -> Path:
+    """Train (interval mean) and validation MSE against step, log scale; written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    rows = read_metrics(metrics)
+    out = Path(out)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if rows:
+        steps = [r["step"] for r in rows]
+        ax.plot(steps, [r["train_loss"] for r in rows], label="train (interval mean)")
+        ax.plot(steps, [r["val_loss"] for r in rows], label="validation")
+        ax.set_yscale("log")
+        ax.legend()
+    ax.set_xlabel("step")
+    ax.set_ylabel("MSE")
+    ax.set_title(title)
+    fig.tight_layout()
+    tmp = out.with_name(f".{out.stem}.tmp-{os.getpid()}{out.suffix}")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
