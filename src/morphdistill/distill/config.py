@@ -40,6 +40,9 @@ class DistillConfig:
         val_samples: validation pairs in the fixed, seeded validation subset; 0 uses all of them.
         checkpoint_every: steps between checkpoints (the last step always gets one).
         keep_checkpoints: how many recent checkpoints to keep.
+        torch_threads: torch's intra-op threads while training; 0 keeps torch's default. In the
+            config because the last bits of a float reduction can depend on the thread count, so
+            a resume must use the same. 1 is fastest for these small models on a busy machine.
         seed: seeds the recording noise, the shuffle, torch's initialization and the batches.
         backend: physics backend for recording and assessing (`evogym` is the reference).
         assess_runs: noisy episodes per body for the student and for each teacher (paper: 10).
@@ -61,6 +64,7 @@ class DistillConfig:
     val_samples: int = 4096
     checkpoint_every: int = 5000
     keep_checkpoints: int = 2
+    torch_threads: int = 1
     seed: int = 0
     backend: str = "evogym"
     assess_runs: int = 10
@@ -86,6 +90,10 @@ class DistillConfig:
         if self.max_decisions < 0:
             raise DistillConfigError(
                 f"max_decisions must be >= 0 (0: the task's); got {self.max_decisions}"
+            )
+        if self.torch_threads < 0:
+            raise DistillConfigError(
+                f"torch_threads must be >= 0 (0: torch's default); got {self.torch_threads}"
             )
         if self.val_samples < 0:
             raise DistillConfigError(f"val_samples must be >= 0 (0: all); got {self.val_samples}")

@@ -161,6 +161,19 @@ def _append_metrics(path: Path, row: dict) -> None:
 
 
 def train(run: str | Path, cfg: DistillConfig, *, resume: bool = False) -> TrainResult:
+    """Train the student (see `_train`) with `cfg.torch_threads` torch threads."""
+    import torch
+
+    before = torch.get_num_threads()
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    try:
+        return _train(Path(run), cfg, resume)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
     """Train the student of `cfg.model` on `RUN/dataset.h5`; write metrics, checkpoints, student.
 
     Args:
@@ -173,7 +186,6 @@ def train(run: str | Path, cfg: DistillConfig, *, resume: bool = False) -> Train
 
     from morphdistill.controllers import get_flat, make_model, save_controller
 
-    run = Path(run)
     data = load_dataset(run / DATASET_FILE)
     train_set = StudentData(cfg.model, data.obs_train, data.act_train)
     val_idx = validation_subset(len(data.obs_val), cfg.val_samples, cfg.seed)
