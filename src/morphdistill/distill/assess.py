@@ -135,14 +135,17 @@ def assess(
         backend=cfg.backend,
         max_decisions=cfg.max_decisions or None,
     )
-    stu = evaluate(
-        doc["task"],
-        teachers.bodies,
-        np.tile(params, (len(teachers), 1)),
-        kind=kind,
-        seed=np.random.SeedSequence(cfg.seed, spawn_key=(ASSESS_KEY, 0)),
-        **common,
-    )
+    from morphdistill.distill.train import torch_threads
+
+    with torch_threads(cfg.torch_threads):  # the torch students' forward passes, in this process
+        stu = evaluate(
+            doc["task"],
+            teachers.bodies,
+            np.tile(params, (len(teachers), 1)),
+            kind=kind,
+            seed=np.random.SeedSequence(cfg.seed, spawn_key=(ASSESS_KEY, 0)),
+            **common,
+        )
     tea = evaluate(
         doc["task"],
         teachers.bodies,

@@ -20,6 +20,7 @@ import logging
 import os
 import re
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -160,17 +161,24 @@ def _append_metrics(path: Path, row: dict) -> None:
 # ---- the loop -----------------------------------------------------------------------------------
 
 
-def train(run: str | Path, cfg: DistillConfig, *, resume: bool = False) -> TrainResult:
-    """Train the student (see `_train`) with `cfg.torch_threads` torch threads."""
+@contextmanager
+def torch_threads(n: int):
+    """Run the block with `n` torch intra-op threads (0: leave them), then restore the count."""
     import torch
 
     before = torch.get_num_threads()
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
+    if n:
+        torch.set_num_threads(n)
     try:
-        return _train(Path(run), cfg, resume)
+        yield
     finally:
         torch.set_num_threads(before)
+
+
+def train(run: str | Path, cfg: DistillConfig, *, resume: bool = False) -> TrainResult:
+    """Train the student (see `_train`) with `cfg.torch_threads` torch threads."""
+    with torch_threads(cfg.torch_threads):
+        return _train(Path(run), cfg, resume)
 
 
 def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
