@@ -62,7 +62,7 @@ class EngineBatch:
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
-        self.colb = np.zeros((self.n, 4, max(1, p.col_start.shape[1])))
+        self.colb = np.zeros((self.n, 5, max(2, p.col_start.shape[1])))
         kernels.init_static(
             self.pos, p.vox, p.ts, p.n_ts, p.col_start, p.col_len, p.col_vox, p.n_cols,
             self.boxes, self.colb,

@@ -304,7 +304,11 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns):
 
 
 @njit(cache=True)
-def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax, smin):
+def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax, smin, ty):
+    """Per terrain column: x-bounds of its voxels' AABBs, their running prefix max / suffix min;
+    ty = (min, max) y over all terrain surface voxels."""
+    ylo = np.inf
+    yhi = -np.inf
     for c in range(ncols):
         lo = np.inf
         hi = -np.inf
@@ -314,8 +318,14 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
                 lo = box[v, 0]
             if box[v, 2] > hi:
                 hi = box[v, 2]
+            if box[v, 1] < ylo:
+                ylo = box[v, 1]
+            if box[v, 3] > yhi:
+                yhi = box[v, 3]
         cmin[c] = lo
         cmax[c] = hi
+    ty[0] = ylo
+    ty[1] = yhi
     run = -np.inf
     for c in range(ncols):
         if cmax[c] > run:
@@ -376,6 +386,7 @@ def _robot_env(
     cmax = colb[b, 1]
     pmax = colb[b, 2]
     smin = colb[b, 3]
+    ty = colb[b, 4]
 
     n_steps = n_updates // UPDATES_PER_STEP
     for step in range(n_steps):
@@ -389,7 +400,7 @@ def _robot_env(
                     if t_moving[b, q]:
                         _aabb(X, vox, b, ts[b, q], box)
                 _column_bounds(box, ts[b], col_start[b], col_len[b], col_vox[b], ncols,
-                               cmin, cmax, pmax, smin)
+                               cmin, cmax, pmax, smin, ty)
             for i in range(P):
                 cf[i, 0] = 0.0
                 cf[i, 1] = 0.0
@@ -407,6 +418,8 @@ def _robot_env(
             if ncols > 0:
                 for q in range(nrs):
                     vi = rs[b, q]
+                    if box[vi, 1] > ty[1] or box[vi, 3] < ty[0]:
+                        continue  # above (or below) every terrain voxel: no AABB can overlap
                     s0 = int(math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL)) - col_origin[b]
                     nh = _scan_columns(vi, -1, s0, b, box, vox, ts, t_relevant, col_start, col_len,
                                        col_vox, ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf,
@@ -651,7 +664,7 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
         for q in range(n_ts[b]):
             _aabb(pos[b], vox, b, ts[b, q], boxes[b])
         _column_bounds(boxes[b], ts[b], col_start[b], col_len[b], col_vox[b], n_cols[b],
-                       colb[b, 0], colb[b, 1], colb[b, 2], colb[b, 3])
+                       colb[b, 0], colb[b, 1], colb[b, 2], colb[b, 3], colb[b, 4])
 
 
 @njit(cache=True)
