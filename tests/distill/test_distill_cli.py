@@ -43,6 +43,8 @@ def test_distill_assess_resume(tiny_map, tmp_path, capsys):
     assert s["matched"] + s["worse"] + s["better"] + s["failed"] == n
     assert all(len(b["student_returns"]) == 2 for b in a["bodies"])
     assert (run / "assessment.png").stat().st_size > 0
+    assert main([*argv, *TINY, "--out", str(run)]) == 2  # never overwrite a run
+    assert "already holds a run" in capsys.readouterr().err
 
     # the dataset and the training are reproducible from the run folder alone: drop them, resume
     (run / "dataset.h5").unlink()

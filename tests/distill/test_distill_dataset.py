@@ -139,3 +139,16 @@ def test_collect_real_teachers_matches_evaluate_and_is_deterministic(tiny_map, t
     assert np.array_equal(both[np.lexsort(both.T)], rec.obs[np.lexsort(rec.obs.T)])
     assert np.array_equal(a.obs_train, b.obs_train) and np.array_equal(a.act_val, b.act_val)
     assert a.attrs["spec"] == "best:3" and a.teacher_returns.shape == (3, 2)
+
+
+@pytest.mark.evogym
+def test_collect_does_not_depend_on_the_executor(tiny_map):
+    from morphdistill.evaluation.executors import make_executor
+
+    teachers = select_teachers(tiny_map, "best:4")
+    kw = dict(episodes=2, seed=9, max_decisions=4, block=3)
+    serial = collect("walker", teachers, **kw)
+    with make_executor("process", workers=2) as ex:
+        pooled = collect("walker", teachers, executor=ex, **kw)
+    assert np.array_equal(serial.obs, pooled.obs) and np.array_equal(serial.act, pooled.act)
+    assert np.array_equal(serial.teacher, pooled.teacher)
