@@ -1,0 +1,78 @@
+"""EngineBatch behaviour that needs no evogym simulator (only its world files)."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+from engine_parity_helpers import action, parity_bodies
+
+from morphdistill.sim.backend import BackendUnavailableError, make_batch
+from morphdistill.sim.engine import EngineBatch
+from morphdistill.sim.engine import world as world_mod
+
+needs_world_files = pytest.mark.skipif(
+    importlib.util.find_spec("evogym") is None, reason="evogym's world files are not installed"
+)
+
+
+@needs_world_files
+def test_make_batch_builds_the_engine():
+    batch = make_batch("engine", "Walker-v0", parity_bodies(n_random=2, seed=1))
+    assert isinstance(batch, EngineBatch) and batch.n == 10
+
+
+@needs_world_files
+@pytest.mark.parametrize("env_id", ["Walker-v0", "BridgeWalker-v0"])
+def test_threads_and_batch_composition_do_not_change_results(env_id):
+    import numba
+
+    bodies = parity_bodies(n_random=4, seed=3)
+    runs = []
+    for threads, order in ((1, slice(None)), (2, slice(None)), (2, slice(None, None, -1))):
+        numba.set_num_threads(threads)
+        batch = EngineBatch(env_id, bodies[order])
+        idx = np.arange(len(bodies))[order]
+        out = np.zeros((len(bodies), 20))
+        for t in range(20):
+            res = batch.step([action("osc", int(i), int(batch.n_actuators[j]), t) for j, i in enumerate(idx)])
+            out[idx, t] = res.reward
+        runs.append(out)
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
+
+
+@needs_world_files
+def test_reset_replays_the_same_episode_and_skipped_robots_wait():
+    bodies = parity_bodies(n_random=2, seed=5)[:3]
+    batch = EngineBatch("Walker-v0", bodies)
+    acts = [[action("osc", b, int(batch.n_actuators[b]), t) for b in range(3)] for t in range(10)]
+    first = [batch.step(a).reward for a in acts]
+    batch.reset()
+    again = [batch.step(a).reward for a in acts]
+    np.testing.assert_array_equal(first, again)
+    batch.reset()
+    res = batch.step([acts[0][0], None, acts[0][2]])
+    assert np.isnan(res.reward[1]) and not np.isnan(res.reward[0])
+    pos, vel = batch.robot_points(1)
+    np.testing.assert_array_equal(pos, batch.packed.pos0[1, : pos.shape[1]].T / 0.1 * 0.1)
+    assert not vel.any()
+
+
+@needs_world_files
+def test_errors_name_the_fix():
+    batch = EngineBatch("Walker-v0", parity_bodies(n_random=0, seed=0)[:1])
+    with pytest.raises(ValueError, match=r"must have \d+ values"):
+        batch.step([np.ones(3)])
+    with pytest.raises(ValueError, match="one entry per robot"):
+        batch.step([])
+    with pytest.raises(ValueError, match="engine supports env_id"):
+        EngineBatch("Climber-v0", parity_bodies(n_random=0, seed=0)[:1])
+
+
+def test_missing_evogym_data_is_a_backend_error(monkeypatch):
+    monkeypatch.setattr(world_mod.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(BackendUnavailableError, match="evogym is not installed"):
+        world_mod.sim_files_dir()
