@@ -40,6 +40,7 @@ COLLECT_KEY, SHUFFLE_KEY = 1, 2  # SeedSequence spawn keys under the run seed
 GRID, CELL = 5, 8
 OBS_SIZE, ACT_SIZE = GRID * GRID * CELL + 1, GRID * GRID
 ACTIVE_THRESHOLD = 0.8  # one-hot index 3 or 4 above this marks an actuator (the authors' rule)
+_WRITE_ROWS = 1 << 16  # rows per slice written to HDF5
 _EMPTY = np.array([1, 0, 0, 0, 0, 0, 0, 0], dtype=np.float64)
 
 
@@ -137,10 +138,15 @@ def write_dataset(
     try:
         with h5py.File(tmp, "w") as f:
             for name, idx in (("train", train_idx), ("val", val_idx)):
-                f.create_dataset(f"obs_{name}", data=rec.obs[idx])
-                f.create_dataset(f"act_{name}", data=rec.act[idx])
-                f.create_dataset(f"teacher_{name}", data=rec.teacher[idx])
-                f.create_dataset(f"step_{name}", data=rec.step[idx])
+                for field, src in (
+                    ("obs", rec.obs),
+                    ("act", rec.act),
+                    ("teacher", rec.teacher),
+                    ("step", rec.step),
+                ):
+                    out = f.create_dataset(f"{field}_{name}", (len(idx), *src.shape[1:]), src.dtype)
+                    for s in range(0, len(idx), _WRITE_ROWS):  # no full shuffled copy in memory
+                        out[s : s + _WRITE_ROWS] = src[idx[s : s + _WRITE_ROWS]]
             g = f.create_group("teachers")
             g.create_dataset("bodies", data=np.asarray(teachers.bodies, np.int8))
             g.create_dataset("params", data=np.asarray(teachers.params, np.float64))
@@ -311,7 +317,7 @@ class StudentData:
         self.act = np.asarray(act, dtype=np.float64)
         if kind == "modular_fc":
             pair, cell = np.nonzero(active_mask(self.obs))
-            self.pair, self.cell = pair.astype(np.int64), cell.astype(np.int64)
+            self.pair, self.cell = pair.astype(np.int32), cell.astype(np.int8)
             self.n = len(pair)
         else:
             self.n = len(self.obs)
@@ -326,7 +332,7 @@ class StudentData:
             return self.obs[idx], self.act[idx]
         if self.kind == "global_tx":
             return to_tokens(self.obs[idx]), self.act[idx]
-        pair, cell = self.pair[idx], self.cell[idx]
+        pair, cell = self.pair[idx].astype(np.int64), self.cell[idx].astype(np.int64)
         return local_views(self.obs[pair], cell), self.act[pair, cell][:, None]
 
 
