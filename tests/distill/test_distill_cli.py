@@ -56,6 +56,9 @@ def test_distill_assess_resume(tiny_map, tmp_path, capsys):
     assert np.array_equal(load_controller(run / "student.npz")[1], params)
     assert main(["distill", "--resume", str(run), "--steps", "40"]) == 0  # extend the run
     assert load_controller(run / "student.npz")[2]["steps"] == 40
+    assert main(["distill", "--resume", str(run), "--steps", "20"]) == 2  # never shrink
+    assert "cannot shrink" in capsys.readouterr().err
+    assert json.loads((run / "config.json").read_text())["config"]["steps"] == 40  # untouched
 
 
 ARGS = ["--preset", "smoke", "--out", "{d}/x"]

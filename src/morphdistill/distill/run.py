@@ -27,7 +27,7 @@ from morphdistill.distill.config import (
     config_to_dict,
     versions,
 )
-from morphdistill.distill.train import DATASET_FILE, TrainResult, train
+from morphdistill.distill.train import DATASET_FILE, TrainResult, checkpoint_steps, train
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -168,6 +168,12 @@ def resume_distill(
     run = Path(run)
     doc, cfg = read_run(run)
     if steps is not None and steps != cfg.steps:
+        done = max(checkpoint_steps(run), default=0)
+        if steps < done:
+            raise DistillRunError(
+                f"--steps {steps} is below the run's newest checkpoint (step {done}); a run cannot "
+                "shrink"
+            )
         try:
             cfg = dataclasses.replace(cfg, steps=steps)
         except DistillConfigError as exc:

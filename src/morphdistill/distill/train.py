@@ -108,6 +108,14 @@ def save_checkpoint(run: Path, state: dict, keep: int) -> Path:
     return path
 
 
+def checkpoint_steps(run: Path) -> list[int]:
+    """Steps of the checkpoint files in `RUN/checkpoints`, oldest first (by name; not read)."""
+    folder = Path(run) / CKPT_DIR
+    if not folder.is_dir():
+        return []
+    return sorted(int(m.group(1)) for p in folder.iterdir() if (m := _CKPT.match(p.name)))
+
+
 def load_latest_checkpoint(run: Path) -> dict | None:
     """The newest readable checkpoint's state, or None if there is none.
 
@@ -228,7 +236,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
     else:
         metrics.unlink(missing_ok=True)
 
-    val_loss = float("nan")
+    start, val_loss = step, float("nan")
     t0 = time.perf_counter() - wall
     while step < cfg.steps:
         idx = rng.integers(0, len(train_set), size=cfg.batch_size)
@@ -272,7 +280,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
                 cfg.keep_checkpoints,
             )
 
-    if not np.isfinite(val_loss):  # resumed a finished run: measure the final model again
+    if step == start:  # resumed a finished run: measure the final model again
         model.eval()
         val_loss = mse_over(model, val_set)
     params = get_flat(model)
