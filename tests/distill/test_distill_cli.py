@@ -74,6 +74,7 @@ ARGS = ["--preset", "smoke", "--out", "{d}/x"]
         (["distill", "--map", "{m}", "--teachers", "best:999", *ARGS], "asks for 999 teachers"),
         (["distill", "--map", "{m}", "--model", "rnn", *ARGS], "unknown model 'rnn'"),
         (["distill", "--map", "{m}", "--steps", "0", *ARGS], "steps must be >= 1"),
+        (["distill", "--map", "{m}", "--backend", "bullet", *ARGS], "unknown backend 'bullet'"),
         (["distill", "--preset", "smoke"], "exactly one of --out RUN"),
         (["distill", "--out", "{d}/x"], "--map RUN .* is required"),
         (["distill", "--resume", "{d}", "--model", "global_tx"], "drop --model"),

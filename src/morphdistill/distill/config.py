@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 PRESETS = ("smoke", "paper")
+BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
 MODELS = ("global_fc", "global_tx", "modular_fc")
 
 
@@ -101,6 +102,10 @@ class DistillConfig:
             raise DistillConfigError(f"train_fraction must be in (0, 1); got {self.train_fraction}")
         if not self.lr > 0:
             raise DistillConfigError(f"lr must be > 0; got {self.lr}")
+        if self.backend not in BACKENDS:
+            raise DistillConfigError(
+                f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
+            )
         from morphdistill.distill.teachers import parse_spec
 
         parse_spec(self.teachers)
