@@ -261,10 +261,12 @@ def _overlap(box, i, j):
 
 
 @njit(cache=True)
-def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns):
+def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, pb_idx):
     """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
 
-    Writes the force (= acceleration) of the integrated points into F.
+    Writes the force (= acceleration) of the integrated points into F. Each point sums its spring
+    forces as evogym's scatter does: 0, minus f of its springs as endpoint a in spring order,
+    plus f of its springs as endpoint b in spring order (same operations, same order).
     """
     for s in range(ns):
         a = sa[s]
@@ -277,20 +279,18 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns):
         fs[s, 1] = vy * m
     for i in range(nd):
         p = dyn[i]
-        F[p, 0] = 0.0
-        F[p, 1] = 0.0
-    for s in range(ns):
-        a = sa[s]
-        F[a, 0] -= fs[s, 0]
-        F[a, 1] -= fs[s, 1]
-    for s in range(ns):
-        b = sb[s]
-        F[b, 0] += fs[s, 0]
-        F[b, 1] += fs[s, 1]
-    for i in range(nd):
-        p = dyn[i]
-        fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
-        fy = F[p, 1] + V[p, 1] * (-VISCOUS_DRAG)
+        fx = 0.0
+        fy = 0.0
+        for k in range(pa_ptr[i], pa_ptr[i + 1]):
+            s = pa_idx[k]
+            fx -= fs[s, 0]
+            fy -= fs[s, 1]
+        for k in range(pb_ptr[i], pb_ptr[i + 1]):
+            s = pb_idx[k]
+            fx += fs[s, 0]
+            fy += fs[s, 1]
+        fx = fx + V[p, 0] * (-VISCOUS_DRAG)
+        fy = fy + V[p, 1] * (-VISCOUS_DRAG)
         fy = fy + 1.0 * (-GRAVITY)
         fx = fx + cf[p, 0]
         fy = fy + cf[p, 1]
@@ -342,7 +342,7 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
 def _robot_env(
     b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out, unstable_out,
     n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
-    vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
+    pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
     col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability).
@@ -406,7 +406,10 @@ def _robot_env(
                 cf[i, 1] = 0.0
             nh = 0
             # robot self-contacts: each unordered overlapping pair is visited twice by evogym's
-            # tree traversal, each visit testing both directions -> every force counted twice
+            # tree traversal, each visit testing both directions -> every force counted twice.
+            # The same pass counts evogym's instability test (is_any_robot_self_colliding):
+            # ordered pairs of overlapping surface voxels that are not grid neighbours.
+            count = 0
             for q in range(nrs):
                 vi = rs[b, q]
                 for r in range(q + 1, nrs):
@@ -414,6 +417,8 @@ def _robot_env(
                     if _overlap(box, vi, vj):
                         nh = _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh)
                         nh = _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh)
+                        if abs(v_gx[b, vi] - v_gx[b, vj]) >= 1.001 or abs(v_gy[b, vi] - v_gy[b, vj]) >= 1.001:
+                            count += 2
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
                 for q in range(nrs):
@@ -434,17 +439,6 @@ def _robot_env(
 
             _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
-            # ---- instability count on the AABBs of this update's start
-            count = 0
-            for q in range(nrs):
-                vi = rs[b, q]
-                for r in range(q + 1, nrs):
-                    vj = rs[b, r]
-                    if abs(v_gx[b, vi] - v_gx[b, vj]) < 1.001 and abs(v_gy[b, vi] - v_gy[b, vj]) < 1.001:
-                        continue
-                    if _overlap(box, vi, vj):
-                        count += 2
-
             # ---- update_actuators: rest length moves toward the goal, on every spring
             for s in range(ns):
                 dxs = X[sa[s], 0] - X[sb[s], 0]
@@ -459,7 +453,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1]
                 Vs[p, 0] = Vv[p, 0]
                 Vs[p, 1] = Vv[p, 1]
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
             for i in range(nd):
                 p = dy[i]
                 k1[p, 0] = Vs[p, 0] * DT
@@ -470,7 +464,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k1[p, 1] * 0.5
                 Vs[p, 0] = Vv[p, 0] + k1[p, 2] * 0.5
                 Vs[p, 1] = Vv[p, 1] + k1[p, 3] * 0.5
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
             for i in range(nd):
                 p = dy[i]
                 k2[p, 0] = Vs[p, 0] * DT
@@ -481,7 +475,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k2[p, 1] * 0.5
                 Vs[p, 0] = Vv[p, 0] + k2[p, 2] * 0.5
                 Vs[p, 1] = Vv[p, 1] + k2[p, 3] * 0.5
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
             for i in range(nd):
                 p = dy[i]
                 k3[p, 0] = Vs[p, 0] * DT
@@ -492,7 +486,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k3[p, 1]
                 Vs[p, 0] = Vv[p, 0] + k3[p, 2]
                 Vs[p, 1] = Vv[p, 1] + k3[p, 3]
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns)
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
             fx_ = fixed[b]
             for i in range(nd):
                 p = dy[i]
@@ -642,7 +636,7 @@ def step_batch(
     active, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
     unstable_out, steps_done,
     n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
-    vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
+    pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
     col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel."""
@@ -651,7 +645,7 @@ def step_batch(
         steps_done[b] = _robot_env(
             b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
             unstable_out, n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf,
-            n_springs, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
+            n_springs, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
             t_relevant, col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes,
             colb,
         )

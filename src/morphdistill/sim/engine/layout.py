@@ -33,6 +33,10 @@ class Packed:
     e_k: np.ndarray
     e_surf: np.ndarray
     n_springs: np.ndarray
+    pa_ptr: np.ndarray
+    pa_idx: np.ndarray
+    pb_ptr: np.ndarray
+    pb_idx: np.ndarray
     vox: np.ndarray
     v_gx: np.ndarray
     v_gy: np.ndarray
@@ -161,6 +165,15 @@ def pack(meshes: list[Mesh]) -> Packed:
             ag_fac.append(mesh.edge_l0[e] / len(acts))
 
         order_arr = np.array(order, dtype=np.int64)
+        # per integrated point, its springs as endpoint a then as endpoint b, in spring order:
+        # the order in which evogym's F[a] -= f, F[b] += f accumulate on that point
+        sa_l, sb_l = ea[order_arr[: len(springs)]], eb[order_arr[: len(springs)]]
+        pa_ptr, pa_idx, pb_ptr, pb_idx = [0], [], [0], []
+        for pt in dyn:
+            pa_idx.extend(np.flatnonzero(sa_l == pt).tolist())
+            pb_idx.extend(np.flatnonzero(sb_l == pt).tolist())
+            pa_ptr.append(len(pa_idx))
+            pb_ptr.append(len(pb_idx))
         cols["n_pts"].append(n)
         cols["n_robot_pts"].append(nr)
         cols["pos0"].append(mesh.pos)
@@ -173,6 +186,10 @@ def pack(meshes: list[Mesh]) -> Packed:
         cols["e_k"].append(list(mesh.edge_k[order_arr]))
         cols["e_surf"].append(list(mesh.edge_surface[order_arr]))
         cols["n_springs"].append(len(springs))
+        cols["pa_ptr"].append(pa_ptr)
+        cols["pa_idx"].append(pa_idx)
+        cols["pb_ptr"].append(pb_ptr)
+        cols["pb_idx"].append(pb_idx)
         cols["vox"].append(np.concatenate([np.array(v_pts), np.array(v_edges)], axis=1).astype(np.int64))
         cols["v_gx"].append(v_gx)
         cols["v_gy"].append(v_gy)
@@ -214,6 +231,10 @@ def pack(meshes: list[Mesh]) -> Packed:
         e_k=_pad(cols["e_k"], f64, 0.0),
         e_surf=_pad(cols["e_surf"], np.bool_, False),
         n_springs=np.array(cols["n_springs"], dtype=i64),
+        pa_ptr=_pad(cols["pa_ptr"], i64, 0),
+        pa_idx=_pad(cols["pa_idx"], i64, 0),
+        pb_ptr=_pad(cols["pb_ptr"], i64, 0),
+        pb_idx=_pad(cols["pb_idx"], i64, 0),
         vox=_pad3(cols["vox"], 8, 0, i64),
         v_gx=_pad(cols["v_gx"], i64, 0),
         v_gy=_pad(cols["v_gy"], i64, 0),
