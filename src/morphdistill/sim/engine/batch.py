@@ -141,7 +141,7 @@ class EngineBatch:
                 active, n_steps * kernels.UPDATES_PER_STEP, self.pos, self.vel, self.pos_last,
                 self.vel_true, self.goal, self.snap_pos, self.snap_vel, com, unstable, steps,
                 p.n_pts, p.n_robot_pts, p.fixed, p.dyn, p.n_dyn, p.e_a, p.e_b, p.e_l0, p.e_k,
-                p.e_surf, p.n_springs, p.pa_ptr, p.pa_idx, p.pb_ptr, p.pb_idx, p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, p.n_surface, p.rigid,
+                p.e_surf, p.n_springs, p.lo2, p.hi2, p.rlo2, p.rhi2, p.pa_ptr, p.pa_idx, p.pb_ptr, p.pb_idx, p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, p.n_surface, p.rigid,
                 p.n_rigid, p.ts, p.n_ts, p.t_moving, p.t_relevant, p.col_start, p.col_len,
                 p.col_vox, p.n_cols, p.col_origin, p.t_col, p.any_moving, self.boxes, self.colb,
             )

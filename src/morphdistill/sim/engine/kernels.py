@@ -261,22 +261,30 @@ def _overlap(box, i, j):
 
 
 @njit(cache=True)
-def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, pb_idx):
+def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, pb_idx, dd, first):
     """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
 
     Writes the force (= acceleration) of the integrated points into F. Each point sums its spring
     forces as evogym's scatter does: 0, minus f of its springs as endpoint a in spring order,
     plus f of its springs as endpoint b in spring order (same operations, same order).
+    `first`: stage 1, whose vec (in fs) and d (in dd) the actuator update already computed.
     """
-    for s in range(ns):
-        a = sa[s]
-        b = sb[s]
-        vx = X[a, 0] - X[b, 0]
-        vy = X[a, 1] - X[b, 1]
-        d = math.sqrt(vx * vx + vy * vy)
-        m = (d - L[s]) * K[s] / d
-        fs[s, 0] = vx * m
-        fs[s, 1] = vy * m
+    if first:
+        for s in range(ns):
+            d = dd[s]
+            m = (d - L[s]) * K[s] / d
+            fs[s, 0] = fs[s, 0] * m
+            fs[s, 1] = fs[s, 1] * m
+    else:
+        for s in range(ns):
+            a = sa[s]
+            b = sb[s]
+            vx = X[a, 0] - X[b, 0]
+            vy = X[a, 1] - X[b, 1]
+            d = math.sqrt(vx * vx + vy * vy)
+            m = (d - L[s]) * K[s] / d
+            fs[s, 0] = vx * m
+            fs[s, 1] = vy * m
     for i in range(nd):
         p = dyn[i]
         fx = 0.0
@@ -342,7 +350,7 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
 def _robot_env(
     b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out, unstable_out,
     n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
-    pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
+    lo2, hi2, rlo2, rhi2, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
     col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability).
@@ -371,6 +379,8 @@ def _robot_env(
     G = goal[b]
 
     L = np.empty(ns)
+    dd = np.empty(max(ns, 1))
+    active_corr = np.empty(max(ns, 1), dtype=np.int64)
     fs = np.empty((max(ns, 1), 2))
     cf = np.zeros((P, 2))
     F = np.zeros((P, 2))
@@ -440,11 +450,15 @@ def _robot_env(
             _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
             # ---- update_actuators: rest length moves toward the goal, on every spring
+            # (vec and d are also RK4 stage 1's: same positions, same operations -> reused)
             for s in range(ns):
                 dxs = X[sa[s], 0] - X[sb[s], 0]
                 dys = X[sa[s], 1] - X[sb[s], 1]
                 d = math.sqrt(dxs * dxs + dys * dys)
                 L[s] = d + (G[s] - d) * CONVERGENCE
+                fs[s, 0] = dxs
+                fs[s, 1] = dys
+                dd[s] = d
 
             # ---- step_rk4 (contacts frozen; fixed points move inside the stages)
             for i in range(nd):
@@ -453,7 +467,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1]
                 Vs[p, 0] = Vv[p, 0]
                 Vs[p, 1] = Vv[p, 1]
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, True)
             for i in range(nd):
                 p = dy[i]
                 k1[p, 0] = Vs[p, 0] * DT
@@ -464,7 +478,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k1[p, 1] * 0.5
                 Vs[p, 0] = Vv[p, 0] + k1[p, 2] * 0.5
                 Vs[p, 1] = Vv[p, 1] + k1[p, 3] * 0.5
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, False)
             for i in range(nd):
                 p = dy[i]
                 k2[p, 0] = Vs[p, 0] * DT
@@ -475,7 +489,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k2[p, 1] * 0.5
                 Vs[p, 0] = Vv[p, 0] + k2[p, 2] * 0.5
                 Vs[p, 1] = Vv[p, 1] + k2[p, 3] * 0.5
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, False)
             for i in range(nd):
                 p = dy[i]
                 k3[p, 0] = Vs[p, 0] * DT
@@ -486,7 +500,7 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k3[p, 1]
                 Vs[p, 0] = Vv[p, 0] + k3[p, 2]
                 Vs[p, 1] = Vv[p, 1] + k3[p, 3]
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b])
+            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, False)
             fx_ = fixed[b]
             for i in range(nd):
                 p = dy[i]
@@ -506,12 +520,18 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1]
 
             # ---- resolve_edge_constraints: Jacobi +-25 % on all springs, then rigid +-3 %
+            # (exact shortcut: d^2 well inside the band cannot give a stress past a threshold;
+            # zero corrections are skipped, x - 0.0 == x)
+            nc = 0
             for s in range(ns):
                 a = sa[s]
                 c = sb[s]
                 qx = X[a, 0] - X[c, 0]
                 qy = X[a, 1] - X[c, 1]
-                d = math.sqrt(qx * qx + qy * qy)
+                d2 = qx * qx + qy * qy
+                if d2 > lo2[b, s] and d2 < hi2[b, s]:
+                    continue
+                d = math.sqrt(d2)
                 stress = d / L0[s]
                 if stress > OVER:
                     m = (d - L0[s] * OVER) / (d * 2)
@@ -522,14 +542,17 @@ def _robot_env(
                     corr[s, 0] = (0.0 + qx * m) * 0.8
                     corr[s, 1] = (0.0 + qy * m) * 0.8
                 else:
-                    corr[s, 0] = 0.0
-                    corr[s, 1] = 0.0
-            for s in range(ns):
+                    continue
+                active_corr[nc] = s
+                nc += 1
+            for j in range(nc):
+                s = active_corr[j]
                 a = sa[s]
                 if not fx_[a]:
                     X[a, 0] -= corr[s, 0]
                     X[a, 1] -= corr[s, 1]
-            for s in range(ns):
+            for j in range(nc):
+                s = active_corr[j]
                 c = sb[s]
                 if not fx_[c]:
                     X[c, 0] += corr[s, 0]
@@ -542,7 +565,10 @@ def _robot_env(
                     c = sb[s]
                     qx = X[a, 0] - X[c, 0]
                     qy = X[a, 1] - X[c, 1]
-                    d = math.sqrt(qx * qx + qy * qy)
+                    d2 = qx * qx + qy * qy
+                    if d2 > rlo2[b, s] and d2 < rhi2[b, s]:
+                        continue
+                    d = math.sqrt(d2)
                     stress = d / L0[s]
                     if not (stress < OVER_RIGID):
                         m = (d - L0[s] * OVER_RIGID) / (d * 2)
@@ -636,7 +662,7 @@ def step_batch(
     active, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
     unstable_out, steps_done,
     n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
-    pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
+    lo2, hi2, rlo2, rhi2, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
     col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel."""
@@ -645,7 +671,7 @@ def step_batch(
         steps_done[b] = _robot_env(
             b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
             unstable_out, n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf,
-            n_springs, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
+            n_springs, lo2, hi2, rlo2, rhi2, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
             t_relevant, col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes,
             colb,
         )

@@ -33,6 +33,10 @@ class Packed:
     e_k: np.ndarray
     e_surf: np.ndarray
     n_springs: np.ndarray
+    lo2: np.ndarray
+    hi2: np.ndarray
+    rlo2: np.ndarray
+    rhi2: np.ndarray
     pa_ptr: np.ndarray
     pa_idx: np.ndarray
     pb_ptr: np.ndarray
@@ -81,6 +85,15 @@ def _pad3(rows: list[np.ndarray], width: int, fill, dtype) -> np.ndarray:
         if len(r):
             out[i, : len(r)] = r
     return out
+
+
+def _band(l0_rows: list[list], lo: float, hi: float, upper: bool = False) -> np.ndarray:
+    """Squared-length bounds strictly inside the clamp band (relative margin 1e-9): a spring
+    with lo2 < d^2 < hi2 has lo < d / L0 < hi whatever the rounding of sqrt and division."""
+    l0 = _pad(l0_rows, np.float64, 1.0)
+    if upper:
+        return (l0 * hi) ** 2 * (1 - 1e-9)
+    return (l0 * lo) ** 2 * (1 + 1e-9)
 
 
 def pack(meshes: list[Mesh]) -> Packed:
@@ -231,6 +244,10 @@ def pack(meshes: list[Mesh]) -> Packed:
         e_k=_pad(cols["e_k"], f64, 0.0),
         e_surf=_pad(cols["e_surf"], np.bool_, False),
         n_springs=np.array(cols["n_springs"], dtype=i64),
+        lo2=_band(cols["e_l0"], 1 - 0.25, 1 + 0.25),
+        hi2=_band(cols["e_l0"], 1 - 0.25, 1 + 0.25, upper=True),
+        rlo2=_band(cols["e_l0"], 1 - 0.03, 1 + 0.03),
+        rhi2=_band(cols["e_l0"], 1 - 0.03, 1 + 0.03, upper=True),
         pa_ptr=_pad(cols["pa_ptr"], i64, 0),
         pa_idx=_pad(cols["pa_idx"], i64, 0),
         pb_ptr=_pad(cols["pb_ptr"], i64, 0),
