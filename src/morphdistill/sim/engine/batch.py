@@ -131,6 +131,21 @@ class EngineBatch:
         """
         return self._advance(np.asarray(active, dtype=np.int64), n_steps)
 
+    def _schedule(self, active: np.ndarray) -> np.ndarray:
+        """Order robots so that numba's equal-size per-thread blocks get equal work.
+
+        The cost proxy is springs + contact voxels; results do not depend on the order.
+        """
+        import numba
+
+        threads = numba.get_num_threads()
+        if threads <= 1 or active.size <= threads:
+            return active
+        p = self.packed
+        cost = p.n_springs[active] + 4 * p.n_rs[active]
+        order = active[np.argsort(-cost, kind="stable")]
+        return _interleave(order, threads)
+
     def _advance(self, active: np.ndarray, n_steps: int):
         p = self.packed
         com = np.zeros((self.n, max(n_steps, 1)))
@@ -138,7 +153,7 @@ class EngineBatch:
         steps = np.zeros(self.n, dtype=np.int64)
         if active.size:
             kernels.step_batch(
-                active, n_steps * kernels.UPDATES_PER_STEP, self.pos, self.vel, self.pos_last,
+                self._schedule(active), n_steps * kernels.UPDATES_PER_STEP, self.pos, self.vel, self.pos_last,
                 self.vel_true, self.goal, self.snap_pos, self.snap_vel, com, unstable, steps,
                 p.n_pts, p.n_robot_pts, p.fixed, p.dyn, p.n_dyn, p.e_a, p.e_b, p.e_l0, p.e_k,
                 p.e_surf, p.n_springs, p.lo2, p.hi2, p.rlo2, p.rhi2, p.pa_ptr, p.pa_idx, p.pb_ptr, p.pb_idx, p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, p.n_surface, p.rigid,
@@ -152,6 +167,11 @@ class EngineBatch:
             self.com[active] = com[active, n_steps - 1]
             self.time[active] += steps[active]
         return com, unstable, steps
+
+
+def _interleave(order: np.ndarray, parts: int) -> np.ndarray:
+    """Robots sorted by cost, dealt round-robin into `parts` contiguous blocks."""
+    return np.concatenate([order[j::parts] for j in range(parts)])
 
 
 def _bench_com(pts: np.ndarray) -> float:
