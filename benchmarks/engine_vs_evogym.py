@@ -32,12 +32,12 @@ def _actions(n_act: int, t: int, seed: int) -> np.ndarray:
 
 
 def _evogym_rate(args: tuple) -> tuple[int, float]:
-    """(env steps, seconds) for evogym's sim.set_action + sim.step on `bodies`, one after another."""
+    """(env steps, seconds) of evogym's sim.set_action + sim.step on `bodies`, one by one."""
     env_id, bodies, n_steps = args
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         import evogym
-        import evogym.envs  # noqa: F401
+        import evogym.envs
         import gymnasium as gym
 
         total, steps = 0.0, 0
@@ -91,9 +91,15 @@ def main() -> None:
     rng = np.random.default_rng(2024)
     n_bodies = 8 if args.quick else 32
     bodies = [random_body(rng) for _ in range(n_bodies)]
-    evo_steps = {"Walker-v0": 60 if args.quick else 300, "BridgeWalker-v0": 40 if args.quick else 200}
+    evo_steps = {
+        "Walker-v0": 60 if args.quick else 300,
+        "BridgeWalker-v0": 40 if args.quick else 200,
+    }
     eng_bodies = bodies * (4 if args.quick else 2)
-    eng_steps = {"Walker-v0": 60 if args.quick else 200, "BridgeWalker-v0": 30 if args.quick else 100}
+    eng_steps = {
+        "Walker-v0": 60 if args.quick else 200,
+        "BridgeWalker-v0": 30 if args.quick else 100,
+    }
     cores = os.cpu_count() or 1
     print(f"{n_bodies} sampled bodies; engine batch {len(eng_bodies)}; machine: {cores} cores")
 
@@ -104,8 +110,13 @@ def main() -> None:
         half = len(bodies) // 2
         with ctx.Pool(2) as pool:
             t0 = time.perf_counter()
-            parts = pool.map(_evogym_rate, [(env_id, bodies[:half], evo_steps[env_id]),
-                                            (env_id, bodies[half:], evo_steps[env_id])])
+            parts = pool.map(
+                _evogym_rate,
+                [
+                    (env_id, bodies[:half], evo_steps[env_id]),
+                    (env_id, bodies[half:], evo_steps[env_id]),
+                ],
+            )
             evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
             del t0
         eng1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)

@@ -1,4 +1,4 @@
-"""Shared by the engine's parity tests: bodies, controllers, and real evogym run in worker processes.
+"""Shared by the engine's parity tests: bodies, controllers, real evogym in worker processes.
 
 evogym is imported only inside the functions, so importing this module never needs it.
 """
@@ -70,7 +70,7 @@ def _quiet_evogym():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         import evogym
-        import evogym.envs  # noqa: F401  (registers the envs)
+        import evogym.envs
         import gymnasium as gym
     return evogym, gym
 
@@ -118,7 +118,9 @@ def run_evogym(jobs: list[tuple], workers: int = 2) -> list[dict]:
         return list(pool.map(evogym_episode, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
 
 
-def engine_episodes(env_id: str, bodies, kinds_seeds, n_steps: int, record: bool = False) -> list[dict]:
+def engine_episodes(
+    env_id: str, bodies, kinds_seeds, n_steps: int, record: bool = False
+) -> list[dict]:
     """The same episodes on the engine, all in one batch; finished robots drop out."""
     from morphdistill.sim.engine import EngineBatch
 
@@ -129,7 +131,9 @@ def engine_episodes(env_id: str, bodies, kinds_seeds, n_steps: int, record: bool
     done_at = [-1] * n
     for t in range(n_steps):
         acts = [
-            None if done_at[b] >= 0 else action(kinds_seeds[b][0], kinds_seeds[b][1], int(batch.n_actuators[b]), t)
+            None
+            if done_at[b] >= 0
+            else action(kinds_seeds[b][0], kinds_seeds[b][1], int(batch.n_actuators[b]), t)
             for b in range(n)
         ]
         if all(a is None for a in acts):
@@ -144,5 +148,6 @@ def engine_episodes(env_id: str, bodies, kinds_seeds, n_steps: int, record: bool
             if res.unstable[b] or res.goal[b]:
                 done_at[b] = t
     return [
-        {"rewards": np.array(rewards[b]), "done": done_at[b], "pos": np.array(frames[b])} for b in range(n)
+        {"rewards": np.array(rewards[b]), "done": done_at[b], "pos": np.array(frames[b])}
+        for b in range(n)
     ]

@@ -36,7 +36,9 @@ def test_threads_and_batch_composition_do_not_change_results(env_id):
         idx = np.arange(len(bodies))[order]
         out = np.zeros((len(bodies), 20))
         for t in range(20):
-            res = batch.step([action("osc", int(i), int(batch.n_actuators[j]), t) for j, i in enumerate(idx)])
+            res = batch.step(
+                [action("osc", int(i), int(batch.n_actuators[j]), t) for j, i in enumerate(idx)]
+            )
             out[idx, t] = res.reward
         runs.append(out)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)

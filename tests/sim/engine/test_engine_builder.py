@@ -27,7 +27,7 @@ def _robot_mesh(text: str):
 
 
 def _edge(mesh, p, q):
-    for e, (a, b) in enumerate(zip(mesh.edge_a, mesh.edge_b)):
+    for e, (a, b) in enumerate(zip(mesh.edge_a, mesh.edge_b, strict=True)):
         if {a, b} == {p, q}:
             return e
     return None
@@ -60,7 +60,6 @@ def test_full_block_shares_all_corners():
 )
 def test_shared_edge_takes_the_later_non_rigid_material(text, expected):
     body = parse_body(text + "/...../...../.....")
-    body = body if body.any() else body
     grid = np.asarray(body).astype(np.int64)
     mesh = build_mesh([("robot", grid, full_connectivity(grid), (1, 1), True)])
     top = mesh.objects[0].boxels[0]

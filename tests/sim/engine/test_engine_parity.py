@@ -24,11 +24,15 @@ def test_trajectories_match_evogym(env_id):
     bodies = parity_bodies(n_random=22, seed=202)
     assert len(bodies) >= 30
     ctrl = [("osc", 300 + i) for i in range(len(bodies))]
-    ref = run_evogym([(env_id, b, k, s, N_STEPS, 0.0, True) for b, (k, s) in zip(bodies, ctrl)])
+    ref = run_evogym(
+        [(env_id, b, k, s, N_STEPS, 0.0, True) for b, (k, s) in zip(bodies, ctrl, strict=True)]
+    )
     eng = engine_episodes(env_id, bodies, ctrl, N_STEPS, record=True)
     worst = 0.0
-    for i, (r, e) in enumerate(zip(ref, eng)):
-        assert r["done"] == e["done"], f"body {i}: evogym ended at {r['done']}, engine at {e['done']}"
+    for i, (r, e) in enumerate(zip(ref, eng, strict=True)):
+        assert r["done"] == e["done"], (
+            f"body {i}: evogym ended at {r['done']}, engine at {e['done']}"
+        )
         assert r["pos"].shape == e["pos"].shape
         err = float(np.max(np.abs(r["pos"] - e["pos"])))
         worst = max(worst, err)

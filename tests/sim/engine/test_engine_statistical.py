@@ -50,9 +50,9 @@ def test_returns_statistically_equal_to_evogym():
     rng = np.random.default_rng(404)
     bodies = [random_body(rng) for _ in range(N_PAIRS)]
     ctrl = [("policy", 9000 + i) for i in range(N_PAIRS)]
-    jobs = [(env_id, b, k, s, N_STEPS, 0.0, False) for b, (k, s) in zip(bodies, ctrl)]
+    jobs = [(env_id, b, k, s, N_STEPS, 0.0, False) for b, (k, s) in zip(bodies, ctrl, strict=True)]
     ref = run_evogym(jobs)
-    shifted = run_evogym([j[:5] + (SHIFT, False) for j in jobs])
+    shifted = run_evogym([(*j[:5], SHIFT, False) for j in jobs])
     eng = engine_episodes(env_id, bodies, ctrl, N_STEPS)
 
     r_ref = np.array([r["rewards"].sum() for r in ref])

@@ -26,8 +26,18 @@ UNSTABLE_BODIES = [
     "43442/2.232/..333/...32/....2",
 ]
 KNOWN_UNSTABLE = [
-    (0, 7008), (1, 7006), (1, 7008), (1, 7022), (2, 7005), (2, 7014),
-    (2, 7017), (3, 7000), (3, 7003), (3, 7006), (3, 7012), (3, 7016),
+    (0, 7008),
+    (1, 7006),
+    (1, 7008),
+    (1, 7022),
+    (2, 7005),
+    (2, 7014),
+    (2, 7017),
+    (3, 7000),
+    (3, 7003),
+    (3, 7006),
+    (3, 7012),
+    (3, 7016),
 ]
 N_STEPS = 300
 
@@ -37,17 +47,25 @@ def test_termination_steps_match_evogym():
     pairs = list(KNOWN_UNSTABLE) + [(i % 4, 7100 + i) for i in range(28)]
     bodies = [parse_body(UNSTABLE_BODIES[i]) for i, _ in pairs]
     ctrl = [("rand", s) for _, s in pairs]
-    ref = run_evogym([("Walker-v0", b, k, s, N_STEPS, 0.0, False) for b, (k, s) in zip(bodies, ctrl)])
+    ref = run_evogym(
+        [
+            ("Walker-v0", b, k, s, N_STEPS, 0.0, False)
+            for b, (k, s) in zip(bodies, ctrl, strict=True)
+        ]
+    )
     eng = engine_episodes("Walker-v0", bodies, ctrl, N_STEPS)
     ends = []
-    for i, (r, e) in enumerate(zip(ref, eng)):
-        assert e["done"] == r["done"], f"episode {i}: evogym done at {r['done']}, engine {e['done']}"
+    for i, (r, e) in enumerate(zip(ref, eng, strict=True)):
+        assert e["done"] == r["done"], (
+            f"episode {i}: evogym done at {r['done']}, engine {e['done']}"
+        )
         assert len(e["rewards"]) == len(r["rewards"])
         if r["done"] >= 0:
             assert r["rewards"][-1] == e["rewards"][-1] == -3.0
         ends.append(r["done"])
     n_unstable = sum(d >= 0 for d in ends)
-    print(f"\n{len(pairs)} episodes, {n_unstable} unstable in evogym, at steps {sorted(d for d in ends if d >= 0)}")
+    steps = sorted(d for d in ends if d >= 0)
+    print(f"\n{len(pairs)} episodes, {n_unstable} unstable in evogym, at steps {steps}")
     assert n_unstable >= 8
 
 

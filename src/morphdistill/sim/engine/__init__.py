@@ -6,8 +6,8 @@ env step, with exactly pruned static terrain and an exact column broadphase (`la
 read from the installed evogym package's json files (`world`). See docs/engine.md.
 
 evogym is Copyright (c) 2022 jagdeepsb (Jagdeep Bhatia, Holly Jackson, Yunsheng Tian, Jie Xu,
-Wojciech Matusik) and is released under the MIT License; its copyright and permission notice is kept in
-LICENSE-evogym next to this file and applies to the ported parts.
+Wojciech Matusik) and is released under the MIT License; its copyright and permission notice is
+kept in LICENSE-evogym next to this file and applies to the ported parts.
 """
 
 from morphdistill.sim.engine.batch import EngineBatch

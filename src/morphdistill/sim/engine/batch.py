@@ -64,14 +64,24 @@ class EngineBatch:
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
         self.colb = np.zeros((self.n, 5, max(2, p.col_start.shape[1])))
         kernels.init_static(
-            self.pos, p.vox, p.ts, p.n_ts, p.col_start, p.col_len, p.col_vox, p.n_cols,
-            self.boxes, self.colb,
+            self.pos,
+            p.vox,
+            p.ts,
+            p.n_ts,
+            p.col_start,
+            p.col_len,
+            p.col_vox,
+            p.n_cols,
+            self.boxes,
+            self.colb,
         )
 
     def step(self, actions: Sequence[np.ndarray | None]) -> StepResult:
         """One env step (30 updates) for every robot whose action is not None."""
         if len(actions) != self.n:
-            raise ValueError(f"actions must have one entry per robot ({self.n}); got {len(actions)}")
+            raise ValueError(
+                f"actions must have one entry per robot ({self.n}); got {len(actions)}"
+            )
         active = [b for b, a in enumerate(actions) if a is not None]
         self.set_actions(active, [actions[b] for b in active])
         com1 = self.com.copy()
@@ -103,14 +113,14 @@ class EngineBatch:
 
     # ------------------------------------------------------------------ engine extras
     def set_action(self, b: int, action: np.ndarray) -> None:
-        """evogym's set_action for robot b: actuator goals = mean action of the edge's actuators x L0."""
+        """evogym's set_action for robot b: goal = mean action of the edge's actuators x L0."""
         self.set_actions([b], [action])
 
     def set_actions(self, robots: Sequence[int], actions: Sequence[np.ndarray]) -> None:
         """set_action for several robots at once (clip to [0.6, 1.6], |a| < 1e-8 -> 0)."""
         p = self.packed
         mat = self._actions
-        for b, a in zip(robots, actions):
+        for b, a in zip(robots, actions, strict=True):
             a = np.asarray(a, dtype=np.float64).reshape(-1)
             if a.shape[0] != p.n_act[b]:
                 raise ValueError(
@@ -119,8 +129,15 @@ class EngineBatch:
                 )
             mat[b, : a.shape[0]] = a
         kernels.set_goals(
-            np.asarray(robots, dtype=np.int64), mat, p.n_act, p.ag_edge, p.ag_a0, p.ag_a1,
-            p.ag_fac, p.n_ag, self.goal,
+            np.asarray(robots, dtype=np.int64),
+            mat,
+            p.n_act,
+            p.ag_edge,
+            p.ag_a0,
+            p.ag_a1,
+            p.ag_fac,
+            p.n_ag,
+            self.goal,
         )
 
     def run(self, active: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -153,12 +170,58 @@ class EngineBatch:
         steps = np.zeros(self.n, dtype=np.int64)
         if active.size:
             kernels.step_batch(
-                self._schedule(active), n_steps * kernels.UPDATES_PER_STEP, self.pos, self.vel, self.pos_last,
-                self.vel_true, self.goal, self.snap_pos, self.snap_vel, com, unstable, steps,
-                p.n_pts, p.n_robot_pts, p.fixed, p.dyn, p.n_dyn, p.e_a, p.e_b, p.e_l0, p.e_k,
-                p.e_surf, p.n_springs, p.lo2, p.hi2, p.rlo2, p.rhi2, p.pa_ptr, p.pa_idx, p.pb_ptr, p.pb_idx, p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, p.n_surface, p.rigid,
-                p.n_rigid, p.ts, p.n_ts, p.t_moving, p.t_relevant, p.col_start, p.col_len,
-                p.col_vox, p.n_cols, p.col_origin, p.t_col, p.any_moving, self.boxes, self.colb,
+                self._schedule(active),
+                n_steps * kernels.UPDATES_PER_STEP,
+                self.pos,
+                self.vel,
+                self.pos_last,
+                self.vel_true,
+                self.goal,
+                self.snap_pos,
+                self.snap_vel,
+                com,
+                unstable,
+                steps,
+                p.n_pts,
+                p.n_robot_pts,
+                p.fixed,
+                p.dyn,
+                p.n_dyn,
+                p.e_a,
+                p.e_b,
+                p.e_l0,
+                p.e_k,
+                p.e_surf,
+                p.n_springs,
+                p.lo2,
+                p.hi2,
+                p.rlo2,
+                p.rhi2,
+                p.pa_ptr,
+                p.pa_idx,
+                p.pb_ptr,
+                p.pb_idx,
+                p.vox,
+                p.v_gx,
+                p.v_gy,
+                p.rs,
+                p.n_rs,
+                p.n_surface,
+                p.rigid,
+                p.n_rigid,
+                p.ts,
+                p.n_ts,
+                p.t_moving,
+                p.t_relevant,
+                p.col_start,
+                p.col_len,
+                p.col_vox,
+                p.n_cols,
+                p.col_origin,
+                p.t_col,
+                p.any_moving,
+                self.boxes,
+                self.colb,
             )
             short = active[steps[active] < n_steps]
             for b in short:  # stopped by instability: stale COM from then on, as evogym's

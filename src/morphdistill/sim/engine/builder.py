@@ -353,7 +353,7 @@ def _single_component(boxels: list[Boxel], w: int, h: int) -> bool:
 
 
 def full_connectivity(grid: np.ndarray) -> list[tuple[int, int]]:
-    """evogym's `get_full_connectivity`: every 4-adjacent occupied pair (flat, row-major indices)."""
+    """evogym's `get_full_connectivity`: every 4-adjacent occupied pair (row-major indices)."""
     h, w = grid.shape
     out = []
     for i in range(grid.size):
@@ -367,8 +367,10 @@ def full_connectivity(grid: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def build_mesh(objects: list[tuple[str, np.ndarray, list[tuple[int, int]], tuple[int, int], bool]]) -> Mesh:
-    """Build one world's mesh from `(name, grid, connections, init_pos, is_robot)` in creation order."""
+def build_mesh(
+    objects: list[tuple[str, np.ndarray, list[tuple[int, int]], tuple[int, int], bool]],
+) -> Mesh:
+    """One world's mesh from `(name, grid, connections, init_pos, is_robot)`, in creation order."""
     creator = _Creator()
     for name, grid, conns, init_pos, is_robot in objects:
         creator.add_object(name, grid, conns, init_pos, is_robot)

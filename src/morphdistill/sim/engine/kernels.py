@@ -181,8 +181,21 @@ def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
 def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf):
     """Resolve the recorded (point, corner, main, ref, times) contacts, in the order found."""
     for h in range(nh):
-        _resolve_point(hits[h, 0], hits[h, 1], vox, b, hits[h, 2], hits[h, 3], pos, vt, e_a, e_b,
-                       e_surf, cf, hits[h, 4])
+        _resolve_point(
+            hits[h, 0],
+            hits[h, 1],
+            vox,
+            b,
+            hits[h, 2],
+            hits[h, 3],
+            pos,
+            vt,
+            e_a,
+            e_b,
+            e_surf,
+            cf,
+            hits[h, 4],
+        )
 
 
 @njit(cache=True, inline="always")
@@ -348,10 +361,57 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
 
 @njit(cache=True)
 def _robot_env(
-    b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out, unstable_out,
-    n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
-    lo2, hi2, rlo2, rhi2, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
-    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
+    b,
+    n_updates,
+    pos,
+    vel,
+    pos_last,
+    vel_true,
+    goal,
+    snap_pos,
+    snap_vel,
+    com_out,
+    unstable_out,
+    n_pts,
+    n_robot_pts,
+    fixed,
+    dyn,
+    n_dyn,
+    e_a,
+    e_b,
+    e_l0,
+    e_k,
+    e_surf,
+    n_springs,
+    lo2,
+    hi2,
+    rlo2,
+    rhi2,
+    pa_ptr,
+    pa_idx,
+    pb_ptr,
+    pb_idx,
+    vox,
+    v_gx,
+    v_gy,
+    rs,
+    n_rs,
+    n_surface,
+    rigid,
+    n_rigid,
+    ts,
+    n_ts,
+    t_moving,
+    t_relevant,
+    col_start,
+    col_len,
+    col_vox,
+    n_cols,
+    col_origin,
+    t_col,
+    any_moving,
+    boxes,
+    colb,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability).
 
@@ -364,7 +424,6 @@ def _robot_env(
     nrs = n_rs[b]
     nts = n_ts[b]
     ncols = n_cols[b]
-    nvox = vox.shape[1]
     nr = n_robot_pts[b]
     X = pos[b]
     Vv = vel[b]
@@ -400,7 +459,7 @@ def _robot_env(
 
     n_steps = n_updates // UPDATES_PER_STEP
     for step in range(n_steps):
-        for u in range(UPDATES_PER_STEP):
+        for _update in range(UPDATES_PER_STEP):
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
             for q in range(nrs):
                 v = rs[b, q]
@@ -409,8 +468,19 @@ def _robot_env(
                 for q in range(nts):
                     if t_moving[b, q]:
                         _aabb(X, vox, b, ts[b, q], box)
-                _column_bounds(box, ts[b], col_start[b], col_len[b], col_vox[b], ncols,
-                               cmin, cmax, pmax, smin, ty)
+                _column_bounds(
+                    box,
+                    ts[b],
+                    col_start[b],
+                    col_len[b],
+                    col_vox[b],
+                    ncols,
+                    cmin,
+                    cmax,
+                    pmax,
+                    smin,
+                    ty,
+                )
             for i in range(P):
                 cf[i, 0] = 0.0
                 cf[i, 1] = 0.0
@@ -425,9 +495,16 @@ def _robot_env(
                 for r in range(q + 1, nrs):
                     vj = rs[b, r]
                     if _overlap(box, vi, vj):
-                        nh = _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh)
-                        nh = _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh)
-                        if abs(v_gx[b, vi] - v_gx[b, vj]) >= 1.001 or abs(v_gy[b, vi] - v_gy[b, vj]) >= 1.001:
+                        nh = _resolve_boxels(
+                            vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh
+                        )
+                        nh = _resolve_boxels(
+                            vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh
+                        )
+                        if (
+                            abs(v_gx[b, vi] - v_gx[b, vj]) >= 1.001
+                            or abs(v_gy[b, vi] - v_gy[b, vj]) >= 1.001
+                        ):
                             count += 2
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
@@ -435,17 +512,65 @@ def _robot_env(
                     vi = rs[b, q]
                     if box[vi, 1] > ty[1] or box[vi, 3] < ty[0]:
                         continue  # above (or below) every terrain voxel: no AABB can overlap
-                    s0 = int(math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL)) - col_origin[b]
-                    nh = _scan_columns(vi, -1, s0, b, box, vox, ts, t_relevant, col_start, col_len,
-                                       col_vox, ncols, cmin, cmax, pmax, smin, X, VT, sa, sb, surf,
-                                       cf, 1, hits, nh)
+                    s0 = math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL) - col_origin[b]
+                    nh = _scan_columns(
+                        vi,
+                        -1,
+                        s0,
+                        b,
+                        box,
+                        vox,
+                        ts,
+                        t_relevant,
+                        col_start,
+                        col_len,
+                        col_vox,
+                        ncols,
+                        cmin,
+                        cmax,
+                        pmax,
+                        smin,
+                        X,
+                        VT,
+                        sa,
+                        sb,
+                        surf,
+                        cf,
+                        1,
+                        hits,
+                        nh,
+                    )
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
                 for q in range(nts):
                     if t_relevant[b, q]:
-                        nh = _scan_columns(ts[b, q], q, t_col[b, q], b, box, vox, ts, t_relevant,
-                                           col_start, col_len, col_vox, ncols, cmin, cmax,
-                                           pmax, smin, X, VT, sa, sb, surf, cf, 2, hits, nh)
+                        nh = _scan_columns(
+                            ts[b, q],
+                            q,
+                            t_col[b, q],
+                            b,
+                            box,
+                            vox,
+                            ts,
+                            t_relevant,
+                            col_start,
+                            col_len,
+                            col_vox,
+                            ncols,
+                            cmin,
+                            cmax,
+                            pmax,
+                            smin,
+                            X,
+                            VT,
+                            sa,
+                            sb,
+                            surf,
+                            cf,
+                            2,
+                            hits,
+                            nh,
+                        )
 
             _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
@@ -467,7 +592,26 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1]
                 Vs[p, 0] = Vv[p, 0]
                 Vs[p, 1] = Vv[p, 1]
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, True)
+            _slope(
+                Xs,
+                Vs,
+                F,
+                fs,
+                cf,
+                dy,
+                nd,
+                sa,
+                sb,
+                L,
+                K,
+                ns,
+                pa_ptr[b],
+                pa_idx[b],
+                pb_ptr[b],
+                pb_idx[b],
+                dd,
+                True,
+            )
             for i in range(nd):
                 p = dy[i]
                 k1[p, 0] = Vs[p, 0] * DT
@@ -478,7 +622,26 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k1[p, 1] * 0.5
                 Vs[p, 0] = Vv[p, 0] + k1[p, 2] * 0.5
                 Vs[p, 1] = Vv[p, 1] + k1[p, 3] * 0.5
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, False)
+            _slope(
+                Xs,
+                Vs,
+                F,
+                fs,
+                cf,
+                dy,
+                nd,
+                sa,
+                sb,
+                L,
+                K,
+                ns,
+                pa_ptr[b],
+                pa_idx[b],
+                pb_ptr[b],
+                pb_idx[b],
+                dd,
+                False,
+            )
             for i in range(nd):
                 p = dy[i]
                 k2[p, 0] = Vs[p, 0] * DT
@@ -489,7 +652,26 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k2[p, 1] * 0.5
                 Vs[p, 0] = Vv[p, 0] + k2[p, 2] * 0.5
                 Vs[p, 1] = Vv[p, 1] + k2[p, 3] * 0.5
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, False)
+            _slope(
+                Xs,
+                Vs,
+                F,
+                fs,
+                cf,
+                dy,
+                nd,
+                sa,
+                sb,
+                L,
+                K,
+                ns,
+                pa_ptr[b],
+                pa_idx[b],
+                pb_ptr[b],
+                pb_idx[b],
+                dd,
+                False,
+            )
             for i in range(nd):
                 p = dy[i]
                 k3[p, 0] = Vs[p, 0] * DT
@@ -500,7 +682,26 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1] + k3[p, 1]
                 Vs[p, 0] = Vv[p, 0] + k3[p, 2]
                 Vs[p, 1] = Vv[p, 1] + k3[p, 3]
-            _slope(Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, pa_ptr[b], pa_idx[b], pb_ptr[b], pb_idx[b], dd, False)
+            _slope(
+                Xs,
+                Vs,
+                F,
+                fs,
+                cf,
+                dy,
+                nd,
+                sa,
+                sb,
+                L,
+                K,
+                ns,
+                pa_ptr[b],
+                pa_idx[b],
+                pb_ptr[b],
+                pb_idx[b],
+                dd,
+                False,
+            )
             fx_ = fixed[b]
             for i in range(nd):
                 p = dy[i]
@@ -613,8 +814,33 @@ def _robot_env(
 
 
 @njit(cache=True, inline="always")
-def _scan_columns(vi, q, s0, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, ncols, cmin,
-                  cmax, pmax, smin, X, VT, sa, sb, surf, cf, times, hits, nh):
+def _scan_columns(
+    vi,
+    q,
+    s0,
+    b,
+    box,
+    vox,
+    ts,
+    t_relevant,
+    col_start,
+    col_len,
+    col_vox,
+    ncols,
+    cmin,
+    cmax,
+    pmax,
+    smin,
+    X,
+    VT,
+    sa,
+    sb,
+    surf,
+    cf,
+    times,
+    hits,
+    nh,
+):
     """Contacts of voxel vi with the terrain surface voxels whose AABBs overlap its own.
 
     Columns are scanned outward from s0 and the scan stops where the running column bounds
@@ -631,21 +857,81 @@ def _scan_columns(vi, q, s0, b, box, vox, ts, t_relevant, col_start, col_len, co
     c = s0
     while c >= 0 and pmax[c] >= x0:
         if cmax[c] >= x0 and cmin[c] <= x1:
-            nh = _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox,
-                               X, VT, sa, sb, surf, cf, times, hits, nh)
+            nh = _column_pairs(
+                c,
+                vi,
+                q,
+                b,
+                box,
+                vox,
+                ts,
+                t_relevant,
+                col_start,
+                col_len,
+                col_vox,
+                X,
+                VT,
+                sa,
+                sb,
+                surf,
+                cf,
+                times,
+                hits,
+                nh,
+            )
         c -= 1
     c = s0 + 1
     while c < ncols and smin[c] <= x1:
         if cmax[c] >= x0 and cmin[c] <= x1:
-            nh = _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox,
-                               X, VT, sa, sb, surf, cf, times, hits, nh)
+            nh = _column_pairs(
+                c,
+                vi,
+                q,
+                b,
+                box,
+                vox,
+                ts,
+                t_relevant,
+                col_start,
+                col_len,
+                col_vox,
+                X,
+                VT,
+                sa,
+                sb,
+                surf,
+                cf,
+                times,
+                hits,
+                nh,
+            )
         c += 1
     return nh
 
 
 @njit(cache=True, inline="always")
-def _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col_vox, X, VT, sa,
-                  sb, surf, cf, times, hits, nh):
+def _column_pairs(
+    c,
+    vi,
+    q,
+    b,
+    box,
+    vox,
+    ts,
+    t_relevant,
+    col_start,
+    col_len,
+    col_vox,
+    X,
+    VT,
+    sa,
+    sb,
+    surf,
+    cf,
+    times,
+    hits,
+    nh,
+):
     for w in range(col_start[b, c], col_start[b, c] + col_len[b, c]):
         r = col_vox[b, w]
         if q >= 0 and (r == q or (t_relevant[b, r] and r < q)):
@@ -659,20 +945,113 @@ def _column_pairs(c, vi, q, b, box, vox, ts, t_relevant, col_start, col_len, col
 
 @njit(cache=True, parallel=True)
 def step_batch(
-    active, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
-    unstable_out, steps_done,
-    n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf, n_springs,
-    lo2, hi2, rlo2, rhi2, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving, t_relevant,
-    col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes, colb,
+    active,
+    n_updates,
+    pos,
+    vel,
+    pos_last,
+    vel_true,
+    goal,
+    snap_pos,
+    snap_vel,
+    com_out,
+    unstable_out,
+    steps_done,
+    n_pts,
+    n_robot_pts,
+    fixed,
+    dyn,
+    n_dyn,
+    e_a,
+    e_b,
+    e_l0,
+    e_k,
+    e_surf,
+    n_springs,
+    lo2,
+    hi2,
+    rlo2,
+    rhi2,
+    pa_ptr,
+    pa_idx,
+    pb_ptr,
+    pb_idx,
+    vox,
+    v_gx,
+    v_gy,
+    rs,
+    n_rs,
+    n_surface,
+    rigid,
+    n_rigid,
+    ts,
+    n_ts,
+    t_moving,
+    t_relevant,
+    col_start,
+    col_len,
+    col_vox,
+    n_cols,
+    col_origin,
+    t_col,
+    any_moving,
+    boxes,
+    colb,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel."""
     for j in prange(active.shape[0]):
         b = active[j]
         steps_done[b] = _robot_env(
-            b, n_updates, pos, vel, pos_last, vel_true, goal, snap_pos, snap_vel, com_out,
-            unstable_out, n_pts, n_robot_pts, fixed, dyn, n_dyn, e_a, e_b, e_l0, e_k, e_surf,
-            n_springs, lo2, hi2, rlo2, rhi2, pa_ptr, pa_idx, pb_ptr, pb_idx, vox, v_gx, v_gy, rs, n_rs, n_surface, rigid, n_rigid, ts, n_ts, t_moving,
-            t_relevant, col_start, col_len, col_vox, n_cols, col_origin, t_col, any_moving, boxes,
+            b,
+            n_updates,
+            pos,
+            vel,
+            pos_last,
+            vel_true,
+            goal,
+            snap_pos,
+            snap_vel,
+            com_out,
+            unstable_out,
+            n_pts,
+            n_robot_pts,
+            fixed,
+            dyn,
+            n_dyn,
+            e_a,
+            e_b,
+            e_l0,
+            e_k,
+            e_surf,
+            n_springs,
+            lo2,
+            hi2,
+            rlo2,
+            rhi2,
+            pa_ptr,
+            pa_idx,
+            pb_ptr,
+            pb_idx,
+            vox,
+            v_gx,
+            v_gy,
+            rs,
+            n_rs,
+            n_surface,
+            rigid,
+            n_rigid,
+            ts,
+            n_ts,
+            t_moving,
+            t_relevant,
+            col_start,
+            col_len,
+            col_vox,
+            n_cols,
+            col_origin,
+            t_col,
+            any_moving,
+            boxes,
             colb,
         )
 
@@ -683,8 +1062,19 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
     for b in range(pos.shape[0]):
         for q in range(n_ts[b]):
             _aabb(pos[b], vox, b, ts[b, q], boxes[b])
-        _column_bounds(boxes[b], ts[b], col_start[b], col_len[b], col_vox[b], n_cols[b],
-                       colb[b, 0], colb[b, 1], colb[b, 2], colb[b, 3], colb[b, 4])
+        _column_bounds(
+            boxes[b],
+            ts[b],
+            col_start[b],
+            col_len[b],
+            col_vox[b],
+            n_cols[b],
+            colb[b, 0],
+            colb[b, 1],
+            colb[b, 2],
+            colb[b, 3],
+            colb[b, 4],
+        )
 
 
 @njit(cache=True)

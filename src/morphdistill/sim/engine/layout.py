@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from morphdistill.sim.engine.builder import CELL, CELL_ACT_H, CELL_ACT_V, CELL_RIGID, Mesh
+from morphdistill.sim.engine.builder import CELL, CELL_ACT_H, CELL_RIGID, Mesh
 
 
 @dataclass
@@ -87,6 +87,20 @@ def _pad3(rows: list[np.ndarray], width: int, fill, dtype) -> np.ndarray:
     return out
 
 
+class _LocalEdges:
+    """Local edge numbering: springs first (evogym order), then other edges voxels refer to."""
+
+    def __init__(self, local: dict[int, int], order: list[int]) -> None:
+        self.local = local
+        self.order = order
+
+    def __call__(self, e: int) -> int:
+        if e not in self.local:
+            self.local[e] = len(self.order)
+            self.order.append(e)
+        return self.local[e]
+
+
 def _band(l0_rows: list[list], lo: float, hi: float, upper: bool = False) -> np.ndarray:
     """Squared-length bounds strictly inside the clamp band (relative margin 1e-9): a spring
     with lo2 < d^2 < hi2 has lo < d / L0 < hi whatever the rounding of sqrt and division."""
@@ -106,7 +120,7 @@ def pack(meshes: list[Mesh]) -> Packed:
         free = ~mesh.fixed
         touches_free = np.zeros(n, dtype=bool)
         ea, eb = mesh.edge_a, mesh.edge_b
-        for a, b in zip(ea, eb):
+        for a, b in zip(ea, eb, strict=True):
             if free[a]:
                 touches_free[b] = True
             if free[b]:
@@ -117,12 +131,7 @@ def pack(meshes: list[Mesh]) -> Packed:
 
         local = {e: i for i, e in enumerate(springs)}
         order = list(springs)
-
-        def ledge(e: int) -> int:
-            if e not in local:
-                local[e] = len(order)
-                order.append(e)
-            return local[e]
+        ledge = _LocalEdges(local, order)
 
         v_pts, v_edges, v_gx, v_gy = [], [], [], []
         rs, rigid = [], []
@@ -147,7 +156,7 @@ def pack(meshes: list[Mesh]) -> Packed:
                 corners = list(bx.points)
                 t_moving.append(bool(free[corners].any()))
                 t_relevant.append(bool(dyn_mask[corners].any()))
-                t_col.append(int(round(mesh.pos[bx.tl, 0] / CELL)))
+                t_col.append(round(mesh.pos[bx.tl, 0] / CELL))
         # terrain surface voxels grouped by world column, in voxel order within a column
         if ts:
             c0 = min(t_col)
@@ -203,7 +212,9 @@ def pack(meshes: list[Mesh]) -> Packed:
         cols["pa_idx"].append(pa_idx)
         cols["pb_ptr"].append(pb_ptr)
         cols["pb_idx"].append(pb_idx)
-        cols["vox"].append(np.concatenate([np.array(v_pts), np.array(v_edges)], axis=1).astype(np.int64))
+        cols["vox"].append(
+            np.concatenate([np.array(v_pts), np.array(v_edges)], axis=1).astype(np.int64)
+        )
         cols["v_gx"].append(v_gx)
         cols["v_gy"].append(v_gy)
         cols["rs"].append(rs)

@@ -16,7 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from morphdistill.sim.backend import BackendUnavailableError
-from morphdistill.sim.engine.builder import CELL_ACT_H, CELL_ACT_V, Mesh, build_mesh, full_connectivity
+from morphdistill.sim.engine.builder import (
+    CELL_ACT_H,
+    CELL_ACT_V,
+    Mesh,
+    build_mesh,
+    full_connectivity,
+)
 
 
 @dataclass(frozen=True)
@@ -63,8 +69,10 @@ def sim_files_dir() -> Path:
     return path
 
 
-def _json_objects(path: Path) -> list[tuple[str, np.ndarray, list[tuple[int, int]], tuple[int, int]]]:
-    """Objects of an evogym world json as `(name, structure, connections, pos)`, structure row 0 on top."""
+def _json_objects(
+    path: Path,
+) -> list[tuple[str, np.ndarray, list[tuple[int, int]], tuple[int, int]]]:
+    """Objects of a world json as `(name, structure, connections, pos)`, structure row 0 on top."""
     state = json.loads(path.read_text())
     gw = state["grid_width"]
     out = []
@@ -75,7 +83,7 @@ def _json_objects(path: Path) -> list[tuple[str, np.ndarray, list[tuple[int, int
         x0, y0 = min(xs), min(ys)
         w, h = max(xs) - x0 + 1, max(ys) - y0 + 1
         grid = np.zeros((h, w), dtype=np.int64)  # evogym's obj.grid, row 0 at the bottom
-        for i, t in zip(idx, data["types"]):
+        for i, t in zip(idx, data["types"], strict=True):
             grid[i // gw - y0, i % gw - x0] = t
         conns = []
         for i in idx:
