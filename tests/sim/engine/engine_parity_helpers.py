@@ -90,23 +90,29 @@ def evogym_episode(job: tuple) -> dict:
     """Run one evogym episode. job = (env_id, body, kind, seed, n_steps, shift, record).
 
     Returns rewards (T,), done step (index of the step that returned done, or -1), and if
-    `record`, robot positions after every step (T, 2, N) in x0.1 units.
+    `record`, robot positions and velocities after every step (T, 2, N) in x0.1 units.
     """
     env_id, body, kind, seed, n_steps, shift, record = job
     env = make_env(env_id, np.asarray(body), shift)
     n_act = env.get_actuator_indices("robot").size
-    rewards, frames, done_at = [], [], -1
+    rewards, frames, vframes, done_at = [], [], [], -1
     with contextlib.redirect_stdout(io.StringIO()):
         for t in range(n_steps):
             _, r, done, _, _ = env.step(action(kind, seed, n_act, t))
             rewards.append(r)
             if record:
                 frames.append(env.object_pos_at_time(env.get_time(), "robot").copy())
+                vframes.append(env.object_vel_at_time(env.get_time(), "robot").copy())
             if done:
                 done_at = t
                 break
     env.close()
-    return {"rewards": np.array(rewards), "done": done_at, "pos": np.array(frames)}
+    return {
+        "rewards": np.array(rewards),
+        "done": done_at,
+        "pos": np.array(frames),
+        "vel": np.array(vframes),
+    }
 
 
 def run_evogym(jobs: list[tuple], workers: int = 2) -> list[dict]:
@@ -128,6 +134,7 @@ def engine_episodes(
     n = batch.n
     rewards = [[] for _ in range(n)]
     frames = [[] for _ in range(n)]
+    vframes = [[] for _ in range(n)]
     done_at = [-1] * n
     for t in range(n_steps):
         acts = [
@@ -144,10 +151,17 @@ def engine_episodes(
                 continue
             rewards[b].append(res.reward[b])
             if record:
-                frames[b].append(batch.robot_points(b)[0])
+                pos, vel = batch.robot_points(b)
+                frames[b].append(pos)
+                vframes[b].append(vel)
             if res.unstable[b] or res.goal[b]:
                 done_at[b] = t
     return [
-        {"rewards": np.array(rewards[b]), "done": done_at[b], "pos": np.array(frames[b])}
+        {
+            "rewards": np.array(rewards[b]),
+            "done": done_at[b],
+            "pos": np.array(frames[b]),
+            "vel": np.array(vframes[b]),
+        }
         for b in range(n)
     ]

@@ -78,3 +78,20 @@ def test_missing_evogym_data_is_a_backend_error(monkeypatch):
     monkeypatch.setattr(world_mod.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(BackendUnavailableError, match="evogym is not installed"):
         world_mod.sim_files_dir()
+
+
+@needs_world_files
+def test_run_several_steps_per_call_equals_stepping():
+    bodies = parity_bodies(n_random=3, seed=9)
+    a = EngineBatch("Walker-v0", bodies)
+    b = EngineBatch("Walker-v0", bodies)
+    acts = [action("policy", i, int(a.n_actuators[i]), 0) for i in range(a.n)]
+    coms = []
+    for _ in range(5):
+        a.step(acts)
+        coms.append(a.com.copy())
+    b.set_actions(range(b.n), acts)
+    com, unstable, steps = b.run(np.arange(b.n), 5)
+    np.testing.assert_array_equal(com.T, np.array(coms))
+    np.testing.assert_array_equal(b.pos, a.pos)
+    assert (steps == 5).all() and not unstable.any()

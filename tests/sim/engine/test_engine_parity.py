@@ -2,7 +2,7 @@
 
 (b) max |position difference| <= 1e-12 (x0.1 units, i.e. metres) over 100 env steps, 30 bodies
     (the paper's 4, 4 with corner-only contacts, 22 sampled) x 2 tasks, noisy oscillating
-    controllers; rewards agree to the same tolerance.
+    controllers; rewards agree to the same tolerance, snapshot velocities to 1e-10.
 (c) the step at which every episode ends (instability, goal or the 500-step limit) is the same.
 evogym runs in 2 worker processes.
 """
@@ -17,6 +17,7 @@ pytestmark = pytest.mark.evogym
 
 N_STEPS = 100
 TOL = 1e-12
+VEL_TOL = 1e-10  # velocities (evogym's snapshot `vel`, x0.1 units/s)
 
 
 @pytest.mark.parametrize("env_id", ["Walker-v0", "BridgeWalker-v0"])
@@ -29,6 +30,7 @@ def test_trajectories_match_evogym(env_id):
     )
     eng = engine_episodes(env_id, bodies, ctrl, N_STEPS, record=True)
     worst = 0.0
+    worst_v = 0.0
     for i, (r, e) in enumerate(zip(ref, eng, strict=True)):
         assert r["done"] == e["done"], (
             f"body {i}: evogym ended at {r['done']}, engine at {e['done']}"
@@ -37,5 +39,11 @@ def test_trajectories_match_evogym(env_id):
         err = float(np.max(np.abs(r["pos"] - e["pos"])))
         worst = max(worst, err)
         assert err <= TOL, f"body {i}: max |dpos| {err:.3g} over {N_STEPS} steps"
+        verr = float(np.max(np.abs(r["vel"] - e["vel"])))
+        worst_v = max(worst_v, verr)
+        assert verr <= VEL_TOL, f"body {i}: max |dvel| {verr:.3g} over {N_STEPS} steps"
         np.testing.assert_allclose(e["rewards"], r["rewards"], rtol=0, atol=TOL)
-    print(f"{env_id}: worst |dpos| over {len(bodies)} bodies x {N_STEPS} steps = {worst:.3g}")
+    print(
+        f"{env_id}: worst |dpos| over {len(bodies)} bodies x {N_STEPS} steps = {worst:.3g}, "
+        f"|dvel| = {worst_v:.3g}"
+    )
