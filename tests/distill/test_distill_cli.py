@@ -12,7 +12,7 @@ import pytest
 
 from morphdistill.cli import main
 from morphdistill.controllers import load_controller
-from morphdistill.distill.dataset import load_dataset
+from morphdistill.distill.dataset import DatasetError, load_dataset
 
 TINY = ["--preset", "smoke", "--episodes", "2", "--max-decisions", "5", "--steps", "30"]
 
@@ -97,3 +97,28 @@ def test_distill_cli_module_imports_nothing_heavy():
     code = f"import sys, morphdistill.distill.cli; print([m for m in {heavy} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.evogym
+def test_failed_recording_is_reported_and_the_run_can_be_resumed(tiny_map, tmp_path, monkeypatch):
+    import morphdistill.evaluation as evaluation
+
+    real = evaluation.evaluate
+
+    def broken(task, bodies, params, **kw):
+        res = real(task, bodies, params, **kw)
+        res.errors[0] = "RuntimeError: simulated crash"
+        return res
+
+    monkeypatch.setattr(evaluation, "evaluate", broken)
+    from morphdistill.distill.config import build_config
+    from morphdistill.distill.run import run_distill
+
+    run = tmp_path / "d"
+    over = {"teachers": "best:2", "episodes": 1, "max_decisions": 5, "steps": 5}
+    with pytest.raises(DatasetError, match=r"teacher 0 failed: RuntimeError: simulated.*--resume"):
+        run_distill(run, tiny_map, build_config("smoke", None, over))
+    assert not (run / "dataset.h5").exists() and (run / "config.json").exists()
+    monkeypatch.setattr(evaluation, "evaluate", real)
+    assert main(["distill", "--resume", str(run)]) == 0  # the cause is gone: the run completes
+    assert (run / "student.npz").exists()

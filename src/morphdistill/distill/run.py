@@ -142,9 +142,13 @@ def run_distill(
     handler = _attach_log(out)
     try:
         log.info("new run: %d teachers (%s) from %s", len(teachers), cfg.teachers, map_run)
+        from morphdistill.distill.dataset import DatasetError
+
         ex = _executor(executor, workers, address)
         try:
             _record(out, doc, cfg, teachers, ex)
+        except DatasetError as exc:
+            raise DatasetError(f"{exc}; {out} is kept: continue it with --resume {out}") from None
         finally:
             ex.close()
         return train(out, cfg)
