@@ -273,7 +273,7 @@ def _overlap(box, i, j):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, pb_idx, dd, first):
     """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
 
@@ -572,7 +572,8 @@ def _robot_env(
                             nh,
                         )
 
-            _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
+            if nh > 0:
+                _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
             # ---- update_actuators: rest length moves toward the goal, on every spring
             # (vec and d are also RK4 stage 1's: same positions, same operations -> reused)
