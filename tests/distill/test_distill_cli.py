@@ -122,3 +122,20 @@ def test_failed_recording_is_reported_and_the_run_can_be_resumed(tiny_map, tmp_p
     monkeypatch.setattr(evaluation, "evaluate", real)
     assert main(["distill", "--resume", str(run)]) == 0  # the cause is gone: the run completes
     assert (run / "student.npz").exists()
+
+
+@pytest.mark.evogym
+def test_global_tx_student_end_to_end(tiny_map, tmp_path, capsys):
+    run = tmp_path / "tx"
+    argv = ["distill", "--map", str(tiny_map), "--teachers", "spread:3", "--model", "global_tx"]
+    assert main([*argv, *TINY, "--steps", "3", "--val-every", "1", "--out", str(run)]) == 0
+    assert [json.loads(x)["step"] for x in (run / "metrics.jsonl").read_text().splitlines()] == [
+        1,
+        2,
+        3,
+    ]
+    assert load_controller(run / "student.npz")[0] == "global_tx"
+    assert main(["assess", str(run), "--runs", "1"]) == 0
+    a = json.loads((run / "assessment.json").read_text())
+    assert a["student"] == "global_tx" and len(a["bodies"]) == 3
+    assert all(b["error"] is None and b["student_fitness"] is not None for b in a["bodies"])
