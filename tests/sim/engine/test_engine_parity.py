@@ -1,10 +1,9 @@
-"""The engine against real evogym: trajectories (b) and termination steps (c).
+"""The engine against real evogym: trajectories (b).
 
-(b) max |position difference| <= 1e-12 (x0.1 units, i.e. metres) over 100 env steps, 30 bodies
-    (the paper's 4, 4 with corner-only contacts, 22 sampled) x 2 tasks, noisy oscillating
-    controllers; rewards agree to the same tolerance, snapshot velocities to 1e-10.
-(c) the step at which every episode ends (instability, goal or the 500-step limit) is the same.
-evogym runs in 2 worker processes.
+(b) max |position difference| <= 1e-12 (x0.1 units, i.e. metres) over 100 env steps, on the
+    builder test's 34 bodies (the paper's 4, 4 with corner-only contacts, 26 sampled) x 2 tasks,
+    noisy oscillating controllers; the episodes end at the same step, rewards agree to 1e-12,
+    snapshot velocities to 1e-10. evogym runs in 2 worker processes.
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ VEL_TOL = 1e-10  # velocities (evogym's snapshot `vel`, x0.1 units/s)
 
 @pytest.mark.parametrize("env_id", ["Walker-v0", "BridgeWalker-v0"])
 def test_trajectories_match_evogym(env_id):
-    bodies = parity_bodies(n_random=22, seed=202)
+    bodies = parity_bodies(n_random=26, seed=101)  # the builder test's set
     assert len(bodies) >= 30
     ctrl = [("osc", 300 + i) for i in range(len(bodies))]
     ref = run_evogym(
