@@ -45,8 +45,8 @@ def test_bad_values(values, message):
 
 
 def test_bad_preset_and_toml(tmp_path):
-    with pytest.raises(DistillConfigError, match="unknown preset 'demo'"):
-        build_config("demo")
+    with pytest.raises(DistillConfigError, match="unknown preset 'huge'"):
+        build_config("huge")
     bad = tmp_path / "bad.toml"
     bad.write_text("[[[")
     with pytest.raises(DistillConfigError, match="bad TOML"):

@@ -40,7 +40,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="student: global_fc (default), global_tx or modular_fc",
     )
     p.add_argument(
-        "--preset", default=None, choices=("smoke", "paper"), help="budget preset (default paper)"
+        "--preset",
+        default=None,
+        choices=("smoke", "demo", "paper"),
+        help="budget preset (default paper)",
     )
     p.add_argument(
         "--config", default=None, metavar="FILE.toml", help="TOML file of DistillConfig keys"

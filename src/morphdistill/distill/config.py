@@ -10,7 +10,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-PRESETS = ("smoke", "paper")
+PRESETS = ("smoke", "demo", "paper")
 BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
 MODELS = ("global_fc", "global_tx", "modular_fc")
 
