@@ -5,8 +5,9 @@ millimetres. The engine must be no further from evogym than that: at every check
 |return difference| engine vs evogym is at most evogym vs its own shifted run, and the Spearman
 rank correlation of returns engine vs evogym is >= 0.99.
 
-Budget: 200 pairs; episodes of N_STEPS env steps (default 100 = 20 decisions of 5 steps;
-MORPHDISTILL_PARITY_STEPS=500 runs full 500-step episodes, ~5 min on 2 cores, see docs/engine.md).
+Budget: 200 pairs of full episodes (500 env steps = 100 decisions of 5 steps; evogym, reference
+and shifted, in 2 worker processes: about 3 min on 2 quiet cores). MORPHDISTILL_PARITY_STEPS=100
+runs shorter episodes (about 40 s) where that budget is too much.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from morphdistill.bodies import random_body
 pytestmark = pytest.mark.evogym
 
 N_PAIRS = 200
-N_STEPS = int(os.environ.get("MORPHDISTILL_PARITY_STEPS", "100"))
+N_STEPS = int(os.environ.get("MORPHDISTILL_PARITY_STEPS", "500"))
 SHIFT = 1e-14
 QUANTILES = (0.5, 0.75, 0.9)
 
@@ -51,8 +52,8 @@ def test_returns_statistically_equal_to_evogym():
     bodies = [random_body(rng) for _ in range(N_PAIRS)]
     ctrl = [("policy", 9000 + i) for i in range(N_PAIRS)]
     jobs = [(env_id, b, k, s, N_STEPS, 0.0, False) for b, (k, s) in zip(bodies, ctrl, strict=True)]
-    ref = run_evogym(jobs)
-    shifted = run_evogym([(*j[:5], SHIFT, False) for j in jobs])
+    both = run_evogym(jobs + [(*j[:5], SHIFT, False) for j in jobs])
+    ref, shifted = both[:N_PAIRS], both[N_PAIRS:]
     eng = engine_episodes(env_id, bodies, ctrl, N_STEPS)
 
     r_ref = np.array([r["rewards"].sum() for r in ref])
