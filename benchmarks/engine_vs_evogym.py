@@ -108,8 +108,7 @@ def main() -> None:
         s, t = _evogym_rate((env_id, bodies, evo_steps[env_id]))
         evo1 = s / t
         half = len(bodies) // 2
-        with ctx.Pool(2) as pool:
-            t0 = time.perf_counter()
+        with ctx.Pool(2) as pool:  # each process times its own loop; rate = steps / slower one
             parts = pool.map(
                 _evogym_rate,
                 [
@@ -118,7 +117,6 @@ def main() -> None:
                 ],
             )
             evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
-            del t0
         eng1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)
         eng2 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 2)
         print(f"{env_id} evogym: {evo1:.0f} env steps/s per core, {evo2:.0f} on 2 processes")
