@@ -32,30 +32,38 @@ def _actions(n_act: int, t: int, seed: int) -> np.ndarray:
 
 
 def _evogym_rate(args: tuple) -> tuple[int, float]:
-    """(env steps, seconds) of evogym's sim.set_action + sim.step on `bodies`, one by one."""
-    env_id, bodies, n_steps = args
+    """(env steps, seconds) of evogym's sim.set_action + sim.step on `bodies`, one after another.
+
+    All envs are built first; the timed loop starts at wall time `start_at` (so that two worker
+    processes run at the same time) or at once if it is None.
+    """
+    env_id, bodies, n_steps, start_at = args
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         import evogym
         import evogym.envs
         import gymnasium as gym
 
-        total, steps = 0.0, 0
+        envs, plans = [], []
         for i, body in enumerate(bodies):
             env = gym.make(env_id, body=body, connections=evogym.get_full_connectivity(body))
             env.reset()
+            n_act = env.unwrapped.sim.get_actuator_indices("robot").size
+            envs.append(env)
+            plans.append([np.clip(_actions(n_act, t, i), 0.6, 1.6) for t in range(n_steps)])
+        if start_at is not None:
+            time.sleep(max(0.0, start_at - time.time()))
+        steps = 0
+        t0 = time.perf_counter()
+        for env, acts in zip(envs, plans, strict=True):
             sim = env.unwrapped.sim
-            n_act = sim.get_actuator_indices("robot").size
-            acts = [np.clip(_actions(n_act, t, i), 0.6, 1.6) for t in range(n_steps)]
-            t0 = time.perf_counter()
             for t in range(n_steps):
                 sim.set_action("robot", acts[t])
+                steps += 1
                 if sim.step():
-                    steps += t + 1
                     break
-            else:
-                steps += n_steps
-            total += time.perf_counter() - t0
+        total = time.perf_counter() - t0
+        for env in envs:
             env.close()
     return steps, total
 
@@ -105,15 +113,16 @@ def main() -> None:
 
     ctx = multiprocessing.get_context("spawn")
     for env_id in TASKS:
-        s, t = _evogym_rate((env_id, bodies, evo_steps[env_id]))
+        s, t = _evogym_rate((env_id, bodies, evo_steps[env_id], None))
         evo1 = s / t
         half = len(bodies) // 2
-        with ctx.Pool(2) as pool:  # each process times its own loop; rate = steps / slower one
+        with ctx.Pool(2) as pool:  # both loops start together; rate = steps / the slower loop
+            start_at = time.time() + 5.0
             parts = pool.map(
                 _evogym_rate,
                 [
-                    (env_id, bodies[:half], evo_steps[env_id]),
-                    (env_id, bodies[half:], evo_steps[env_id]),
+                    (env_id, bodies[:half], evo_steps[env_id], start_at),
+                    (env_id, bodies[half:], evo_steps[env_id], start_at),
                 ],
             )
             evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
