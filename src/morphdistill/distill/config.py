@@ -10,6 +10,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from morphdistill.sim.backend import DEFAULT_BACKEND
+
 PRESETS = ("smoke", "demo", "paper")
 BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
 MODELS = ("global_fc", "global_tx", "modular_fc")
@@ -67,7 +69,7 @@ class DistillConfig:
     keep_checkpoints: int = 2
     torch_threads: int = 1
     seed: int = 0
-    backend: str = "evogym"
+    backend: str = DEFAULT_BACKEND
     assess_runs: int = 10
     ratio_offset: float = -10.0
 

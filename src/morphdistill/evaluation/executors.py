@@ -68,6 +68,10 @@ class SerialExecutor:
 
 
 def _worker_main(conn) -> None:
+    # One compute thread per worker: the pool is the parallelism (numba's and torch's own thread
+    # pools would oversubscribe the cores). Set before either library is imported here.
+    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
     # Workers ignore Ctrl-C; the parent decides when to stop them.
     import signal
 
@@ -220,6 +224,7 @@ class DaskExecutor:
                 processes=True,
                 dashboard_address=None,
                 host="127.0.0.1",
+                env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
             )
             self.client = Client(self._cluster)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or workers)

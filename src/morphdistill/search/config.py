@@ -14,6 +14,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
+from morphdistill.sim.backend import DEFAULT_BACKEND
+
 PRESETS = ("smoke", "demo", "paper")
 JOINT = ("min", "mean", "max")
 
@@ -54,7 +56,7 @@ class ExploreConfig:
     sigma: float = 0.1
     voxel_mutation_rate: float = 0.1
     controller: str = "global_fc"
-    backend: str = "evogym"
+    backend: str = DEFAULT_BACKEND
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
 
@@ -97,7 +99,7 @@ class EvolveConfig:
     sigma: float = 0.1
     controller: str = "global_fc"
     init_params: str = ""
-    backend: str = "evogym"
+    backend: str = DEFAULT_BACKEND
     checkpoint_every: int = 10
     keep_checkpoints: int = 3
 

@@ -57,7 +57,9 @@ class BackendUnavailableError(RuntimeError):
 
 
 BACKENDS = ("evogym", "engine")
-DEFAULT_BACKEND = "evogym"
+# The batched port, proven equal to evogym by the parity suite (tests/sim/engine, docs/engine.md);
+# evogym stays the reference, one `--backend evogym` away.
+DEFAULT_BACKEND = "engine"
 
 
 def make_batch(backend: str, env_id: str, bodies: Sequence[np.ndarray]) -> PhysicsBatch:
