@@ -92,17 +92,29 @@ def test_worker_killed_mid_batch_still_completes():
     rng = np.random.default_rng(0)
     bodies = [B.random_body(rng) for _ in range(8)]
     params = np.stack([init_params("global_fc", rng) for _ in bodies])
-    ref = evaluate("walker", bodies, params, repeats=1, max_decisions=40, seed=2)
+    kw = dict(repeats=1, max_decisions=40, seed=2, backend="evogym")
+    ref = evaluate("walker", bodies, params, **kw)
+    killed = []
+
+    def kill_a_busy_worker(ex):
+        # SIGKILL a worker while it holds an item (items take ~0.5 s on evogym).
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not killed:
+            for w in list(ex._pool):
+                if w.item is not None and w.proc.pid:
+                    time.sleep(0.05)
+                    os.kill(w.proc.pid, signal.SIGKILL)
+                    killed.append(w.proc.pid)
+                    return
+            time.sleep(0.005)
+
     with ProcessExecutor(2) as ex:
         ex.run(square, [1, 2])  # workers are up
-        victim = ex.worker_pids()[0]
-        killer = threading.Timer(1.5, os.kill, (victim, signal.SIGKILL))
+        killer = threading.Thread(target=kill_a_busy_worker, args=(ex,))
         killer.start()
-        res = evaluate(
-            "walker", bodies, params, repeats=1, max_decisions=40, seed=2, executor=ex, chunk_size=1
-        )
+        res = evaluate("walker", bodies, params, executor=ex, chunk_size=1, **kw)
         killer.join()
-        assert victim not in ex.worker_pids()
+        assert killed and killed[0] not in ex.worker_pids()
     assert res.errors == [None] * 8
     np.testing.assert_array_equal(res.returns, ref.returns)
 

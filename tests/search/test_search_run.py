@@ -277,7 +277,20 @@ def test_cli_evolve_joint_then_finetune(tmp_path, capsys):
 @pytest.mark.evogym
 @pytest.mark.slow
 def test_sigkill_half_way_then_resume_matches_uninterrupted(tmp_path):
-    args = ["explore", *SMOKE, "--generations", "8", "--checkpoint-every", "2", "--seed", "5"]
+    # evogym: a generation takes about a second, so the kill lands mid-run
+    # (the engine would finish the 8 generations between two polls).
+    args = [
+        "explore",
+        *SMOKE,
+        "--backend",
+        "evogym",
+        "--generations",
+        "8",
+        "--checkpoint-every",
+        "2",
+        "--seed",
+        "5",
+    ]
     assert main([*args, "--out", str(tmp_path / "full")]) == 0
 
     killed = tmp_path / "killed"
