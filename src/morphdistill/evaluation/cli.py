@@ -49,18 +49,22 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_evaluate)
 
 
-def _evaluate(args: argparse.Namespace) -> int:
+def resolve_common(args: argparse.Namespace, bodies: list[str]):
+    """Task, backend, bodies and controller (kind, params) from CLI arguments.
+
+    Raises:
+        UsageError: unknown task or backend, invalid body, unusable controller.
+    """
     import numpy as np
 
     from morphdistill import bodies as B
-    from morphdistill.cli import UsageError
     from morphdistill.controllers import (
         ControllerFileError,
         UnknownControllerError,
         init_params,
         load_controller,
     )
-    from morphdistill.evaluation import evaluate, make_executor
+    from morphdistill.errors import UsageError
     from morphdistill.sim import BACKENDS, DEFAULT_BACKEND, UnknownTaskError, get_task
 
     try:
@@ -70,10 +74,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     backend = args.backend or DEFAULT_BACKEND
     if backend not in BACKENDS:
         raise UsageError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
-    if args.repeats < 1:
-        raise UsageError(f"--repeats must be >= 1; got {args.repeats}")
     try:
-        body_list = [B.resolve_body(b) for b in args.body]
+        body_list = [B.resolve_body(b) for b in bodies]
     except B.InvalidBodyError as exc:
         raise UsageError(f"invalid body: {exc}") from None
     try:
@@ -84,6 +86,19 @@ def _evaluate(args: argparse.Namespace) -> int:
             kind, params, _ = load_controller(args.controller)
     except (ControllerFileError, UnknownControllerError) as exc:
         raise UsageError(str(exc)) from None
+    return task, backend, body_list, kind, params
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from morphdistill import bodies as B
+    from morphdistill.errors import UsageError
+    from morphdistill.evaluation import evaluate, make_executor
+
+    if args.repeats < 1:
+        raise UsageError(f"--repeats must be >= 1; got {args.repeats}")
+    task, backend, body_list, kind, params = resolve_common(args, args.body)
     with make_executor(
         args.executor, workers=args.workers, address=args.address, timeout=args.timeout
     ) as ex:

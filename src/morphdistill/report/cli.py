@@ -44,36 +44,13 @@ def _report(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from morphdistill import bodies as B
-    from morphdistill.controllers import (
-        ControllerFileError,
-        UnknownControllerError,
-        init_params,
-        load_controller,
-    )
-    from morphdistill.errors import UsageError
+    from morphdistill.evaluation.cli import resolve_common
     from morphdistill.evaluation.evaluate import item_seed
     from morphdistill.evaluation.policies import make_policy
     from morphdistill.report.gif import save_gif
-    from morphdistill.sim import BACKENDS, DEFAULT_BACKEND, UnknownTaskError, get_task, rollout
+    from morphdistill.sim import rollout
 
-    try:
-        task = get_task(args.task)
-        body = B.resolve_body(args.body)
-    except UnknownTaskError as exc:
-        raise UsageError(str(exc)) from None
-    except B.InvalidBodyError as exc:
-        raise UsageError(f"invalid body: {exc}") from None
-    backend = args.backend or DEFAULT_BACKEND
-    if backend not in BACKENDS:
-        raise UsageError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
-    try:
-        if args.controller == "random":
-            kind, params = args.kind, init_params(args.kind, np.random.default_rng(args.seed))
-        else:
-            kind, params, _ = load_controller(args.controller)
-    except (ControllerFileError, UnknownControllerError) as exc:
-        raise UsageError(str(exc)) from None
+    task, backend, (body,), kind, params = resolve_common(args, [args.body])
     # The same noise stream as `evaluate --seed S` uses for its first repeat of the first body.
     rng = np.random.default_rng(item_seed(np.random.SeedSequence(args.seed), 0, 0))
     res = rollout(
