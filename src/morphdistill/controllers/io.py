@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from morphdistill.controllers.params import n_params
+from morphdistill.fileio import atomic_write_bytes
 
 
 class ControllerFileError(ValueError):
@@ -27,17 +26,10 @@ def save_controller(
         raise ValueError(
             f"{kind} parameters must have shape ({n_params(kind)},); got {params.shape}"
         )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, kind=np.array(kind), params=params, meta=np.array(json.dumps(meta or {})))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    meta_text = np.array(json.dumps(meta or {}))
+    return atomic_write_bytes(
+        path, lambda fh: np.savez(fh, kind=np.array(kind), params=params, meta=meta_text)
+    )
 
 
 def load_controller(path: str | Path) -> tuple[str, np.ndarray, dict]:

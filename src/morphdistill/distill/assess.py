@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -120,7 +119,7 @@ def assess(
     from morphdistill.distill.run import read_run
     from morphdistill.distill.train import DATASET_FILE, STUDENT_FILE
     from morphdistill.evaluation import evaluate
-    from morphdistill.search.checkpoint import atomic_write_text
+    from morphdistill.fileio import atomic_write_text
 
     run = Path(run)
     doc, cfg = read_run(run)
@@ -236,9 +235,8 @@ def plot_assessment(
         f"(rank-sum p<{ALPHA}); t-test p={stats['p_ttest']:.3g}"
     )
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-    fig.savefig(tmp)
+    from morphdistill.fileio import save_figure
+
+    path = save_figure(fig, path)
     plt.close(fig)
-    os.replace(tmp, path)
     return path

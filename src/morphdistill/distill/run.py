@@ -41,7 +41,7 @@ class DistillRunError(ValueError):
 
 
 def _write_json(path: Path, doc: dict) -> None:
-    from morphdistill.search.checkpoint import atomic_write_text
+    from morphdistill.fileio import atomic_write_text
 
     atomic_write_text(path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
 

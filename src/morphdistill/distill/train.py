@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 import time
 from contextlib import contextmanager
@@ -28,6 +27,7 @@ import numpy as np
 
 from morphdistill.distill.config import DistillConfig
 from morphdistill.distill.dataset import StudentData, load_dataset
+from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl, save_figure
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -91,17 +91,7 @@ def save_checkpoint(run: Path, state: dict, keep: int) -> Path:
     import torch
 
     path = checkpoint_path(run, state["step"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    atomic_write_bytes(path, lambda f: torch.save(state, f))
     found = sorted(p for p in path.parent.iterdir() if _CKPT.match(p.name))
     for old in found[:-keep]:
         old.unlink()
@@ -155,9 +145,7 @@ def truncate_metrics(path: Path, step: int) -> None:
                 keep.append(line)
         except (json.JSONDecodeError, KeyError, TypeError):
             continue
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text("".join(k + "\n" for k in keep))
-    os.replace(tmp, path)
+    atomic_write_text(path, "".join(k + "\n" for k in keep))
 
 
 def _append_metrics(path: Path, row: dict) -> None:
@@ -300,16 +288,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
 
 def read_metrics(path: str | Path) -> list[dict]:
     """Parsed `metrics.jsonl` lines (a torn last line is skipped)."""
-    path = Path(path)
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
+    return read_jsonl(path)
 
 
 def plot_losses(metrics: str | Path, out: str | Path, title: str = "") -> Path:
@@ -332,8 +311,6 @@ def plot_losses(metrics: str | Path, out: str | Path, title: str = "") -> Path:
     ax.set_ylabel("MSE")
     ax.set_title(title)
     fig.tight_layout()
-    tmp = out.with_name(f".{out.stem}.tmp-{os.getpid()}{out.suffix}")
-    fig.savefig(tmp)
+    save_figure(fig, out)
     plt.close(fig)
-    os.replace(tmp, out)
     return out

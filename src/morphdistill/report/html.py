@@ -180,8 +180,6 @@ def build_report(runs: list[str | Path], out: str | Path, gifs: int = 3) -> Path
         + "".join(sections)
         + "</body></html>"
     )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(page)
-    tmp.replace(out)
-    return out
+    from morphdistill.fileio import atomic_write_text
+
+    return atomic_write_text(out, page)

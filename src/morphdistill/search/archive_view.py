@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from morphdistill.bodies import format_body
-from morphdistill.search.checkpoint import CheckpointError, atomic_write_bytes, load_latest
+from morphdistill.fileio import atomic_write_bytes, read_jsonl
+from morphdistill.search.checkpoint import CheckpointError, load_latest
 from morphdistill.search.runner import CKPT_DIR, METRICS_FILE, RunError, read_run_config
 
 
@@ -132,13 +133,4 @@ def export(run: str | Path, fmt: str, out: str | Path | None = None) -> Path:
 
 def read_metrics(run: str | Path) -> list[dict[str, Any]]:
     """The parsed lines of `RUN/metrics.jsonl` (a torn last line is skipped)."""
-    path = Path(run) / METRICS_FILE
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
+    return read_jsonl(Path(run) / METRICS_FILE)

@@ -14,11 +14,12 @@ import logging
 import os
 import re
 import zipfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from morphdistill.fileio import atomic_write_bytes
 
 FORMAT = "morphdistill.search.checkpoint/1"
 _NAME = re.compile(r"^ckpt-(\d{8})\.npz$")
@@ -40,34 +41,6 @@ def _split(state: dict[str, Any]) -> tuple[dict[str, Any], dict[str, np.ndarray]
         else:
             meta[k] = v
     return meta, arrays
-
-
-def atomic_write_bytes(path: Path, write: Callable[[Any], None]) -> None:
-    """Call `write(fileobj)` on a temp file next to `path`, fsync, then rename it to `path`."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    try:  # make the rename itself durable
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - not all filesystems allow it
-        pass
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Atomically replace a text file."""
-    atomic_write_bytes(path, lambda f: f.write(text.encode()))
 
 
 def checkpoint_path(folder: Path, generation: int) -> Path:

@@ -12,13 +12,9 @@ CURVE_PNG = "fitness.png"
 
 def _save(fig, path: str | Path) -> Path:
     """Write a figure atomically (temp file + rename)."""
-    import os
+    from morphdistill.fileio import save_figure
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-    fig.savefig(tmp)
-    os.replace(tmp, path)
-    return path
+    return save_figure(fig, path)
 
 
 def _plt():

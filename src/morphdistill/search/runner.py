@@ -30,12 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from morphdistill.search.checkpoint import (
-    CheckpointError,
-    atomic_write_text,
-    load_latest,
-    save_checkpoint,
-)
+from morphdistill.fileio import atomic_write_text
+from morphdistill.search.checkpoint import CheckpointError, load_latest, save_checkpoint
 from morphdistill.search.config import (
     ConfigError,
     EvolveConfig,

@@ -1,0 +1,63 @@
+"""Crash-safe file writes and JSON-lines reading, shared by every stage's run folder."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+def atomic_write_bytes(path: str | Path, write: Callable[[Any], None]) -> Path:
+    """Call `write(fileobj)` on a temp file next to `path`, fsync, then rename it to `path`.
+
+    A crash leaves either the old file or the new one, never half a file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    try:  # make the rename itself durable
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:  # pragma: no cover - not all filesystems allow it
+        pass
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Atomically replace a text file."""
+    return atomic_write_bytes(path, lambda f: f.write(text.encode()))
+
+
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """Write a matplotlib figure atomically; the format follows the file's suffix."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    return atomic_write_bytes(path, lambda f: fig.savefig(f, format=fmt))
+
+
+def read_jsonl(path: str | Path) -> list[dict]:
+    """The parsed lines of a JSON-lines file; a torn (unparsable) line is skipped."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
