@@ -130,3 +130,25 @@ def test_evaluate_saved_controller(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["results"][0]["decisions"] == [3]
+
+
+def test_closed_pipe_is_not_a_traceback():
+    # Print many lines into a reader that stops after one (`morphdistill ... | head -1`).
+    code = (
+        "import sys\n"
+        "from morphdistill import cli\n"
+        "def spam(args):\n"
+        "    for _ in range(100000):\n"
+        "        print('x' * 80)\n"
+        "    return 0\n"
+        "cli._body_check = spam\n"
+        "sys.exit(cli.main(['body', 'check', 'biped']))\n"
+    )
+    p = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    p.stdout.readline()
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait() == 0
+    assert "Traceback" not in err
