@@ -147,7 +147,7 @@ def test_closed_pipe_is_not_a_traceback():
     p = subprocess.Popen(
         [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
-    p.stdout.readline()
+    assert p.stdout.readline().strip() == b"x" * 80  # the long writer really ran
     p.stdout.close()
     err = p.stderr.read().decode()
     assert p.wait() == 0
