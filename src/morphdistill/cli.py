@@ -77,6 +77,11 @@ from morphdistill.distill.cli import add_commands as _add_distill  # noqa: E402
 _EXTRA_COMMANDS.append(_add_distill)
 
 
+from morphdistill.experiments.cli import add_commands as _add_experiments  # noqa: E402
+
+_EXTRA_COMMANDS.append(_add_experiments)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     parser = build_parser()
