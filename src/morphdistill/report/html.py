@@ -141,9 +141,19 @@ def _generic_section(run: Path) -> str:
         if js.name == "config.json":
             continue
         try:
-            text = json.dumps(json.loads(js.read_text()), indent=1)
+            data = json.loads(js.read_text())
         except (OSError, ValueError):
             continue
+        if isinstance(data, dict):  # long per-item lists stay in the file, not on the page
+            data = {
+                k: (
+                    f"[{len(v)} entries: see {js.name}]"
+                    if isinstance(v, list) and len(v) > 20
+                    else v
+                )
+                for k, v in data.items()
+            }
+        text = json.dumps(data, indent=1)
         if len(text) > 4000:
             text = text[:4000] + "\n..."
         parts.append(f"<h3>{html.escape(js.name)}</h3><pre>{html.escape(text)}</pre>")
