@@ -96,7 +96,7 @@ def _errors():
 
 
 def _distill(args: argparse.Namespace) -> int:
-    from morphdistill.errors import UsageError
+    from morphdistill.errors import UsageError, reject_options_with_resume
 
     if (args.out is None) == (args.resume is None):
         raise UsageError("distill: give exactly one of --out RUN (new run) or --resume RUN")
@@ -106,13 +106,9 @@ def _distill(args: argparse.Namespace) -> int:
     ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
     try:
         if args.resume:
-            given = [o for o in _RUN_OPTIONS if getattr(args, o, None) is not None]
-            if given:
-                flags = ", ".join("--" + g.replace("_", "-") for g in given)
-                raise UsageError(
-                    f"--resume continues from the run's own config; drop {flags} (with --resume "
-                    "only --steps and --executor/--workers/--address may be given)"
-                )
+            reject_options_with_resume(
+                args, _RUN_OPTIONS, "--steps and --executor/--workers/--address"
+            )
             result = resume_distill(args.resume, steps=args.steps, **ex)
         else:
             if args.map is None:

@@ -219,6 +219,18 @@ class Dataset:
     attrs: dict[str, Any]
 
 
+def _read_teachers(f: Any) -> Teachers:
+    """The teachers group of an open dataset file."""
+    g = f["teachers"]
+    return Teachers(
+        bodies=g["bodies"][()],
+        params=g["params"][()],
+        fitness=g["fitness"][()],
+        cells=g["cells"][()],
+        spec=str(f.attrs.get("spec", "all")),
+    )
+
+
 def load_dataset(path: str | Path) -> Dataset:
     """Read a whole dataset file.
 
@@ -234,14 +246,6 @@ def load_dataset(path: str | Path) -> Dataset:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != FORMAT:
                 raise DatasetError(f"{path} is not a {FORMAT} file")
-            g = f["teachers"]
-            teachers = Teachers(
-                bodies=g["bodies"][()],
-                params=g["params"][()],
-                fitness=g["fitness"][()],
-                cells=g["cells"][()],
-                spec=str(f.attrs.get("spec", "all")),
-            )
             return Dataset(
                 obs_train=f["obs_train"][()],
                 act_train=f["act_train"][()],
@@ -249,8 +253,8 @@ def load_dataset(path: str | Path) -> Dataset:
                 obs_val=f["obs_val"][()],
                 act_val=f["act_val"][()],
                 teacher_val=f["teacher_val"][()],
-                teachers=teachers,
-                teacher_returns=g["returns"][()],
+                teachers=_read_teachers(f),
+                teacher_returns=f["teachers"]["returns"][()],
                 attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()},
             )
     except (OSError, KeyError) as exc:
@@ -262,10 +266,9 @@ def load_dataset(path: str | Path) -> Dataset:
 
 def to_tokens(obs: np.ndarray) -> np.ndarray:
     """Global views (B, 201) -> transformer tokens (B, 25, 9): each cell's 8 features + time."""
-    obs = np.asarray(obs, dtype=np.float64)
-    cells = obs[:, :-1].reshape(len(obs), GRID * GRID, CELL)
-    t = np.broadcast_to(obs[:, -1:, None], (len(obs), GRID * GRID, 1))
-    return np.concatenate([cells, t], axis=-1)
+    from morphdistill.sim.observation import global_to_tokens
+
+    return global_to_tokens(obs)
 
 
 def active_mask(obs: np.ndarray) -> np.ndarray:
@@ -347,13 +350,6 @@ def load_teachers(path: str | Path) -> Teachers:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != FORMAT:
                 raise DatasetError(f"{path} is not a {FORMAT} file")
-            g = f["teachers"]
-            return Teachers(
-                g["bodies"][()],
-                g["params"][()],
-                g["fitness"][()],
-                g["cells"][()],
-                str(f.attrs.get("spec", "all")),
-            )
+            return _read_teachers(f)
     except (OSError, KeyError) as exc:
         raise DatasetError(f"cannot read dataset {path}: {exc}") from None

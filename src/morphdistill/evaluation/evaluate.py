@@ -151,7 +151,7 @@ def evaluate(
                 bodies=np.stack([bodies[b] for b, _ in idx]),
                 params=np.stack([params[b] for b, _ in idx]),
                 seeds=tuple(
-                    (item_seed(root, b, r).entropy, item_seed(root, b, r).spawn_key) for b, r in idx
+                    (ss.entropy, ss.spawn_key) for ss in (item_seed(root, b, r) for b, r in idx)
                 ),
                 backend=backend,
                 max_decisions=max_decisions,

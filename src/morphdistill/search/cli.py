@@ -133,7 +133,7 @@ def _overrides(args: argparse.Namespace, kind: str) -> dict:
 
 
 def _run(args: argparse.Namespace, kind: str) -> int:
-    from morphdistill.cli import UsageError
+    from morphdistill.errors import UsageError, reject_options_with_resume
     from morphdistill.search.config import ConfigError, EvolveConfig, ExploreConfig, build_config
     from morphdistill.search.runner import RunError, run_search
 
@@ -142,13 +142,9 @@ def _run(args: argparse.Namespace, kind: str) -> int:
     cfg = None
     try:
         if args.resume:
-            given = [o for o in _RUN_OPTIONS if getattr(args, o, None) is not None]
-            if given:
-                flags = ", ".join("--" + g.replace("_", "-") for g in given)
-                raise UsageError(
-                    f"--resume continues from the run's own config; drop {flags} (with --resume "
-                    "only --generations and --executor/--workers/--address may be given)"
-                )
+            reject_options_with_resume(
+                args, _RUN_OPTIONS, "--generations and --executor/--workers/--address"
+            )
         else:
             from morphdistill.sim import UnknownTaskError, get_task
 
