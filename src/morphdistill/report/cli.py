@@ -7,8 +7,17 @@ import argparse
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `render` and `report` subcommands."""
-    r = sub.add_parser("report", help="one HTML page with figures and robot GIFs of run folders")
-    r.add_argument("runs", nargs="+", metavar="RUN", help="run folders (explore, evolve, distill)")
+    r = sub.add_parser(
+        "report",
+        help="one HTML page with figures and robot GIFs of run folders; for a reproduce run, "
+        "the paper's Fig. 2-12 with the paper's numbers beside ours",
+    )
+    r.add_argument(
+        "runs",
+        nargs="+",
+        metavar="RUN",
+        help="run folders (explore, evolve, distill), or one reproduce run / study folder",
+    )
     r.add_argument("--out", default=None, help="the HTML file (default: FIRST_RUN/report.html)")
     r.add_argument("--gifs", type=int, default=3, help="GIFs of the best elites (default 3)")
     r.set_defaults(func=_report)
@@ -30,11 +39,23 @@ def _report(args: argparse.Namespace) -> int:
 
     from morphdistill.errors import UsageError
     from morphdistill.report.html import build_report
+    from morphdistill.report.paper_page import build_paper_report, is_study_run
     from morphdistill.search.runner import RunError
 
+    if args.gifs < 0:
+        raise UsageError(f"--gifs must be an integer >= 0; got {args.gifs}")
     out = args.out or str(Path(args.runs[0]) / "report.html")
+    studies = [r for r in args.runs if is_study_run(r)]
+    if studies and len(args.runs) > 1:
+        raise UsageError(
+            f"a reproduce run or study folder is reported on its own; got {len(args.runs)} "
+            f"folders with {studies[0]} among them"
+        )
     try:
-        path = build_report(args.runs, out, gifs=args.gifs)
+        if studies:
+            path = build_paper_report(studies[0], out, gifs=args.gifs)
+        else:
+            path = build_report(args.runs, out, gifs=args.gifs)
     except (FileNotFoundError, RunError) as exc:
         raise UsageError(str(exc)) from None
     print(path)
