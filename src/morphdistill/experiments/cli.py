@@ -1,4 +1,4 @@
-"""`morphdistill unseen`: the distilled controller on bodies the map never saw."""
+"""`morphdistill unseen`, `study` and `reproduce`: thin wrappers over `morphdistill.experiments`."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import argparse
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Register the `unseen` subcommand."""
+    """Register `unseen`, `study` and `reproduce`."""
+    _add_studies(sub)
     p = sub.add_parser("unseen", help="zero-shot control of unseen bodies vs the closest map body")
     p.add_argument("--map", required=True, help="the explore run the student was distilled from")
     p.add_argument("--student", required=True, help="a distill run folder or a controller .npz")
@@ -56,3 +57,101 @@ def _unseen(args: argparse.Namespace) -> int:
         f"(one-sided t-test > 1: p={'n/a' if p is None else f'{p:.3g}'})"
     )
     return 0
+
+
+# ---- study / reproduce ----------------------------------------------------------------------------
+
+_PRESETS = ("smoke", "demo", "laptop", "paper")
+
+
+def _study_options(p: argparse.ArgumentParser) -> None:
+    from morphdistill import validation as V
+
+    p.add_argument("--task", default=None, help="walker (default) or bridgewalker")
+    p.add_argument("--preset", default=None, choices=_PRESETS, help="budget (default smoke)")
+    p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
+    V.add_executor_options(p)
+    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
+    p.add_argument("--resume", default=None, metavar="RUN", help="continue the run in RUN")
+
+
+def _add_studies(sub: argparse._SubParsersAction) -> None:
+    from morphdistill.experiments.registry import STUDIES
+
+    p = sub.add_parser("study", help="one of the paper's studies as a run: figures, tables, stats")
+    p.add_argument("name", metavar="NAME", nargs="?", default=None, help=", ".join(STUDIES))
+    _study_options(p)
+    p.set_defaults(func=_study)
+    p = sub.add_parser(
+        "reproduce", help="every study in dependency order, one map and its students shared"
+    )
+    p.add_argument(
+        "--studies",
+        default=None,
+        metavar="A,B",
+        help="only these studies (default: all that exist), in registry order",
+    )
+    _study_options(p)
+    p.set_defaults(func=_reproduce)
+
+
+def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -> int:
+    from morphdistill.errors import UsageError, reject_options_with_resume
+    from morphdistill.experiments.framework import StudyError, run_studies
+
+    if (args.out is None) == (args.resume is None):
+        raise UsageError(f"{kind}: give exactly one of --out RUN (new run) or --resume RUN")
+    ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
+    try:
+        if args.resume:
+            reject_options_with_resume(
+                args, ("task", "preset", "seed"), "--executor/--workers/--address"
+            )
+            if kind == "study" and args.name is not None:
+                raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
+            run_studies(args.resume, resume=True, executor=ex)
+            root = args.resume
+        else:
+            run_studies(
+                args.out,
+                names,
+                kind=kind,
+                preset=args.preset or "smoke",
+                task=args.task or "walker",
+                seed=0 if args.seed is None else args.seed,
+                executor=ex,
+            )
+            root = args.out
+    except StudyError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"{root}: done; `morphdistill report {root}` writes the page")
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from morphdistill.errors import UsageError
+    from morphdistill.experiments.registry import STUDIES
+
+    if args.resume is None:
+        if args.name is None:
+            raise UsageError(f"study: NAME is required; one of {', '.join(STUDIES)}")
+        if args.name not in STUDIES:
+            raise UsageError(f"study: unknown NAME {args.name!r}; known: {', '.join(STUDIES)}")
+    return _run_studies(args, "study", None if args.resume else [args.name])
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from morphdistill.errors import UsageError
+    from morphdistill.experiments.framework import available_studies
+    from morphdistill.experiments.registry import STUDIES
+
+    names = available_studies()
+    if args.studies is not None:
+        want = [s.strip() for s in args.studies.split(",") if s.strip()]
+        bad = [s for s in want if s not in STUDIES]
+        if bad or not want:
+            raise UsageError(
+                f"--studies: expected names from {', '.join(STUDIES)}; got {args.studies!r}"
+            )
+        names = [s for s in STUDIES if s in want]
+    return _run_studies(args, "reproduce", names)

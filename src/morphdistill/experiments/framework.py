@@ -1,0 +1,433 @@
+"""One way for a study to be a run: folder, resolved config, named stages done once, resume.
+
+A study (or `reproduce`, several studies) is a list of named `Stage`s run in order in one folder::
+
+    RUN/config.json     kind ("study" or "reproduce"), studies, preset, task, seed, the resolved
+                        settings (presets/studies.toml), executor, package versions
+    RUN/stages.jsonl    one line per finished stage: stage, elapsed_s, finished, result
+    RUN/map/            the shared explore run; RUN/students/<name>/ the shared distill runs
+    RUN/<study>/        study.json, figures/, tables/, stats.json, commands.txt (a single
+                        `morphdistill study NAME --out S` writes these directly in S)
+
+A stage listed in stages.jsonl is never run again; one that was cut off (SIGKILL, Ctrl-C) is run
+again from the top, and every stage is written so that this gives what an uninterrupted run gives:
+explore / evolve / distill runs resume from their own checkpoints (bit for bit), everything else
+is a deterministic function of finished stages, written atomically. Stages with the same name from
+different studies (the map, a student two studies share) run once. Each study ends with a stage
+`<study>/study` that writes its figures, tables, stats.json, commands.txt and, last, study.json.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import importlib
+import json
+import shutil
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from morphdistill.errors import UsageError
+from morphdistill.fileio import atomic_write_text, read_jsonl
+
+CONFIG_FILE = "config.json"
+STAGES_FILE = "stages.jsonl"
+STUDY_FILE = "study.json"
+STATS_FILE = "stats.json"
+COMMANDS_FILE = "commands.txt"
+PRESETS = ("smoke", "demo", "laptop", "paper")
+
+
+class StudyError(ValueError):
+    """A study run that cannot be created or resumed; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One named piece of work of a study.
+
+    Attributes:
+        name: unique within a run folder; stages of the same name (from several studies) run once.
+        run: does the work, `run(ctx)`; must be restartable after a kill (see the module docstring).
+            Its JSON-able return value is kept in stages.jsonl (`Context.result`).
+        cost: relative cost (about 1 per 1,000 env steps or training steps) for the estimate of
+            the time left.
+        commands: the equivalent `morphdistill ...` command lines, for commands.txt.
+    """
+
+    name: str
+    run: Callable[[Context], Any]
+    cost: float = 1.0
+    commands: tuple[str, ...] = ()
+
+
+def load_settings(preset: str) -> dict[str, dict[str, Any]]:
+    """The tables `[preset.*]` of the packaged presets/studies.toml."""
+    if preset not in PRESETS:
+        raise StudyError(f"--preset must be one of {', '.join(PRESETS)}; got {preset!r}")
+    text = (resources.files("morphdistill") / "presets" / "studies.toml").read_text()
+    return {k: dict(v) for k, v in tomllib.loads(text).get(preset, {}).items()}
+
+
+def versions() -> dict[str, str]:
+    """Python and the versions of the packages a study's numbers depend on."""
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in ("morphdistill", "numpy", "scipy", "ribs", "torch", "h5py", "matplotlib", "evogym"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def _fmt_s(s: float) -> str:
+    s = max(0.0, float(s))
+    if s < 60:
+        return f"{s:.1f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60):02d} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"
+
+
+@dataclass
+class Context:
+    """What a stage sees: the run folder, the preset's settings, the executor, earlier results."""
+
+    root: Path
+    kind: str
+    studies: tuple[str, ...]
+    preset: str
+    task: str
+    seed: int
+    all_settings: dict[str, dict[str, Any]]
+    executor_kw: dict[str, Any] = field(default_factory=dict)
+    results: dict[str, Any] = field(default_factory=dict)
+
+    # -- places ---------------------------------------------------------------------------------
+    def study_dir(self, name: str) -> Path:
+        """RUN/<name> in a reproduce run, RUN itself for a single study."""
+        return self.root if self.kind == "study" else self.root / name
+
+    @property
+    def map_dir(self) -> Path:
+        return self.root / "map"
+
+    def student_dir(self, name: str) -> Path:
+        return self.root / "students" / name
+
+    def rel(self, path: Path) -> str:
+        """`path` as `RUN/...` (for commands.txt and study.json: independent of where RUN is)."""
+        try:
+            return str(Path("RUN") / Path(path).relative_to(self.root))
+        except ValueError:
+            return str(path)
+
+    # -- settings and results -------------------------------------------------------------------
+    def settings(self, section: str) -> dict[str, Any]:
+        """A table of presets/studies.toml for this preset (a copy; empty if absent)."""
+        return dict(self.all_settings.get(section, {}))
+
+    def result(self, stage: str) -> Any:
+        """The value a finished stage returned."""
+        if stage not in self.results:
+            raise KeyError(f"stage {stage!r} has not finished (finished: {sorted(self.results)})")
+        return self.results[stage]
+
+    @contextlib.contextmanager
+    def executor(self) -> Iterator[Any]:
+        """An evaluation executor for `evaluate(..., executor=...)`, closed afterwards."""
+        from morphdistill.evaluation import make_executor
+
+        ex = make_executor(
+            self.executor_kw.get("executor", "serial"),
+            workers=self.executor_kw.get("workers"),
+            address=self.executor_kw.get("address"),
+        )
+        try:
+            yield ex
+        finally:
+            ex.close()
+
+    # -- runs of the other stages (new, or resumed where a killed stage left one) ---------------
+    def _fresh(self, folder: Path) -> bool:
+        """True if `folder` must be (re)created: no run config in it. A folder without config.json
+        was left by a kill before the run wrote its config: it is ours, so it is removed."""
+        if (folder / CONFIG_FILE).is_file():
+            return False
+        if folder.exists():
+            shutil.rmtree(folder)
+        return True
+
+    def explore(self, folder: Path, overrides: dict[str, Any]) -> Path:
+        """A MAP-Elites run in `folder` (preset paper + overrides), new or resumed."""
+        return self._search("explore", folder, overrides)
+
+    def evolve(self, folder: Path, overrides: dict[str, Any]) -> Path:
+        """An AFPO run in `folder` (preset paper + overrides), new or resumed."""
+        return self._search("evolve", folder, overrides)
+
+    def _search(self, kind: str, folder: Path, overrides: dict[str, Any]) -> Path:
+        from morphdistill.search.config import EvolveConfig, ExploreConfig, build_config
+        from morphdistill.search.runner import run_search
+
+        folder = Path(folder)
+        ex = {k: self.executor_kw.get(k) for k in ("workers", "address")}
+        ex["executor"] = self.executor_kw.get("executor", "serial")
+        if self._fresh(folder):
+            cls = ExploreConfig if kind == "explore" else EvolveConfig
+            cfg = build_config(cls, "paper", None, {"task": self.task, **overrides})
+            run_search(kind, folder, cfg, progress=False, **ex)
+        else:
+            run_search(kind, folder, resume=True, progress=False, **ex)
+        return folder
+
+    def distill(self, folder: Path, map_run: Path, overrides: dict[str, Any]) -> dict[str, Any]:
+        """A distill run in `folder` (preset paper + overrides), new or resumed, then assessed.
+
+        Returns the assessment document (also in `folder/assessment.json`).
+        """
+        from morphdistill.distill.assess import assess
+        from morphdistill.distill.config import build_config
+        from morphdistill.distill.run import resume_distill, run_distill
+
+        folder = Path(folder)
+        ex = {k: self.executor_kw.get(k) for k in ("workers", "address")}
+        ex["executor"] = self.executor_kw.get("executor", "serial")
+        ov = {k: v for k, v in overrides.items() if k != "assess_runs"}
+        if self._fresh(folder):
+            cfg = build_config("paper", None, {**ov, "assess_runs": overrides.get("assess_runs")})
+            run_distill(folder, map_run, cfg, **ex)
+        else:
+            resume_distill(folder, **ex)
+        with self.executor() as e:
+            return assess(folder, executor=e)
+
+
+def student_name(spec: str, model: str) -> str:
+    """The shared student folder name: top:10% -> top10_<model>, all / top:100% -> full_<model>,
+    spread:35 -> spread35_<model>, best:N -> bestN_<model>."""
+    s = spec.strip()
+    if s in ("all", "top:100%"):
+        tag = "full"
+    elif s.startswith("top:"):
+        tag = "top" + s[4:].rstrip("%").replace(".", "p")
+    else:
+        tag = s.replace(":", "")
+    return f"{tag}_{model}"
+
+
+# ---- running -------------------------------------------------------------------------------------
+
+
+def _registry() -> dict[str, str]:
+    from morphdistill.experiments.registry import STUDIES
+
+    return dict(STUDIES)
+
+
+def study_module(name: str) -> Any:
+    """The module of study `name` (see experiments/registry.py).
+
+    Raises:
+        StudyError: unknown name, or a registered module that is not there yet.
+    """
+    reg = _registry()
+    if name not in reg:
+        raise StudyError(f"unknown study {name!r}; known: {', '.join(reg)}")
+    try:
+        return importlib.import_module(reg[name])
+    except ModuleNotFoundError as exc:
+        if exc.name == reg[name]:
+            raise StudyError(f"study {name!r} is registered but {reg[name]} does not exist yet")
+        raise
+
+
+def available_studies() -> list[str]:
+    """Registered studies whose module exists, in reproduce order."""
+    out = []
+    for name in _registry():
+        try:
+            study_module(name)
+        except StudyError:
+            continue
+        out.append(name)
+    return out
+
+
+def _finish_stage(mod: Any, stage_names: list[str], commands: list[str]) -> Stage:
+    name = mod.NAME
+
+    def finish(ctx: Context) -> dict[str, Any]:
+        out = ctx.study_dir(name)
+        out.mkdir(parents=True, exist_ok=True)
+        doc = mod.summarize(ctx)
+        figures = doc.get("figures", [])
+        stats = [s for f in figures for s in f.get("stats", [])]
+        atomic_write_text(out / STATS_FILE, json.dumps(stats, indent=1) + "\n")
+        atomic_write_text(out / COMMANDS_FILE, "".join(c + "\n" for c in commands))
+        study = {
+            "study": name,
+            "preset": ctx.preset,
+            "task": ctx.task,
+            "seed": ctx.seed,
+            "figures": figures,
+            "configs": doc.get("configs", {}),
+            "runs": doc.get("runs", {}),
+            "stages": stage_names,
+        }
+        atomic_write_text(out / STUDY_FILE, json.dumps(study, indent=1) + "\n")  # last
+        return {"figures": [f.get("number") for f in figures]}
+
+    return Stage(f"{name}/study", finish, cost=1.0)
+
+
+def plan(ctx: Context) -> list[Stage]:
+    """Every stage of ctx.studies in order, shared stages once, each study's `/study` stage last
+    among its own."""
+    seen: dict[str, Stage] = {}
+    order: list[Stage] = []
+    for name in ctx.studies:
+        mod = study_module(name)
+        own = list(mod.stages(ctx))
+        commands = [c for s in own for c in s.commands]
+        for s in [*own, _finish_stage(mod, [s.name for s in own], commands)]:
+            if s.name in seen:
+                continue
+            seen[s.name] = s
+            order.append(s)
+    return order
+
+
+def _write_stages(root: Path, records: list[dict]) -> None:
+    atomic_write_text(root / STAGES_FILE, "".join(json.dumps(r) + "\n" for r in records))
+
+
+def run_studies(
+    root: str | Path,
+    studies: list[str] | None = None,
+    *,
+    kind: str = "study",
+    preset: str = "smoke",
+    task: str = "walker",
+    seed: int = 0,
+    resume: bool = False,
+    executor: dict[str, Any] | None = None,
+    echo: Callable[[str], None] | None = None,
+    stop_after: int | None = None,
+) -> Context:
+    """Run (or continue) studies in the folder `root`.
+
+    Args:
+        root: the run folder; must not hold a run unless `resume`.
+        studies: study names (registry order is the dependency order; ignored with `resume`).
+        kind: "study" (one study, its files directly in root) or "reproduce".
+        preset, task, seed: the run's budget, task and seed (ignored with `resume`).
+        resume: continue from `root/config.json` and `root/stages.jsonl`.
+        executor: {"executor", "workers", "address"}; may differ on resume (results do not).
+        echo: where the stage lines go (default: stderr).
+        stop_after: stop after this many stages are finished in total (tests).
+
+    Raises:
+        StudyError: a bad name or preset, a folder that holds a run, or one that holds none.
+    """
+    root = Path(root)
+    say = echo or (lambda m: print(m, file=sys.stderr, flush=True))
+    executor = {k: v for k, v in (executor or {}).items() if v is not None}
+    if resume:
+        if not (root / CONFIG_FILE).is_file():
+            raise StudyError(f"--resume {root}: not a study run (no {CONFIG_FILE})")
+        doc = json.loads((root / CONFIG_FILE).read_text())
+        if doc.get("kind") not in ("study", "reproduce"):
+            raise StudyError(f"--resume {root}: a {doc.get('kind')!r} run, not a study run")
+        kind, studies = doc["kind"], list(doc["studies"])
+        preset, task, seed = doc["preset"], doc["task"], int(doc["seed"])
+        settings = doc["settings"]
+    else:
+        settings = load_settings(preset)
+        studies = list(studies or [])
+        for s in studies:
+            study_module(s)  # fails on an unknown or missing study before anything is written
+        from morphdistill.sim import UnknownTaskError, get_task
+
+        try:
+            get_task(task)
+        except UnknownTaskError as exc:
+            raise StudyError(f"--task: {exc}") from None
+        if (root / CONFIG_FILE).exists():
+            raise StudyError(f"{root} already holds a run; continue it with --resume {root}")
+        if root.exists() and any(root.iterdir()):
+            raise StudyError(f"{root} exists and is not empty; pick a new --out")
+        doc = {
+            "kind": kind,
+            "studies": studies,
+            "preset": preset,
+            "task": task,
+            "seed": seed,
+            "settings": settings,
+            "executor": executor,
+            "versions": versions(),
+        }
+    ctx = Context(root, kind, tuple(studies), preset, task, seed, settings, executor)
+    stages = plan(ctx)  # before anything is written: a study's stages() may check its inputs
+    from morphdistill.validation import run_lock
+
+    root.mkdir(parents=True, exist_ok=True)
+    with run_lock(root):
+        if not resume:
+            atomic_write_text(root / CONFIG_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        records = [r for r in read_jsonl(root / STAGES_FILE) if "stage" in r]
+        done = {r["stage"]: r for r in records}
+        ctx.results.update({k: r.get("result") for k, r in done.items()})
+        total_cost = sum(s.cost for s in stages)
+        done_cost = sum(s.cost for s in stages if s.name in done)
+        spent = sum(float(r.get("elapsed_s", 0.0)) for r in records)
+        t_start = time.monotonic()
+        n = len(stages)
+        if done:
+            say(f"resume {root}: {len(done)} of {n} stages done ({_fmt_s(spent)} spent)")
+        for k, stage in enumerate(stages, 1):
+            if stage.name in done:
+                continue
+            if stop_after is not None and len(done) >= stop_after:
+                break
+            t0 = time.monotonic()
+            result = stage.run(ctx)
+            elapsed = time.monotonic() - t0
+            rec = {
+                "stage": stage.name,
+                "elapsed_s": round(elapsed, 3),
+                "finished": _now(),
+                "result": result,
+            }
+            records.append(rec)
+            done[stage.name] = rec
+            ctx.results[stage.name] = json.loads(json.dumps(result))
+            _write_stages(root, records)
+            spent += elapsed
+            done_cost += stage.cost
+            rate = spent / done_cost if done_cost > 0 else 0.0
+            left = rate * (total_cost - done_cost)
+            say(
+                f"[{k}/{n}] {stage.name}: {_fmt_s(elapsed)} (elapsed {_fmt_s(spent)}, "
+                f"about {_fmt_s(left)} left)"
+            )
+        if len(done) == n:
+            say(f"{root}: all {n} stages done in {_fmt_s(time.monotonic() - t_start)} this session")
+    return ctx
+
+
+def usage(exc: Exception) -> UsageError:
+    """A library error as the CLI's one-line UsageError."""
+    return UsageError(str(exc))

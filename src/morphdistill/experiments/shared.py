@@ -1,0 +1,319 @@
+"""Stages several studies share (the map, the students) and the helpers their summaries use."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from morphdistill.experiments.framework import Context, Stage, student_name
+from morphdistill.fileio import atomic_write_text
+
+# explore / evolve config keys with a command-line flag (commands.txt shows them as flags)
+_SEARCH_FLAGS = {
+    "generations": "--generations",
+    "repeats": "--repeats",
+    "max_decisions": "--max-decisions",
+    "checkpoint_every": "--checkpoint-every",
+    "seed": "--seed",
+    "backend": "--backend",
+    "n_random": "--n-random",
+    "joint": "--joint",
+    "init_params": "--init-params",
+}
+_DISTILL_FLAGS = {
+    "teachers": "--teachers",
+    "model": "--model",
+    "steps": "--steps",
+    "episodes": "--episodes",
+    "seed": "--seed",
+    "max_decisions": "--max-decisions",
+    "val_every": "--val-every",
+    "checkpoint_every": "--checkpoint-every",
+    "backend": "--backend",
+}
+
+
+def _flags(values: dict[str, Any], flags: dict[str, str]) -> tuple[list[str], dict[str, Any]]:
+    """(command-line flags, the keys that have no flag)."""
+    out, rest = [], {}
+    for k, v in values.items():
+        if k == "bodies":
+            out += [f"--body {b}" for b in v]
+        elif k in flags:
+            out.append(f"{flags[k]} {v}")
+        else:
+            rest[k] = v
+    return out, rest
+
+
+def search_command(ctx: Context, kind: str, folder: Path, overrides: dict[str, Any]) -> str:
+    """The `morphdistill explore|evolve` line that makes the same run as `ctx.explore/evolve`."""
+    flags, rest = _flags(overrides, _SEARCH_FLAGS)
+    extra = f" --config <{', '.join(f'{k} = {v!r}' for k, v in rest.items())}>" if rest else ""
+    return (
+        f"morphdistill {kind} --task {ctx.task} --preset paper {' '.join(flags)}{extra} "
+        f"--out {ctx.rel(folder)}"
+    )
+
+
+def distill_commands(
+    ctx: Context, folder: Path, map_run: Path, overrides: dict[str, Any]
+) -> tuple[str, ...]:
+    """The `morphdistill distill` and `assess` lines of `ctx.distill`."""
+    ov = {k: v for k, v in overrides.items() if k != "assess_runs"}
+    flags, rest = _flags(ov, _DISTILL_FLAGS)
+    extra = f" --config <{', '.join(f'{k} = {v!r}' for k, v in rest.items())}>" if rest else ""
+    runs = overrides.get("assess_runs")
+    return (
+        f"morphdistill distill --map {ctx.rel(map_run)} --preset paper {' '.join(flags)}{extra} "
+        f"--out {ctx.rel(folder)}",
+        f"morphdistill assess {ctx.rel(folder)}" + (f" --runs {runs}" if runs else ""),
+    )
+
+
+def map_overrides(ctx: Context) -> dict[str, Any]:
+    """The shared map's explore config keys (preset paper + [<preset>.map] + the run's seed)."""
+    return {**ctx.settings("map"), "seed": ctx.seed}
+
+
+def map_stage(ctx: Context) -> Stage:
+    """The shared MAP-Elites run RUN/map."""
+    ov = map_overrides(ctx)
+    cost = ov.get("generations", 1) * 16 * ov.get("repeats", 5) * (ov.get("max_decisions") or 100)
+    cost = cost * 5 / 1000  # env steps / 1000
+
+    def run(c: Context) -> dict[str, Any]:
+        from morphdistill.search.archive_view import read_metrics
+
+        c.explore(c.map_dir, ov)
+        rows = read_metrics(c.map_dir)
+        last = rows[-1] if rows else {}
+        return {k: last.get(k) for k in ("generation", "filled", "max_fitness", "mean_fitness")}
+
+    return Stage("map", run, cost=cost, commands=(search_command(ctx, "explore", ctx.map_dir, ov),))
+
+
+def distill_overrides(ctx: Context, spec: str, model: str, **extra: Any) -> dict[str, Any]:
+    """A shared student's distill config keys: [<preset>.distill] + teachers, model, seed."""
+    return {**ctx.settings("distill"), "teachers": spec, "model": model, "seed": ctx.seed, **extra}
+
+
+def student_stage(
+    ctx: Context, spec: str, model: str, name: str | None = None, **extra: Any
+) -> Stage:
+    """The shared student RUN/students/<name>: distill `spec` of the map into `model`, assess it.
+
+    `extra` adds distill config keys (e.g. a remedy); give such a student its own `name`.
+    """
+    name = name or student_name(spec, model)
+    folder = ctx.student_dir(name)
+    ov = distill_overrides(ctx, spec, model, **extra)
+    d = ctx.settings("distill")
+    cost = d.get("steps", 100_000) / 1000 * (5 if model == "global_tx" else 1) + d.get(
+        "episodes", 100
+    ) * (d.get("max_decisions") or 100) * 5 / 1000 * 10
+
+    def run(c: Context) -> dict[str, Any]:
+        doc = c.distill(folder, c.map_dir, ov)
+        return {"n_teachers": doc["n_teachers"], **doc["summary"]}
+
+    return Stage(
+        f"students/{name}",
+        run,
+        cost=cost,
+        commands=distill_commands(ctx, folder, ctx.map_dir, ov),
+    )
+
+
+# ---- summaries --------------------------------------------------------------------------------
+
+
+def read_assessment(folder: Path) -> dict[str, Any]:
+    """A student's assessment.json."""
+    return json.loads((Path(folder) / "assessment.json").read_text())
+
+
+def assessment_arrays(doc: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Per-body arrays of an assessment document: student/teacher fitness (T,), returns (T, R),
+    cells (T, 2), map fitness (T,), rank-sum verdicts (T,) str."""
+
+    def arr(key: str) -> np.ndarray:
+        return np.array([np.nan if b[key] is None else b[key] for b in doc["bodies"]], float)
+
+    def rets(key: str) -> np.ndarray:
+        return np.array(
+            [[np.nan if x is None else x for x in b[key]] for b in doc["bodies"]], float
+        )
+
+    return {
+        "student": arr("student_fitness"),
+        "teacher": arr("teacher_fitness"),
+        "student_returns": rets("student_returns"),
+        "teacher_returns": rets("teacher_returns"),
+        "map_fitness": arr("map_fitness"),
+        "cells": np.array([b["cell"] for b in doc["bodies"]], np.int64).reshape(-1, 2),
+        "verdict": np.array([b["verdict"] for b in doc["bodies"]]),
+        "body": np.array([b["body"] for b in doc["bodies"]]),
+    }
+
+
+def fmt(v: Any, digits: int = 6) -> str:
+    """A table cell: floats with `digits` significant digits, NaN/None empty."""
+    if v is None:
+        return ""
+    if isinstance(v, float | np.floating):
+        v = float(v)
+        return "" if not np.isfinite(v) else f"{v:.{digits}g}"
+    return str(v)
+
+
+def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
+    """A CSV table, atomically; floats with 6 significant digits."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([fmt(v) for v in r])
+    return atomic_write_text(path, buf.getvalue())
+
+
+def student_comparison(doc: dict[str, Any], label: str) -> dict[str, Any]:
+    """The paper's statistics of one assessed student: relative performance (paper ratio or the
+    named fallback), t-test vs 1, signed-rank of student - teacher, rank-sum verdict counts."""
+    from morphdistill import stats as S
+
+    a = assessment_arrays(doc)
+    rel = S.relative_performance(a["student"], a["teacher"])
+    t = S.ttest_1samp(rel.values, 1.0, name=f"{label}: ratio vs 1")
+    w = S.signed_rank(a["student"], a["teacher"], name=f"{label}: student - teacher")
+    v = list(a["verdict"])
+    return {
+        "arrays": a,
+        "rel": rel,
+        "ttest": t,
+        "signed_rank": w,
+        "match": v.count("match"),
+        "worse": v.count("worse"),
+        "better": v.count("better"),
+        "failed": v.count("failed"),
+        "n": len(v),
+    }
+
+
+def verdict_of(ttest_p: float | None, signed_p: float | None) -> str:
+    """'agrees' when neither test rejects teacher level at .05, 'differs' when both do,
+    'inconclusive' otherwise (or without a p)."""
+    if ttest_p is None or signed_p is None or not np.isfinite([ttest_p, signed_p]).all():
+        return "inconclusive"
+    if ttest_p >= 0.05 and signed_p >= 0.05:
+        return "agrees"
+    if ttest_p < 0.05 and signed_p < 0.05:
+        return "differs"
+    return "inconclusive"
+
+
+def plt():
+    """matplotlib.pyplot on the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as pyplot
+
+    return pyplot
+
+
+def save(fig: Any, path: Path) -> str:
+    """Save a figure atomically, close it; returns the path relative to its study folder."""
+    from morphdistill.fileio import save_figure
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_figure(fig, path)
+    plt().close(fig)
+    return f"{path.parent.name}/{path.name}"
+
+
+def strip_plot(ax: Any, cmp: dict[str, Any], title: str) -> None:
+    """Per body (teacher fitness, best left): each student run relative to the teacher's mean,
+    coloured by the teacher's fitness; the body's mean an x; dashed line at 1 (paper Fig. 6
+    right)."""
+    from morphdistill import stats as S
+
+    a = cmp["arrays"]
+    order = np.argsort(-a["teacher"], kind="stable")
+    rel = cmp["rel"]
+    t = a["teacher"][order]
+    runs = a["student_returns"][order]
+    per_run = (
+        S.paper_ratio(runs, t[:, None])
+        if rel.kind == "paper"
+        else S.shifted_ratio(runs, t[:, None], rel.offset)
+    )
+    x = np.repeat(np.arange(len(t))[:, None], runs.shape[1], axis=1)
+    sc = ax.scatter(x.ravel(), per_run.ravel(), c=np.repeat(t, runs.shape[1]), s=8, cmap="viridis")
+    ax.scatter(np.arange(len(t)), rel.values[order], marker="x", c="k", s=25)
+    ax.axhline(1.0, ls=":", c="k", lw=1)
+    ax.set_xlabel("teacher body (best teacher left)")
+    ax.set_ylabel("relative performance" + (" (shifted)" if rel.kind == "shifted" else ""))
+    ax.set_title(title, fontsize=9)
+    ax.figure.colorbar(sc, ax=ax, label="teacher fitness")
+
+
+def map_plot(ax: Any, map_run: Path, marked: np.ndarray | None = None, title: str = "") -> None:
+    """The map's fitness heatmap (voxels x active), `marked` (K, 2) cells with an x."""
+    from morphdistill.distill.teachers import load_map
+    from morphdistill.search.plots import fitness_grid
+
+    el = load_map(map_run)
+    grid = fitness_grid(el.cells[:, 0], el.cells[:, 1], el.fitness)
+    im = ax.imshow(grid, origin="lower", extent=(0.5, 25.5, 0.5, 25.5), cmap="viridis")
+    ax.figure.colorbar(im, ax=ax, label="fitness")
+    if marked is not None and len(marked):
+        ax.scatter(marked[:, 0], marked[:, 1], marker="x", c="r", s=20)
+    ax.set_xlabel("voxels")
+    ax.set_ylabel("active voxels")
+    ax.set_title(title, fontsize=9)
+
+
+def comparison_rows(name: str, cmp: dict[str, Any]) -> list[list[Any]]:
+    """Per-body rows of a student table."""
+    a = cmp["arrays"]
+    return [
+        [
+            name,
+            a["body"][i],
+            int(a["cells"][i, 0]),
+            int(a["cells"][i, 1]),
+            a["teacher"][i],
+            a["student"][i],
+            cmp["rel"].values[i],
+            a["verdict"][i],
+        ]
+        for i in range(cmp["n"])
+    ]
+
+
+COMPARISON_HEADER = [
+    "student",
+    "body",
+    "voxels",
+    "active",
+    "teacher_fitness",
+    "student_fitness",
+    "relative_performance",
+    "ranksum_verdict",
+]
+
+
+def counts_text(cmp: dict[str, Any]) -> str:
+    return f"{cmp['match']} / {cmp['worse']} / {cmp['better']}"
+
+
+def standing_still(ctx: Context) -> float:
+    """The standing-still return: -0.05 for each of the episode's decisions."""
+    md = ctx.settings("distill").get("max_decisions") or 100
+    return -0.05 * md
