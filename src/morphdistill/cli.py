@@ -41,7 +41,9 @@ def _add_body(sub: argparse._SubParsersAction) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (subcommands register themselves here)."""
-    parser = argparse.ArgumentParser(
+    from morphdistill.validation import ArgumentParser
+
+    parser = ArgumentParser(
         prog="morphdistill",
         description="Grow multi-morphology controllers for voxel soft robots: explore with "
         "MAP-Elites, distill the map into one controller, investigate it.",
@@ -84,19 +86,41 @@ _EXTRA_COMMANDS.append(_add_experiments)
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except UsageError as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("morphdistill: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         # The reader went away (`morphdistill archive show RUN | head`): not an error of ours.
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:  # disk full, read-only folder, a file where a folder is expected, ...
+        print(f"morphdistill: {_os_error(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("morphdistill: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug of ours: one line, exit 1 (tests require 0 or 2)
+        import os
+
+        if os.environ.get("MORPHDISTILL_TRACEBACK"):
+            raise
+        print(
+            f"morphdistill: internal error: {type(exc).__name__}: {exc} (set "
+            "MORPHDISTILL_TRACEBACK=1 for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def _os_error(exc: OSError) -> str:
+    """One line for a failed read or write: what, which file, why (nothing was half-written)."""
+    what = exc.strerror or str(exc)
+    name = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        name = f"{name} -> {exc.filename2}"
+    return f"{name}: {what}" if name else what

@@ -9,6 +9,8 @@ import sys
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `evaluate` subcommand."""
+    from morphdistill import validation as V
+
     p = sub.add_parser("evaluate", help="evaluate a controller on bodies in a task")
     p.add_argument("--task", default="walker", help="walker or bridgewalker (default: walker)")
     p.add_argument(
@@ -25,26 +27,27 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--kind",
         default="global_fc",
-        help="controller kind for --controller random (global_fc, modular_fc, global_tx)",
+        type=V.controller_kind,
+        help="controller kind for --controller random: global_fc (default), modular_fc or "
+        "global_tx",
     )
-    p.add_argument("--repeats", type=int, default=5, help="episodes per body (default 5)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--repeats", type=V.positive_int, default=5, help="episodes per body (default 5)"
+    )
+    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
     p.add_argument(
         "--max-decisions",
-        type=int,
+        type=V.nonneg_int,
         default=None,
-        help="shorter episodes (default: the task's 100 decisions)",
+        help="shorter episodes (default, or 0: the task's 100 decisions)",
     )
-    p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--address", default=None, help="Dask scheduler address (with --executor dask)")
+    V.add_executor_options(p, timeout=True)
     p.add_argument(
-        "--timeout",
-        type=float,
+        "--backend",
+        type=V.backend,
         default=None,
-        help="seconds per work item before a worker counts as hung (process, dask)",
+        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
     )
-    p.add_argument("--backend", default=None, help="physics backend: evogym or engine")
     p.add_argument("--json", action="store_true", help="print a JSON object")
     p.set_defaults(func=_evaluate)
 
@@ -95,13 +98,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     from morphdistill import bodies as B
     from morphdistill.errors import UsageError
     from morphdistill.evaluation import evaluate, make_executor
+    from morphdistill.evaluation.executors import ExecutorError
+    from morphdistill.validation import max_decisions_arg
 
     if args.repeats < 1:
         raise UsageError(f"--repeats must be >= 1; got {args.repeats}")
     task, backend, body_list, kind, params = resolve_common(args, args.body)
-    with make_executor(
-        args.executor, workers=args.workers, address=args.address, timeout=args.timeout
-    ) as ex:
+    try:
+        ex = make_executor(
+            args.executor,
+            workers=args.workers,
+            address=args.address,
+            timeout=args.timeout,
+            connect_timeout=args.connect_timeout,
+        )
+    except ExecutorError as exc:
+        raise UsageError(str(exc)) from None
+    try:
         res = evaluate(
             task,
             body_list,
@@ -111,8 +124,12 @@ def _evaluate(args: argparse.Namespace) -> int:
             seed=args.seed,
             executor=ex,
             backend=backend,
-            max_decisions=args.max_decisions,
+            max_decisions=max_decisions_arg(args.max_decisions),
         )
+    except ExecutorError as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        ex.close()
     rows = []
     for i, spec in enumerate(args.body):
         rows.append(

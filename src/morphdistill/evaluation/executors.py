@@ -19,6 +19,11 @@ from typing import Any, Protocol
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("serial", "process", "dask")
+DEFAULT_CONNECT_TIMEOUT = 10.0  # seconds to reach a Dask scheduler (`--connect-timeout`)
+
+
+class ExecutorError(RuntimeError):
+    """The executor itself failed (an unreachable or lost Dask scheduler); one line, says why."""
 
 
 @dataclass
@@ -207,16 +212,19 @@ class DaskExecutor:
         address: str | None = None,
         retries: int = 1,
         timeout: float | None = None,
+        connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
     ) -> None:
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover
-            raise RuntimeError("the dask executor needs `pip install dask distributed`") from exc
+            raise ExecutorError("the dask executor needs `pip install dask distributed`") from exc
         self.retries = retries
         self.timeout = timeout
+        self.connect_timeout = float(connect_timeout)
+        self.address = address
         self._cluster = None
         if address:
-            self.client = Client(address, timeout="30s")
+            self.client = _connect(Client, address, self.connect_timeout)
         else:
             self._cluster = LocalCluster(
                 n_workers=workers,
@@ -230,19 +238,57 @@ class DaskExecutor:
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or workers)
 
     def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Outcome]:
-        futures = self.client.map(
-            _call, [fn] * len(items), list(items), pure=False, retries=self.retries
-        )
-        out = []
-        for fut in futures:
-            try:
-                out.append(fut.result(timeout=self.timeout))
-            except Exception as exc:  # lost workers beyond the retries, timeouts
-                out.append(Outcome(False, error=f"{type(exc).__name__}: {exc}"))
+        self._check_connected()
+        try:
+            futures = self.client.map(
+                _call, [fn] * len(items), list(items), pure=False, retries=self.retries
+            )
+        except Exception as exc:
+            raise self._lost(exc) from None
+        out = [self._result(fut) for fut in futures]
+        self._check_connected()  # failures seen while the client was noticing the loss
         return out
 
+    # A scheduler that goes away mid-run must end the run with one line (the run keeps its last
+    # checkpoint), not hang or turn every item into a failed evaluation: wait in short slices and
+    # look at the client between them.
+    _POLL = 1.0
+
+    def _result(self, fut: Any) -> Outcome:
+        t0 = time.monotonic()
+        while True:
+            wait_s = self._POLL
+            if self.timeout is not None:
+                wait_s = max(0.0, min(wait_s, self.timeout - (time.monotonic() - t0)))
+            try:
+                return fut.result(timeout=wait_s)
+            except Exception as exc:  # lost workers beyond the retries, timeouts, a lost client
+                if not self._connected():
+                    raise self._lost(exc) from None
+                if not _is_timeout(exc):
+                    return Outcome(False, error=f"{type(exc).__name__}: {exc}")
+                if self.timeout is not None and time.monotonic() - t0 >= self.timeout:
+                    return Outcome(False, error=f"timed out after {self.timeout:g} s")
+
+    def _connected(self) -> bool:
+        return getattr(self.client, "status", "running") == "running"
+
+    def _check_connected(self) -> None:
+        if not self._connected():
+            raise self._lost(None)
+
+    def _lost(self, exc: BaseException | None) -> ExecutorError:
+        where = self.address or "the local cluster"
+        why = f": {_first_line(exc)}" if exc is not None else ""
+        return ExecutorError(
+            f"lost the Dask scheduler at {where} (client {self.client.status}){why}"
+        )
+
     def close(self) -> None:
-        self.client.close()
+        try:
+            self.client.close(timeout=self.connect_timeout)
+        except Exception as exc:  # a scheduler already gone: nothing left to close
+            log.debug("closing the Dask client: %s", exc)
         if self._cluster is not None:
             self._cluster.close()
 
@@ -253,18 +299,89 @@ class DaskExecutor:
         self.close()
 
 
+def _connect(client_cls: Any, address: str, timeout: float) -> Any:
+    """A Dask client of the scheduler at `address`, or ExecutorError within about `timeout` s.
+
+    A TCP address is probed with a plain socket first, so a refused or unroutable one fails fast
+    and without leaving a half-built Client behind (whose finalizer would print a traceback).
+    """
+    import socket
+
+    def fail(why: str) -> ExecutorError:
+        return ExecutorError(
+            f"cannot reach the Dask scheduler at --address {address} within {timeout:g} s "
+            f"(--connect-timeout): {why}"
+        )
+
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+
+        scheme, loc = parse_address(address)
+        host_port = parse_host_port(loc) if scheme in ("tcp", "tls") else None
+    except Exception as exc:  # a malformed address
+        raise fail(_first_line(exc)) from None
+    if host_port is not None:
+        try:
+            socket.create_connection(host_port, timeout=timeout).close()
+        except OSError as exc:
+            raise fail(exc.strerror or _first_line(exc)) from None
+
+    class _Client(client_cls):  # a failed start leaves nothing that complains when collected
+        def start(self, **kwargs: Any) -> Any:
+            try:
+                return super().start(**kwargs)
+            except BaseException:
+                self.status = "closed"
+                try:
+                    self._loop_runner.stop()
+                except Exception:  # pragma: no cover - best effort
+                    pass
+                raise
+
+    try:
+        return _Client(address, timeout=f"{timeout:g}s", set_as_default=False)
+    except Exception as exc:  # not a Dask scheduler there, or it did not answer in time
+        raise fail(_first_line(exc)) from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text[:300]
+
+
+def _is_timeout(exc: BaseException) -> bool:
+    return isinstance(exc, TimeoutError) or type(exc).__name__ == "TimeoutError"
+
+
 def make_executor(
     name: str = "serial",
     workers: int | None = None,
     address: str | None = None,
     timeout: float | None = None,
+    connect_timeout: float | None = None,
 ) -> SerialExecutor | ProcessExecutor | DaskExecutor:
-    """Build an executor by name: serial, process (spawned pool), or dask."""
+    """Build an executor by name: serial, process (spawned pool), or dask.
+
+    Args:
+        workers: pool size (default: the CPU count); must be >= 1.
+        address: a running Dask scheduler (default: a LocalCluster).
+        timeout: seconds per item before it counts as hung (process, dask).
+        connect_timeout: seconds to reach the Dask scheduler (default 10).
+
+    Raises:
+        ExecutorError: an unreachable Dask scheduler.
+        ValueError: an unknown name or a bad number (the CLIs validate these first).
+    """
+    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
+        raise ValueError(f"workers must be >= 1; got {workers}")
+    if timeout is not None and not timeout > 0:
+        raise ValueError(f"timeout must be > 0 seconds; got {timeout}")
     n = workers or os.cpu_count() or 1
     if name == "serial":
         return SerialExecutor()
     if name == "process":
         return ProcessExecutor(n, timeout=timeout)
     if name == "dask":
-        return DaskExecutor(n, address=address, timeout=timeout)
+        ct = DEFAULT_CONNECT_TIMEOUT if connect_timeout is None else float(connect_timeout)
+        return DaskExecutor(n, address=address, timeout=timeout, connect_timeout=ct)
     raise ValueError(f"unknown executor {name!r}; known: {', '.join(EXECUTORS)}")

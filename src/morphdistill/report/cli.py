@@ -7,6 +7,8 @@ import argparse
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `render` and `report` subcommands."""
+    from morphdistill import validation as V
+
     r = sub.add_parser(
         "report",
         help="one HTML page with figures and robot GIFs of run folders; for a reproduce run, "
@@ -19,18 +21,37 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="run folders (explore, evolve, distill), or one reproduce run / study folder",
     )
     r.add_argument("--out", default=None, help="the HTML file (default: FIRST_RUN/report.html)")
-    r.add_argument("--gifs", type=int, default=3, help="GIFs of the best elites (default 3)")
+    r.add_argument(
+        "--gifs", type=V.nonneg_int, default=3, help="GIFs of the best elites (default 3)"
+    )
     r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
-    p.add_argument("--task", default="walker")
+    p.add_argument("--task", default="walker", help="walker (default) or bridgewalker")
     p.add_argument("--body", required=True, help="a body name or text form")
     p.add_argument("--controller", default="random", help="'random' or a controller .npz file")
-    p.add_argument("--kind", default="global_fc", help="kind for --controller random")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-decisions", type=int, default=None)
-    p.add_argument("--backend", default=None, help="physics backend: evogym or engine")
-    p.add_argument("--fps", type=int, default=20)
-    p.add_argument("--out", required=True, help="the GIF to write")
+    p.add_argument(
+        "--kind",
+        default="global_fc",
+        type=V.controller_kind,
+        help="kind for --controller random: global_fc (default), modular_fc or global_tx",
+    )
+    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
+    p.add_argument(
+        "--max-decisions",
+        type=V.nonneg_int,
+        default=None,
+        help="decisions to draw (default, or 0: the task's 100)",
+    )
+    p.add_argument(
+        "--backend",
+        type=V.backend,
+        default=None,
+        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
+    )
+    p.add_argument(
+        "--fps", type=V.int_range(1, 100), default=20, help="frames per second, 1-100 (default 20)"
+    )
+    p.add_argument("--out", required=True, help="the GIF to write (replaced atomically)")
     p.set_defaults(func=_render)
 
 
@@ -44,7 +65,14 @@ def _report(args: argparse.Namespace) -> int:
 
     if args.gifs < 0:
         raise UsageError(f"--gifs must be an integer >= 0; got {args.gifs}")
+    from morphdistill.validation import check_new_file
+
+    for run in args.runs:
+        if not Path(run).is_dir():
+            what = "a file" if Path(run).exists() else "missing"
+            raise UsageError(f"report: RUN {run} must be a run folder; it is {what}")
     out = args.out or str(Path(args.runs[0]) / "report.html")
+    check_new_file(out, "--out", (".html", ".htm"))
     studies = [r for r in args.runs if is_study_run(r)]
     if studies and len(args.runs) > 1:
         raise UsageError(
@@ -70,7 +98,9 @@ def _render(args: argparse.Namespace) -> int:
     from morphdistill.evaluation.policies import make_policy
     from morphdistill.report.gif import save_gif
     from morphdistill.sim import rollout
+    from morphdistill.validation import check_new_file, max_decisions_arg
 
+    check_new_file(args.out, "--out", (".gif",))
     task, backend, (body,), kind, params = resolve_common(args, [args.body])
     # The same noise stream as `evaluate --seed S` uses for its first repeat of the first body.
     rng = np.random.default_rng(item_seed(np.random.SeedSequence(args.seed), 0, 0))
@@ -80,7 +110,7 @@ def _render(args: argparse.Namespace) -> int:
         make_policy(kind, params[None], [body]),
         [rng],
         backend=backend,
-        max_decisions=args.max_decisions,
+        max_decisions=max_decisions_arg(args.max_decisions),
         record_points=True,
     )
     ground = 0.1 if task.env_id == "Walker-v0" else None  # the bridge moves: not drawn

@@ -67,11 +67,23 @@ def save_gif(
     fps: int = 20,
     ground_y: float | None = 0.1,
 ) -> Path:
-    """Write a GIF of the robot's trajectory (one frame per decision)."""
+    """Write a GIF of the robot's trajectory (one frame per decision), atomically.
+
+    The GIF is encoded in memory and then written to a temp file, fsynced and renamed over
+    `path`, so a failure (bad `fps`, disk full, Ctrl-C) leaves an existing file as it was.
+
+    Raises:
+        ValueError: `fps` is not a positive number, or there are no frames.
+    """
     import imageio.v3 as iio
 
+    from morphdistill.fileio import atomic_write_bytes
+
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= 1000:
+        raise ValueError(f"fps must be a number in (0, 1000]; got {fps!r}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     frames = render_frames(body, points, ground_y=ground_y)
-    iio.imwrite(path, np.stack(frames), duration=1000 / fps, loop=0)
-    return path
+    if not frames:
+        raise ValueError("no frames to write")
+    data = iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
+    return atomic_write_bytes(path, lambda f: f.write(data))

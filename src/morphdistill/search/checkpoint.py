@@ -14,6 +14,7 @@ import logging
 import os
 import re
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -118,12 +119,16 @@ def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def load_latest(
-    folder: Path, quarantine: bool = True
+    folder: Path,
+    quarantine: bool = True,
+    accept: Callable[[dict[str, Any]], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any], Path] | None:
     """The newest readable checkpoint in `folder` as (state, run meta, path), or None if none.
 
     Unreadable ones are logged with their file name and, with `quarantine` (resume), renamed
     `*.corrupt` so that the resumed run never overwrites them. Read-only views pass False.
+    `accept(state)` may raise (any exception) to reject a checkpoint that reads but does not fit
+    the run (wrong shapes, kinds, counts); it is then treated exactly like a corrupt one.
 
     Raises:
         CheckpointError: there are checkpoints but none is readable.
@@ -133,6 +138,14 @@ def load_latest(
     for _, path in reversed(found):
         try:
             state, meta = read_checkpoint(path)
+            if accept is not None:
+                try:
+                    accept(state)
+                except Exception as exc:
+                    raise CheckpointError(
+                        f"checkpoint {path} does not fit this run ({type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:200]})"
+                    ) from None
         except CheckpointError as exc:
             log.error("%s; falling back to the previous checkpoint", exc)
             errors.append(str(exc))
@@ -145,3 +158,73 @@ def load_latest(
     if errors:
         raise CheckpointError("no readable checkpoint: " + "; ".join(errors))
     return None
+
+
+def check_search_state(state: dict[str, Any], kind: str, n_par: int, n_bodies: int = 1) -> None:
+    """Raise ValueError unless a searcher state's arrays fit the run (explore or evolve).
+
+    Checks the shapes and counts `load_state_dict` would otherwise take on trust: one row per
+    elite or individual, `n_par` weights per controller, `n_bodies` fixed bodies (evolve), 5x5
+    bodies, finite parameters.
+    """
+    gen = state.get("generation")
+    if isinstance(gen, bool) or not isinstance(gen, int) or gen < 0:
+        raise ValueError(f"generation must be an integer >= 0; got {gen!r}")
+
+    def arr(name: str, ndim: int) -> np.ndarray:
+        if name not in state:
+            raise ValueError(f"missing array {name!r}")
+        a = np.asarray(state[name])
+        if a.ndim != ndim:
+            raise ValueError(f"{name} has shape {a.shape}; expected {ndim} dimension(s)")
+        if a.dtype.kind not in "fiub":
+            raise ValueError(f"{name} has dtype {a.dtype}; expected numbers")
+        return a
+
+    if kind == "explore":
+        if state.get("kind") != "map_elites":
+            raise ValueError(f"not a MAP-Elites state (kind={state.get('kind')!r})")
+        dim = state.get("solution_dim")
+        if dim not in (-1, n_par):
+            raise ValueError(f"solution_dim is {dim!r}; the controller has {n_par} weights")
+        index = arr("index", 1)
+        n = len(index)
+        shapes = {
+            "fitness": (n,),
+            "params": (n, n_par),
+        }
+        bodies = np.asarray(state.get("bodies"))
+        if bodies.shape not in ((n, 5, 5), (n, 25)):
+            raise ValueError(f"bodies has shape {bodies.shape}; expected ({n}, 5, 5)")
+        if n and (index.min() < 0 or len(np.unique(index)) != n):
+            raise ValueError("index holds negative or repeated cells")
+        if n and dim == -1:
+            raise ValueError("state has elites but no solution_dim")
+    else:
+        if state.get("kind") != "afpo":
+            raise ValueError(f"not an AFPO state (kind={state.get('kind')!r})")
+        if not state.get("has_pop"):
+            return
+        params = arr("params", 2)
+        n = len(params)
+        k = n_bodies
+        shapes = {
+            "params": (n, n_par),
+            "fitness": (n,),
+            "age": (n,),
+            "ids": (n,),
+            "parent": (n,),
+            "detail": (n, k),
+        }
+        if n < 1:
+            raise ValueError("the population is empty")
+        if state.get("has_bodies"):
+            bodies = np.asarray(state.get("bodies"))
+            if bodies.shape != (n, 5, 5):
+                raise ValueError(f"bodies has shape {bodies.shape}; expected ({n}, 5, 5)")
+    for name, shape in shapes.items():
+        a = arr(name, len(shape))
+        if a.shape != shape:
+            raise ValueError(f"{name} has shape {a.shape}; expected {shape}")
+    if not np.isfinite(np.asarray(state["params"], dtype=np.float64)).all():
+        raise ValueError("params hold NaN or infinite values")

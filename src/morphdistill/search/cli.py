@@ -11,10 +11,16 @@ from pathlib import Path
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `explore`, `evolve` and `archive`."""
+    from morphdistill.validation import nonneg_int as _nonneg_int
+    from morphdistill.validation import positive_int as _positive_int
+
     p = sub.add_parser("explore", help="MAP-Elites over bodies and Global FC controllers")
     _common(p)
     p.add_argument(
-        "--n-random", type=int, default=None, help="random newcomers per generation (default 0)"
+        "--n-random",
+        type=_nonneg_int,
+        default=None,
+        help="random newcomers per generation (default 0)",
     )
     p.set_defaults(func=_explore)
 
@@ -39,7 +45,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="controller .npz to start every individual from (finetuning)",
     )
     p.add_argument(
-        "--n-random", type=int, default=None, help="random newcomers per generation (default 1)"
+        "--n-random",
+        type=_nonneg_int,
+        default=None,
+        help="random newcomers per generation (default 1)",
     )
     p.set_defaults(func=_evolve)
 
@@ -47,7 +56,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     asub = p.add_subparsers(dest="archive_command", required=True, metavar="COMMAND")
     s = asub.add_parser("show", help="table of cells, bodies and fitness, best first")
     s.add_argument("run", metavar="RUN")
-    s.add_argument("--top", type=int, default=None, help="only the best N rows")
+    s.add_argument("--top", type=_positive_int, default=None, help="only the best N rows")
     s.set_defaults(func=_archive_show)
     e = asub.add_parser("export", help="write the map as CSV or NPZ")
     e.add_argument("run", metavar="RUN")
@@ -60,6 +69,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
+    from morphdistill import validation as V
+
     p.add_argument("--task", default=None, help="walker or bridgewalker (default walker)")
     p.add_argument(
         "--preset",
@@ -73,20 +84,27 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="FILE.toml",
         help="TOML file of config keys, applied over the preset",
     )
-    p.add_argument("--generations", type=int, default=None)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--repeats", type=int, default=None, help="episodes per evaluation")
+    p.add_argument(
+        "--generations", type=V.positive_int, default=None, help="generations in total (>= 1)"
+    )
+    p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
+    p.add_argument(
+        "--repeats", type=V.positive_int, default=None, help="episodes per evaluation (>= 1)"
+    )
     p.add_argument(
         "--max-decisions",
-        type=int,
+        type=V.nonneg_int,
         default=None,
-        help="decisions per episode (default: the task's 100)",
+        help="decisions per episode (default, or 0: the task's 100)",
     )
-    p.add_argument("--checkpoint-every", type=int, default=None, metavar="N")
-    p.add_argument("--backend", default=None, help="physics backend: evogym (default) or engine")
-    p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--address", default=None, help="Dask scheduler address")
+    p.add_argument("--checkpoint-every", type=V.positive_int, default=None, metavar="N")
+    p.add_argument(
+        "--backend",
+        default=None,
+        type=V.backend,
+        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
+    )
+    V.add_executor_options(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
     p.add_argument(
@@ -134,11 +152,15 @@ def _overrides(args: argparse.Namespace, kind: str) -> dict:
 
 def _run(args: argparse.Namespace, kind: str) -> int:
     from morphdistill.errors import UsageError, reject_options_with_resume
+    from morphdistill.evaluation.executors import ExecutorError
     from morphdistill.search.config import ConfigError, EvolveConfig, ExploreConfig, build_config
     from morphdistill.search.runner import RunError, run_search
+    from morphdistill.validation import check_new_folder
 
     if (args.out is None) == (args.resume is None):
         raise UsageError(f"{kind}: give exactly one of --out RUN (new run) or --resume RUN")
+    if args.out is not None:
+        check_new_folder(args.out, "--out")
     cfg = None
     try:
         if args.resume:
@@ -168,7 +190,7 @@ def _run(args: argparse.Namespace, kind: str) -> int:
             result = _call_run(run_search, kind, args, cfg)
         finally:
             logging.getLogger("morphdistill.search").removeHandler(echo)
-    except (ConfigError, RunError) as exc:
+    except (ConfigError, RunError, ExecutorError) as exc:
         raise UsageError(str(exc)) from None
     _summary(kind, result)
     return 0
@@ -184,6 +206,7 @@ def _call_run(run_search, kind: str, args: argparse.Namespace, cfg):
         executor=args.executor,
         workers=args.workers,
         address=args.address,
+        connect_timeout=args.connect_timeout,
         progress=False if args.no_progress else None,
     )
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
@@ -40,7 +40,8 @@ class ExploreConfig:
         sigma: standard deviation of N(0, sigma) added to every weight by a controller mutation.
         voxel_mutation_rate: per-voxel change probability of a body mutation.
         controller: evolved controller kind.
-        backend: physics backend (`evogym` is the reference).
+        backend: physics backend: `engine` (default, the batched port) or `evogym` (the
+            reference).
         checkpoint_every: generations between checkpoints (the last generation always gets one).
         keep_checkpoints: how many recent checkpoints to keep.
     """
@@ -61,7 +62,12 @@ class ExploreConfig:
     keep_checkpoints: int = 3
 
     def __post_init__(self) -> None:
+        from morphdistill import validation as V
+
         _check_common(self)
+        V.check_int(ConfigError, "batch_size", self.batch_size, lo=1)
+        V.check_float(ConfigError, "body_mutation_prob", self.body_mutation_prob, 0.0, 1.0)
+        V.check_float(ConfigError, "voxel_mutation_rate", self.voxel_mutation_rate, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -109,49 +115,36 @@ class EvolveConfig:
             raise ConfigError("evolve needs at least one body (--body NAME_OR_TEXT)")
         if self.joint not in JOINT:
             raise ConfigError(f"joint must be one of {', '.join(JOINT)}; got {self.joint!r}")
-        if self.population < 1:
-            raise ConfigError(f"population must be >= 1; got {self.population}")
+        from morphdistill import validation as V
+
+        V.check_int(ConfigError, "population", self.population, lo=1)
+        if not isinstance(self.init_params, str):
+            raise ConfigError(f"init_params must be a file path; got {self.init_params!r}")
 
 
 def _check_common(cfg: Any) -> None:
+    from morphdistill import validation as V
+
+    err = ConfigError
     for name in ("generations", "repeats", "checkpoint_every", "keep_checkpoints"):
-        if getattr(cfg, name) < 1:
-            raise ConfigError(f"{name} must be >= 1; got {getattr(cfg, name)}")
-    if cfg.max_decisions < 0:
-        raise ConfigError(f"max_decisions must be >= 0 (0: the task's); got {cfg.max_decisions}")
-    if cfg.n_random < 0:
-        raise ConfigError(f"n_random must be >= 0; got {cfg.n_random}")
-    if cfg.sigma < 0:
-        raise ConfigError(f"sigma must be >= 0; got {cfg.sigma}")
+        V.check_int(err, name, getattr(cfg, name), lo=1)
+    V.check_int(err, "seed", cfg.seed, lo=0, hi=V.SEED_MAX)
+    V.check_int(err, "max_decisions", cfg.max_decisions, lo=0, note=" (0: the task's)")
+    V.check_int(err, "n_random", cfg.n_random, lo=0)
+    V.check_float(err, "sigma", cfg.sigma, lo=0.0)
+    V.check_choice(err, "backend", cfg.backend, V.BACKENDS)
+    V.check_choice(err, "controller", cfg.controller, V.CONTROLLERS)
+    if not isinstance(cfg.task, str) or not cfg.task:
+        raise ConfigError(f"task must be a task name (walker, bridgewalker); got {cfg.task!r}")
 
 
 C = TypeVar("C", ExploreConfig, EvolveConfig)
 
 
 def _coerce(cls: type[C], values: dict[str, Any], source: str) -> dict[str, Any]:
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise ConfigError(
-            f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}"
-        )
-    defaults = cls()
-    out = {}
-    for k, v in values.items():
-        default = getattr(defaults, k)
-        if isinstance(default, tuple):
-            if isinstance(v, str):
-                v = (v,)
-            if not isinstance(v, list | tuple) or not all(isinstance(x, str) for x in v):
-                raise ConfigError(f"{source}: {k} must be a list of strings; got {v!r}")
-            v = tuple(v)
-        elif isinstance(default, bool) or not isinstance(v, type(default)):
-            if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            else:
-                raise ConfigError(f"{source}: {k} must be {type(default).__name__}; got {v!r}")
-        out[k] = v
-    return out
+    from morphdistill.validation import coerce_fields
+
+    return coerce_fields(cls, values, source, ConfigError)
 
 
 def preset_values(kind: str, preset: str) -> dict[str, Any]:
@@ -166,10 +159,16 @@ def preset_values(kind: str, preset: str) -> dict[str, Any]:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """A user's TOML file of config keys (flat table)."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"--config {path}: expected a TOML file; it is a folder")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"config file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"--config {path}: not a text (UTF-8) TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"bad TOML in {path}: {exc}") from None
 

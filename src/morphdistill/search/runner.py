@@ -30,8 +30,14 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.evaluation.executors import ExecutorError
 from morphdistill.fileio import atomic_write_text
-from morphdistill.search.checkpoint import CheckpointError, load_latest, save_checkpoint
+from morphdistill.search.checkpoint import (
+    CheckpointError,
+    check_search_state,
+    load_latest,
+    save_checkpoint,
+)
 from morphdistill.search.config import (
     ConfigError,
     EvolveConfig,
@@ -258,6 +264,7 @@ def run_search(
     progress: bool | None = None,
     stop_after: int | None = None,
     plots: bool = True,
+    connect_timeout: float | None = None,
 ) -> RunResult:
     """Run (or continue) a search in the folder `run`.
 
@@ -272,8 +279,16 @@ def run_search(
         progress: show a progress bar; None shows one when stderr is a terminal.
         stop_after: stop (with a checkpoint) once this many generations are done in total.
         plots: write the map and fitness PNGs at the end.
+        connect_timeout: seconds to reach a Dask scheduler (`make_executor`).
+
+    The run folder is locked (`RUN/.lock`, `morphdistill.validation.run_lock`) while the run
+    writes into it; a second writer gets a RunLockedError naming the holder's pid.
     """
+    from morphdistill.validation import run_lock
+
     run = Path(run)
+    if run.exists() and not run.is_dir():
+        raise RunError(f"{run} is a file; a run folder was expected")
     if resume:
         kind_found, config = read_run_config(run)
         if kind_found != kind:
@@ -298,26 +313,37 @@ def run_search(
         if run.exists() and any(run.iterdir()):
             raise RunError(f"{run} exists and is not empty; pick a new --out")
         _validate(kind, config)  # before anything is written
-        run.mkdir(parents=True, exist_ok=True)
-        _write_config(run, kind, config)
-    handler = _attach_log(run)
+    ex = None
     try:
-        return _loop(
-            kind,
-            run,
-            config,
-            resume,
-            executor,
-            workers,
-            address,
-            evaluate_fn,
-            progress,
-            stop_after,
-            plots,
-        )
+        if not resume:  # an unreachable Dask scheduler fails before anything is written
+            ex = _open_executor(executor, workers, address, connect_timeout)
+            run.mkdir(parents=True, exist_ok=True)
+        with run_lock(run):
+            if not resume:
+                if (run / CONFIG_FILE).exists():  # another `--out` of this folder came first
+                    raise RunError(f"{run} already holds a run; continue it with --resume")
+                _write_config(run, kind, config)
+            else:
+                ex = _open_executor(executor, workers, address, connect_timeout)
+            handler = _attach_log(run)
+            try:
+                return _loop(
+                    kind, run, config, resume, ex, evaluate_fn, progress, stop_after, plots
+                )
+            finally:
+                log.removeHandler(handler)
+                handler.close()
     finally:
-        log.removeHandler(handler)
-        handler.close()
+        if ex is not None:
+            ex.close()
+
+
+def _open_executor(name: str, workers: Any, address: Any, connect_timeout: Any) -> Any:
+    if name == "serial":
+        return None
+    from morphdistill.evaluation import make_executor
+
+    return make_executor(name, workers=workers, address=address, connect_timeout=connect_timeout)
 
 
 BEST_CONTROLLER = "best_controller.npz"
@@ -360,9 +386,7 @@ def _loop(
     run,
     cfg,
     resume,
-    executor_name,
-    workers,
-    address,
+    ex,
     evaluate_fn,
     progress,
     stop_after,
@@ -378,8 +402,21 @@ def _loop(
         for stale in (run / CKPT_DIR).glob(".ckpt-*.tmp-*") if (run / CKPT_DIR).is_dir() else []:
             log.info("removing %s (an interrupted checkpoint write)", stale.name)
             stale.unlink()
+
+        def fits(state: dict[str, Any]) -> None:
+            # A checkpoint that reads but does not fit this run (shapes, kinds, counts) is
+            # treated like a corrupt one: renamed *.corrupt, named, the previous one tried.
+            from morphdistill.search import afpo, map_elites
+
+            init = (map_elites if kind == "explore" else afpo).default_init_params(cfg.controller)
+            n_par = len(init(np.random.default_rng(0)))
+            check_search_state(state, kind, n_par, len(getattr(cfg, "bodies", ())) or 1)
+            trial = _make_searcher(kind, cfg)
+            trial.load_state_dict(state)
+            trial.stats()
+
         try:
-            found = load_latest(run / CKPT_DIR)
+            found = load_latest(run / CKPT_DIR, accept=fits)
         except CheckpointError as exc:
             raise RunError(
                 f"{exc}. The unreadable files were renamed *.corrupt; run --resume again to start "
@@ -408,11 +445,6 @@ def _loop(
 
     if evaluate_fn is None:
         from morphdistill.evaluation import evaluate as evaluate_fn
-    ex = None
-    if executor_name != "serial":
-        from morphdistill.evaluation import make_executor
-
-        ex = make_executor(executor_name, workers=workers, address=address)
     end = cfg.generations if stop_after is None else min(cfg.generations, stop_after)
     start_gen = searcher.generation
     show = sys.stderr.isatty() if progress is None else progress
@@ -490,11 +522,17 @@ def _loop(
         log.warning("interrupted after generation %d", searcher.generation)
         if searcher.generation != last_ckpt:
             checkpoint()
+    except ExecutorError as exc:  # e.g. the Dask scheduler went away: keep what is done
+        log.error("%s", exc)
+        if searcher.generation != last_ckpt:
+            checkpoint()
+        raise RunError(
+            f"{exc}; {run} is kept at generation {searcher.generation}: continue it with "
+            f"`morphdistill {kind} --resume {run}`"
+        ) from None
     finally:
         if bar is not None:
             bar.close()
-        if ex is not None:
-            ex.close()
     if not interrupted and searcher.generation >= cfg.generations:
         log.info("finished: %d generations", searcher.generation)
         if kind == "evolve":

@@ -1,0 +1,402 @@
+"""The one validation layer: argparse types, config coercion, range checks, the run-folder lock.
+
+Every command validates its options, config keys and input files with these before anything is
+written; a failure is a `UsageError` (one line, exit 2) naming the option, the expected and the
+actual value. Imports only the standard library, so `*/cli.py` modules may use it at import time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from morphdistill.errors import UsageError
+
+# Known names (as morphdistill.sim / controllers / evaluation define them; not imported here because
+# those pull in numpy). tests/test_validation.py checks they agree.
+BACKENDS = ("evogym", "engine")
+DEFAULT_BACKEND = "engine"
+EXECUTORS = ("serial", "process", "dask")
+CONTROLLERS = ("global_fc", "global_tx", "modular_fc")
+DEFAULT_CONNECT_TIMEOUT = 10.0
+SEED_MAX = 2**32 - 1
+LOCK_FILE = ".lock"
+
+__all__ = [
+    "BACKENDS",
+    "CONTROLLERS",
+    "DEFAULT_BACKEND",
+    "DEFAULT_CONNECT_TIMEOUT",
+    "EXECUTORS",
+    "ArgumentParser",
+    "RunLockedError",
+    "add_executor_options",
+    "backend",
+    "check_choice",
+    "check_float",
+    "check_int",
+    "check_new_file",
+    "check_new_folder",
+    "check_run_folder",
+    "coerce_fields",
+    "controller_kind",
+    "float_range",
+    "int_range",
+    "max_decisions_arg",
+    "nonneg_float",
+    "nonneg_int",
+    "one_of",
+    "positive_float",
+    "positive_int",
+    "probability",
+    "run_lock",
+    "seed",
+]
+
+
+# ---- argparse ------------------------------------------------------------------------------------
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are a one-line `UsageError` (exit 2 from `cli.main`).
+
+    Subparsers inherit the class (argparse uses `type(parent)` for them).
+    """
+
+    def error(self, message: str):  # type: ignore[override]
+        # "argument --fps: must be >= 1; got '-5'" reads better as "--fps must be >= 1; got '-5'"
+        if message.startswith("argument ") and ": must be " in message:
+            opt, rest = message[len("argument ") :].split(": ", 1)
+            message = f"{opt.split('/')[-1]} {rest}"
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _int(text: str) -> int:
+    try:
+        return int(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer; got {text!r}") from None
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number; got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number; got {text!r}")
+    return v
+
+
+def int_range(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer in [lo, hi] (None: unbounded)."""
+
+    def parse(text: str) -> int:
+        v = _int(text)
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"must be {_range(lo, hi)}; got {text!r}")
+        return v
+
+    parse.__name__ = f"int_range({lo}, {hi})"
+    return parse
+
+
+def float_range(
+    lo: float | None = None, hi: float | None = None, lo_open: bool = False
+) -> Callable[[str], float]:
+    """An argparse type: a finite number in [lo, hi] ((lo, hi] with `lo_open`)."""
+
+    def parse(text: str) -> float:
+        v = _float(text)
+        low_bad = lo is not None and (v <= lo if lo_open else v < lo)
+        if low_bad or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"must be {_range(lo, hi, lo_open)}; got {text!r}")
+        return v
+
+    parse.__name__ = f"float_range({lo}, {hi})"
+    return parse
+
+
+def _range(lo: Any, hi: Any, lo_open: bool = False) -> str:
+    if lo is not None and hi is not None:
+        return f"in {'(' if lo_open else '['}{lo}, {hi}]"
+    if lo is not None:
+        return f"{'>' if lo_open else '>='} {lo}"
+    if hi is not None:
+        return f"<= {hi}"
+    return ""
+
+
+positive_int = int_range(1)
+positive_int.__name__ = "positive_int"
+nonneg_int = int_range(0)
+nonneg_int.__name__ = "nonneg_int"
+seed = int_range(0, SEED_MAX)
+seed.__name__ = "seed"
+probability = float_range(0.0, 1.0)
+probability.__name__ = "probability"
+positive_float = float_range(0.0, lo_open=True)
+positive_float.__name__ = "positive_float"
+nonneg_float = float_range(0.0)
+nonneg_float.__name__ = "nonneg_float"
+
+
+def one_of(what: str, names: Sequence[str]) -> Callable[[str], str]:
+    """An argparse type: one of `names` ("unknown backend 'physx'; known: evogym, engine")."""
+    names = tuple(names)
+
+    def parse(text: str) -> str:
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"unknown {what} {text!r}; known: {', '.join(names)}")
+        return text
+
+    parse.__name__ = what
+    return parse
+
+
+backend = one_of("backend", BACKENDS)
+controller_kind = one_of("controller kind", CONTROLLERS)
+
+
+def max_decisions_arg(n: int | None) -> int | None:
+    """`--max-decisions`: 0 or None means the task's own length (None for `evaluate`/`rollout`)."""
+    return None if not n else int(n)
+
+
+def add_executor_options(p: argparse.ArgumentParser, timeout: bool = False) -> None:
+    """--executor, --workers, --address, --connect-timeout (and --timeout), validated."""
+    p.add_argument(
+        "--executor",
+        default="serial",
+        choices=EXECUTORS,
+        help="where evaluations run: serial (default), process or dask",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="parallel workers for process/dask (default: the CPU count)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Dask scheduler address, e.g. tcp://host:8786 (with --executor dask; default: a "
+        "local cluster)",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=positive_float,
+        default=DEFAULT_CONNECT_TIMEOUT,
+        metavar="SECONDS",
+        help=f"give up reaching the Dask scheduler after this long (default "
+        f"{DEFAULT_CONNECT_TIMEOUT:g})",
+    )
+    if timeout:
+        p.add_argument(
+            "--timeout",
+            type=positive_float,
+            default=None,
+            metavar="SECONDS",
+            help="seconds per work item before a worker counts as hung (process, dask; "
+            "default: none)",
+        )
+
+
+# ---- configs -------------------------------------------------------------------------------------
+
+
+def _type_name(default: Any) -> str:
+    if isinstance(default, tuple):
+        return "a list of strings"
+    return type(default).__name__  # int, float, str, bool: as TOML users read them
+
+
+def coerce_fields(
+    cls: type, values: dict[str, Any], source: str, error: type[Exception] = UsageError
+) -> dict[str, Any]:
+    """Check the keys and value types of `values` against the dataclass `cls`'s defaults.
+
+    A bool is not an int (`repeats = true` is an error), ints are accepted for float keys, floats
+    must be finite, a string for a tuple-of-strings key becomes a 1-tuple. Keys whose default is
+    None are passed through (their `__post_init__` checks them).
+
+    Raises:
+        error: an unknown key or a value of the wrong type; the message names `source`, the key,
+            the expected type and the value.
+    """
+    flds = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(flds))
+    if unknown:
+        raise error(f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(flds)}")
+    out = {}
+    for k, v in values.items():
+        f = flds[k]
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            default = f.default_factory()  # type: ignore[misc]
+        else:
+            out[k] = v
+            continue
+        if default is None:
+            out[k] = v
+            continue
+        bad = False
+        if isinstance(default, bool):
+            bad = not isinstance(v, bool)
+        elif isinstance(default, int):
+            bad = isinstance(v, bool) or not isinstance(v, int)
+        elif isinstance(default, float):
+            bad = isinstance(v, bool) or not isinstance(v, int | float)
+            if not bad:
+                v = float(v)
+                if not math.isfinite(v):
+                    raise error(f"{source}: {k} must be a finite number; got {v!r}")
+        elif isinstance(default, str):
+            bad = not isinstance(v, str)
+        elif isinstance(default, tuple):
+            if isinstance(v, str):
+                v = (v,)
+            bad = not isinstance(v, list | tuple) or not all(isinstance(x, str) for x in v)
+            if not bad:
+                v = tuple(v)
+        elif not isinstance(v, type(default)):
+            bad = True
+        if bad:
+            raise error(f"{source}: {k} must be {_type_name(default)}; got {v!r}")
+        out[k] = v
+    return out
+
+
+def check_int(
+    error: type[Exception],
+    name: str,
+    value: Any,
+    lo: int | None = None,
+    hi: int | None = None,
+    note: str = "",
+) -> None:
+    """Raise `error` unless `value` is an int (not a bool) in [lo, hi]."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise error(f"{name} must be an integer; got {value!r}")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise error(f"{name} must be {_range(lo, hi)}{note}; got {value}")
+
+
+def check_float(
+    error: type[Exception],
+    name: str,
+    value: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+) -> None:
+    """Raise `error` unless `value` is a finite number in [lo, hi] ((lo, hi] with `lo_open`)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise error(f"{name} must be a finite number; got {value!r}")
+    low_bad = lo is not None and (value <= lo if lo_open else value < lo)
+    if low_bad or (hi is not None and value > hi):
+        raise error(f"{name} must be {_range(lo, hi, lo_open)}; got {value}")
+
+
+def check_choice(error: type[Exception], name: str, value: Any, known: Sequence[str]) -> None:
+    """Raise `error` unless `value` is one of `known`."""
+    if value not in known:
+        raise error(f"unknown {name} {value!r}; known: {', '.join(known)}")
+
+
+# ---- paths ---------------------------------------------------------------------------------------
+
+
+def check_new_folder(path: str | Path, option: str) -> Path:
+    """A folder a command will create or fill: not an existing file, its parent not a file."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: expected a folder; it is a file")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"{option} {path}: {parent} is a file, not a folder")
+            break
+    return path
+
+
+def check_new_file(path: str | Path, option: str, suffixes: Sequence[str] = ()) -> Path:
+    """A file a command will write: not an existing folder, its parent not a file."""
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: expected a file; it is a folder")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise UsageError(
+            f"{option} {path}: expected a file ending in {' or '.join(suffixes)}; got "
+            f"{path.suffix or 'no suffix'!r}"
+        )
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"{option} {path}: {parent} is a file, not a folder")
+            break
+    return path
+
+
+def check_run_folder(path: str | Path, option: str = "RUN") -> Path:
+    """An existing run folder (holds config.json)."""
+    path = Path(path)
+    if not path.exists():
+        raise UsageError(f"{option} {path}: no such run folder")
+    if not path.is_dir():
+        raise UsageError(f"{option} {path}: expected a run folder; it is a file")
+    if not (path / "config.json").is_file():
+        raise UsageError(f"{option} {path}: not a run folder (no config.json)")
+    return path
+
+
+# ---- the run-folder lock -------------------------------------------------------------------------
+
+
+class RunLockedError(UsageError):
+    """Another process holds the run folder's lock."""
+
+
+@contextmanager
+def run_lock(folder: str | Path) -> Iterator[Path]:
+    """Hold an exclusive OS lock (`fcntl.flock`) on `folder/.lock` for the block.
+
+    The file holds the holder's pid. The kernel releases the lock when the process ends, however
+    it ends (SIGKILL included), so a stale `.lock` file never blocks anyone. Locks are per open
+    file: a second `run_lock` on the same folder fails even within one process.
+
+    Raises:
+        RunLockedError: another writer holds the lock; the message names its pid.
+    """
+    import fcntl
+
+    folder = Path(folder)
+    path = folder / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        finally:
+            os.close(fd)
+        raise RunLockedError(
+            f"{folder} is in use by process {holder} (lock {path}); wait for it to finish or "
+            "stop it, then try again"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield path
+    finally:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
