@@ -10,7 +10,9 @@ from morphdistill.bodies import validate
 from morphdistill.sim.backend import StepResult
 from morphdistill.sim.engine import kernels
 from morphdistill.sim.engine.layout import Packed, pack
+from morphdistill.sim.engine.observe import cell_tables, global_views
 from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
+from morphdistill.sim.observation import GLOBAL_SIZE, active_cells
 
 VOXEL_SIZE = 0.1
 UNSTABLE_PENALTY = 3.0
@@ -47,6 +49,12 @@ class EngineBatch:
         self._nr_max = int(p.n_robot_pts.max())
         self.goal = p.e_l0.copy()
         self._actions = np.zeros((self.n, max(1, int(p.n_act.max()))))
+        # decide(): row-major cell of each actuator slot (evogym's action order), padded with 0
+        self._act_cells = np.zeros(self._actions.shape, dtype=np.int64)
+        for b, body in enumerate(self.bodies):
+            cells = active_cells(body)
+            self._act_cells[b, : cells.size] = cells
+        self._corners, self._mats = cell_tables(self.bodies)
         self.reset()
 
     # ------------------------------------------------------------------ PhysicsBatch
@@ -148,6 +156,61 @@ class EngineBatch:
         """
         return self._advance(np.asarray(active, dtype=np.int64), n_steps)
 
+    # ------------------------------------------------------------------ rollout fast path
+    def observe(self, rows: np.ndarray, t: float, noise: np.ndarray) -> np.ndarray:
+        """Noisy global views (n, 201) of robots `rows` at time signal t, noise (n, 201) added.
+
+        Bit-for-bit `global_view(cell_features(body, *robot_points(b)), t) + noise[j]`.
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        noise = np.ascontiguousarray(noise, dtype=np.float64)
+        out = np.empty((rows.size, GLOBAL_SIZE))
+        global_views(rows, self.snap_pos, self.snap_vel, self._corners, self._mats, t, noise, out)
+        return out
+
+    def decide(self, rows: np.ndarray, actions: np.ndarray, n_steps: int):
+        """One decision: robots `rows` hold 25-slot actions (n, 25) for up to `n_steps` env steps.
+
+        The actuator slots are read from the row-major cells (as `step` gets them); a robot stops
+        after the step it turns unstable or passes the goal. Returns
+        (reward (n, n_steps) with NaN after a robot stopped, steps taken (n,) counting the
+        unstable step, goal (n,), unstable (n,)); each step's reward is exactly what `step`
+        returns for it.
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (rows.size, 25):
+            raise ValueError(f"actions must have shape ({rows.size}, 25); got {actions.shape}")
+        p = self.packed
+        self._actions[rows] = np.take_along_axis(actions, self._act_cells[rows], axis=1)
+        kernels.set_goals(
+            rows,
+            self._actions,
+            p.n_act,
+            p.ag_edge,
+            p.ag_a0,
+            p.ag_a1,
+            p.ag_fac,
+            p.n_ag,
+            self.goal,
+        )
+        com_before = self.com[rows].copy()
+        com, unstable, steps = self._advance(rows, n_steps, self.spec.goal_x)
+        com = com[rows, :n_steps]
+        unstable = unstable[rows]
+        steps = steps[rows]
+        prev = np.concatenate([com_before[:, None], com[:, :-1]], axis=1)
+        reward = com - prev  # an unstable step's COM is stale: 0.0 there
+        k = np.arange(n_steps)[None, :]
+        at_unstable = unstable[:, None] & (k == steps[:, None])
+        reward[at_unstable] -= UNSTABLE_PENALTY
+        last = com[np.arange(rows.size), np.maximum(steps - 1, 0)]
+        goal = ~unstable & (steps > 0) & (last > self.spec.goal_x)
+        reward[goal[:, None] & (k == steps[:, None] - 1)] += GOAL_BONUS
+        taken = steps + unstable
+        reward[k >= taken[:, None]] = np.nan
+        return reward, taken, goal, unstable
+
     def _schedule(self, active: np.ndarray) -> np.ndarray:
         """Order robots so that numba's equal-size per-thread blocks get equal work.
 
@@ -163,7 +226,7 @@ class EngineBatch:
         order = active[np.argsort(-cost, kind="stable")]
         return _interleave(order, threads)
 
-    def _advance(self, active: np.ndarray, n_steps: int):
+    def _advance(self, active: np.ndarray, n_steps: int, goal_x: float = np.inf):
         p = self.packed
         com = np.zeros((self.n, max(n_steps, 1)))
         unstable = np.zeros(self.n, dtype=np.bool_)
@@ -222,9 +285,10 @@ class EngineBatch:
                 p.any_moving,
                 self.boxes,
                 self.colb,
+                float(goal_x),
             )
             short = active[steps[active] < n_steps]
-            for b in short:  # stopped by instability: stale COM from then on, as evogym's
+            for b in short:  # stopped (instability, goal): stale COM from then on, as evogym's
                 k = steps[b]
                 com[b, k:] = com[b, k - 1] if k > 0 else self.com[b]
             self.com[active] = com[active, n_steps - 1]

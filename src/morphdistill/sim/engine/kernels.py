@@ -412,8 +412,10 @@ def _robot_env(
     any_moving,
     boxes,
     colb,
+    goal_x,
 ):
-    """Advance robot b by n_updates // 30 env steps (stopping at instability).
+    """Advance robot b by n_updates // 30 env steps (stopping at instability, and after the
+    step whose centre of mass passes goal_x; np.inf never stops).
 
     boxes[b] (voxel AABBs) and colb[b] (terrain column bounds) persist between calls: the static
     terrain's entries are computed once, by `init_static`.
@@ -811,6 +813,8 @@ def _robot_env(
         for i in range(nr):
             sx += (X[i, 0] / VOXEL) * VOXEL
         com_out[b, step] = sx / nr
+        if com_out[b, step] > goal_x:
+            return step + 1
     return n_steps
 
 
@@ -998,8 +1002,10 @@ def step_batch(
     any_moving,
     boxes,
     colb,
+    goal_x,
 ):
-    """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel."""
+    """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel
+    (a robot stops at instability and after the step that takes its COM past goal_x)."""
     for j in prange(active.shape[0]):
         b = active[j]
         steps_done[b] = _robot_env(
@@ -1054,6 +1060,7 @@ def step_batch(
             any_moving,
             boxes,
             colb,
+            goal_x,
         )
 
 
