@@ -83,6 +83,10 @@ from morphdistill.experiments.cli import add_commands as _add_experiments  # noq
 
 _EXTRA_COMMANDS.append(_add_experiments)
 
+from morphdistill.rl.cli import add_commands as _add_rl  # noqa: E402
+
+_EXTRA_COMMANDS.append(_add_rl)
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""

@@ -1,0 +1,52 @@
+"""TD3 joint-training baseline (paper section 3, Fig. 3 left): one SB3 TD3 policy with a Global FC
+actor trained on several bodies at once, every body a sub-environment of one vectorised env.
+
+Light at import: stable-baselines3 and torch load when a run starts (`pip install -e ".[rl]"`).
+"""
+
+from morphdistill.rl.config import (
+    PRESETS,
+    TD3Config,
+    TD3ConfigError,
+    build_td3_config,
+    config_from_dict,
+    config_to_dict,
+)
+from morphdistill.rl.plots import CurveError, mean_se, plot_td3_curves, read_curves
+from morphdistill.rl.run import (
+    ACTOR_FILE,
+    CONFIG_FILE,
+    METRICS_FILE,
+    TD3Result,
+    TD3RunError,
+    eval_seed,
+    eval_steps,
+    list_checkpoints,
+    read_run,
+    resume_td3,
+    run_td3,
+)
+
+__all__ = [
+    "ACTOR_FILE",
+    "CONFIG_FILE",
+    "METRICS_FILE",
+    "PRESETS",
+    "CurveError",
+    "TD3Config",
+    "TD3ConfigError",
+    "TD3Result",
+    "TD3RunError",
+    "build_td3_config",
+    "config_from_dict",
+    "config_to_dict",
+    "eval_seed",
+    "eval_steps",
+    "list_checkpoints",
+    "mean_se",
+    "plot_td3_curves",
+    "read_curves",
+    "read_run",
+    "resume_td3",
+    "run_td3",
+]

@@ -1,0 +1,167 @@
+"""`morphdistill train-td3` and `morphdistill plot-td3`: thin wrappers over `morphdistill.rl`.
+
+Imports nothing heavy at module import; SB3 and torch load inside the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+# Options that define a run; with --resume the run's own config is used instead.
+_RUN_OPTIONS = (
+    "task",
+    "body",
+    "preset",
+    "config",
+    "seed",
+    "eval_every",
+    "learning_starts",
+    "max_decisions",
+    "backend",
+)
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register `train-td3` and `plot-td3`."""
+    from morphdistill import validation as V
+
+    p = sub.add_parser(
+        "train-td3",
+        help="train one TD3 policy (Global FC actor) on one or more bodies at once",
+        description="TD3 (stable-baselines3) on the given bodies at once, each body one "
+        "sub-environment of a vectorised env; one --body is isolated training. Needs the rl "
+        "extra: pip install -e '.[rl]'.",
+    )
+    p.add_argument("--task", default=None, help="walker (default) or bridgewalker")
+    p.add_argument(
+        "--body",
+        action="append",
+        default=None,
+        help="a body name (biped, worm, triped, block) or text form; repeat for joint training",
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        choices=("smoke", "demo", "paper"),
+        help="budget preset (default paper: CleanRL's defaults, 1e6 steps)",
+    )
+    p.add_argument(
+        "--config", default=None, metavar="FILE.toml", help="TOML file of TD3Config keys"
+    )
+    p.add_argument(
+        "--steps",
+        type=V.positive_int,
+        default=None,
+        help="environment transitions over all bodies together (paper preset 1,000,000)",
+    )
+    p.add_argument("--seed", type=V.seed, default=None)
+    p.add_argument(
+        "--eval-every",
+        type=V.positive_int,
+        default=None,
+        metavar="N",
+        help="transitions between per-body evaluations (paper preset 10,000)",
+    )
+    p.add_argument(
+        "--learning-starts",
+        type=V.nonneg_int,
+        default=None,
+        metavar="N",
+        help="random-action transitions before learning (CleanRL 25,000)",
+    )
+    p.add_argument(
+        "--max-decisions",
+        type=V.nonneg_int,
+        default=None,
+        help="decisions per episode; 0: the task's (100)",
+    )
+    p.add_argument(
+        "--backend",
+        default=None,
+        choices=V.BACKENDS,
+        help=f"physics backend: {', '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
+    p.add_argument(
+        "--resume", default=None, metavar="RUN", help="continue the run in RUN from its own config"
+    )
+    p.set_defaults(func=_train_td3)
+
+    q = sub.add_parser(
+        "plot-td3",
+        help="Fig. 3 (left): per-body TD3 curves, isolated (solid) vs joint (dashed), mean +/- SE",
+    )
+    q.add_argument("runs", nargs="+", metavar="RUN", help="TD3 run folders (repetitions)")
+    q.add_argument("--out", required=True, metavar="FILE.png", help="image to write")
+    q.add_argument(
+        "--x",
+        default="step",
+        choices=("step", "body_steps"),
+        help="x axis: transitions over all bodies (default) or of the body itself",
+    )
+    q.set_defaults(func=_plot_td3)
+
+
+def _errors():
+    from morphdistill.rl.config import TD3ConfigError
+    from morphdistill.rl.plots import CurveError
+    from morphdistill.rl.run import TD3RunError
+
+    return (TD3ConfigError, TD3RunError, CurveError)
+
+
+def _train_td3(args: argparse.Namespace) -> int:
+    from morphdistill.errors import UsageError, reject_options_with_resume
+
+    if (args.out is None) == (args.resume is None):
+        raise UsageError("train-td3: give exactly one of --out RUN (new run) or --resume RUN")
+    from morphdistill.rl.config import build_td3_config
+    from morphdistill.rl.run import resume_td3, run_td3
+
+    progress = not args.no_progress
+    try:
+        if args.resume:
+            reject_options_with_resume(args, _RUN_OPTIONS, "--steps and --no-progress")
+            from morphdistill.validation import check_run_folder
+
+            check_run_folder(args.resume, "--resume")
+            res = resume_td3(args.resume, steps=args.steps, progress=progress)
+        else:
+            if not args.body:
+                raise UsageError("train-td3: give at least one --body (a name or text form)")
+            from morphdistill.validation import check_new_folder
+
+            check_new_folder(args.out, "--out")
+            overrides = {
+                "steps": args.steps,
+                "seed": args.seed,
+                "eval_every": args.eval_every,
+                "learning_starts": args.learning_starts,
+                "max_decisions": args.max_decisions,
+                "backend": args.backend,
+            }
+            cfg = build_td3_config(args.preset or "paper", args.config, overrides)
+            res = run_td3(args.out, args.task or "walker", args.body, cfg, progress=progress)
+    except _errors() as exc:
+        raise UsageError(str(exc)) from None
+    fit = ", ".join(
+        f"{b} {'failed' if f is None else format(f, '.4g')}" for b, f in res.fitness.items()
+    )
+    print(f"{res.run}: step {res.step}; fitness {fit}; actor {res.actor}")
+    return 0
+
+
+def _plot_td3(args: argparse.Namespace) -> int:
+    from morphdistill.errors import UsageError
+    from morphdistill.validation import check_new_file
+
+    check_new_file(args.out, "--out", (".png", ".pdf", ".svg"))
+    from morphdistill.rl.plots import plot_td3_curves
+
+    try:
+        path = plot_td3_curves(args.runs, args.out, x=args.x)
+    except _errors() as exc:
+        raise UsageError(str(exc)) from None
+    print(path)
+    return 0

@@ -1,0 +1,203 @@
+"""The TD3 run's config: one frozen dataclass, TOML presets (`[td3.NAME]` of `presets/td3.toml`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+PRESETS = ("smoke", "demo", "paper")
+BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
+PRESET_FILE = "td3.toml"
+
+
+class TD3ConfigError(ValueError):
+    """A config value, preset or TOML file that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """Everything that decides a TD3 run's result. Defaults: CleanRL's `td3_continuous_action.py`
+    (the paper says it started from CleanRL and gives no hyper-parameters), except the actor,
+    which is the paper's Global FC (201-32-25, ReLU); see docs/td3.md.
+
+    Attributes:
+        steps: environment transitions to train for, counted over all bodies together (SB3's
+            num_timesteps; CleanRL total_timesteps 1e6). A joint run on K bodies gives each body
+            steps / K transitions.
+        learning_starts: transitions of uniform random actions before learning (CleanRL 25e3).
+        buffer_size: replay buffer capacity in transitions (CleanRL 1e6).
+        batch_size: replay samples per gradient step (CleanRL 256).
+        lr: Adam learning rate of actor and critics (CleanRL 3e-4).
+        gamma: discount (CleanRL 0.99).
+        tau: target-network Polyak rate (CleanRL 0.005).
+        policy_noise: target policy smoothing noise std, in units of half the action range
+            (CleanRL 0.2).
+        noise_clip: clip of that noise, same units (CleanRL 0.5).
+        exploration_noise: Gaussian exploration noise std, same units (CleanRL 0.1).
+        policy_frequency: critic updates per actor (and target) update (CleanRL 2).
+        gradient_steps: gradient steps per vectorised step; -1 = one per transition collected
+            (CleanRL's ratio: one update per environment step).
+        critic_hidden: hidden layer sizes of each of the two critics (CleanRL 256, 256).
+        max_decisions: decisions per episode, training and evaluation; 0 keeps the task's (100).
+        eval_every: transitions between evaluations (also evaluated at 0 and at the end).
+        eval_episodes: noisy episodes per body per evaluation (the paper's fitness: 5).
+        checkpoint_every: evaluations between checkpoints (the last one always gets one).
+        keep_checkpoints: how many recent checkpoints to keep.
+        torch_threads: torch's intra-op threads while training; 0 keeps torch's default. In the
+            config because the last bits of a float reduction can depend on the thread count.
+        seed: seeds the environment noise, SB3 (torch init, exploration, replay sampling) and
+            the evaluations.
+        backend: physics backend (`engine` default; `evogym` is the reference, slower, and its
+            checkpoints cannot hold the episodes in progress).
+    """
+
+    steps: int = 1_000_000
+    learning_starts: int = 25_000
+    buffer_size: int = 1_000_000
+    batch_size: int = 256
+    lr: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    exploration_noise: float = 0.1
+    policy_frequency: int = 2
+    gradient_steps: int = -1
+    critic_hidden: tuple[int, ...] = (256, 256)
+    max_decisions: int = 0
+    eval_every: int = 10_000
+    eval_episodes: int = 5
+    checkpoint_every: int = 1
+    keep_checkpoints: int = 2
+    torch_threads: int = 1
+    seed: int = 0
+    backend: str = "engine"
+
+    def __post_init__(self) -> None:
+        for name in (
+            "steps",
+            "buffer_size",
+            "batch_size",
+            "policy_frequency",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "keep_checkpoints",
+        ):
+            if getattr(self, name) < 1:
+                raise TD3ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
+        for name in ("learning_starts", "max_decisions", "torch_threads", "seed"):
+            if getattr(self, name) < 0:
+                raise TD3ConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
+        if self.gradient_steps < -1 or self.gradient_steps == 0:
+            raise TD3ConfigError(
+                f"gradient_steps must be >= 1, or -1 (one per transition); got "
+                f"{self.gradient_steps}"
+            )
+        if not self.critic_hidden or any(
+            not isinstance(h, int) or isinstance(h, bool) or h < 1 for h in self.critic_hidden
+        ):
+            raise TD3ConfigError(
+                f"critic_hidden must be a non-empty list of layer sizes >= 1; got "
+                f"{list(self.critic_hidden)}"
+            )
+        if not self.lr > 0:
+            raise TD3ConfigError(f"lr must be > 0; got {self.lr}")
+        for name in ("gamma", "tau"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise TD3ConfigError(f"{name} must be in (0, 1]; got {getattr(self, name)}")
+        for name in ("policy_noise", "noise_clip", "exploration_noise"):
+            if not getattr(self, name) >= 0:
+                raise TD3ConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
+        if self.backend not in BACKENDS:
+            raise TD3ConfigError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
+
+
+def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
+    known = {f.name for f in fields(TD3Config)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise TD3ConfigError(
+            f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+        )
+    defaults = TD3Config()
+    out = {}
+    for k, v in values.items():
+        default = getattr(defaults, k)
+        if isinstance(default, tuple):
+            if not isinstance(v, list | tuple):
+                raise TD3ConfigError(f"{source}: {k} must be a list of integers; got {v!r}")
+            v = tuple(v)
+        elif isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        elif isinstance(v, bool) or not isinstance(v, type(default)):
+            raise TD3ConfigError(f"{source}: {k} must be {type(default).__name__}; got {v!r}")
+        out[k] = v
+    return out
+
+
+def preset_values(preset: str) -> dict[str, Any]:
+    """The table `[td3.<preset>]` of the packaged `presets/td3.toml`."""
+    if preset not in PRESETS:
+        raise TD3ConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
+    text = (resources.files("morphdistill") / "presets" / PRESET_FILE).read_text()
+    return dict(tomllib.loads(text).get("td3", {}).get(preset, {}))
+
+
+def build_td3_config(
+    preset: str = "paper",
+    file: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> TD3Config:
+    """Dataclass defaults < preset < TOML file (`[td3]` table or top-level keys) < overrides
+    (None values skipped)."""
+    values = _coerce(preset_values(preset), f"preset {preset!r}")
+    if file is not None:
+        path = Path(file)
+        try:
+            table = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise TD3ConfigError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise TD3ConfigError(f"bad TOML in {path}: {exc}") from None
+        if isinstance(table.get("td3"), dict):
+            table = table["td3"]
+        values.update(_coerce(table, str(path)))
+    values.update(_coerce({k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
+    return TD3Config(**values)
+
+
+def config_to_dict(cfg: TD3Config) -> dict[str, Any]:
+    """JSON-ready dict."""
+    out = dataclasses.asdict(cfg)
+    out["critic_hidden"] = list(cfg.critic_hidden)
+    return out
+
+
+def config_from_dict(values: dict[str, Any], source: str = "config") -> TD3Config:
+    """Inverse of `config_to_dict`."""
+    return TD3Config(**_coerce(values, source))
+
+
+def to_json(cfg: TD3Config) -> str:
+    """Pretty JSON of a config."""
+    return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
+
+
+def versions() -> dict[str, str]:
+    """Python and package versions, written into every run folder."""
+    import sys
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in ("morphdistill", "numpy", "torch", "stable-baselines3", "gymnasium", "evogym"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out

@@ -1,0 +1,537 @@
+"""The TD3 run folder: one SB3 TD3 policy trained on all given bodies at once; resume.
+
+A run folder holds::
+
+    RUN/config.json      kind "td3", task, bodies (as given) and their text forms, the resolved
+                         config, package versions
+    RUN/log.txt          the run's log, appended across resumes
+    RUN/metrics.jsonl    one row per (evaluation, body), see `_eval_rows`
+    RUN/actor.npz        the actor at the last evaluation as a Global FC controller file
+    RUN/curves.png       this run's per-body evaluation curves
+    RUN/checkpoints/     ckpt-SSSSSSSSSS/ (S = transitions): model.zip (SB3: actor, critics, their
+                         targets and optimisers), state.npz (replay buffer, random generators, the
+                         environments' episodes in progress); the newest `keep_checkpoints`
+
+The loop trains in chunks that end at the evaluation points (`model.learn(..., reset_num_timesteps
+=False)` continues exactly where the previous call stopped), evaluates the deterministic actor
+through `evaluation.evaluate`, appends the rows, writes the actor, and checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import re
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl
+from morphdistill.rl.config import (
+    TD3Config,
+    TD3ConfigError,
+    config_from_dict,
+    config_to_dict,
+    versions,
+)
+
+log = logging.getLogger("morphdistill.rl")
+
+KIND = "td3"
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.jsonl"
+ACTOR_FILE = "actor.npz"
+CURVES_FILE = "curves.png"
+LOG_FILE = "log.txt"
+CKPT_DIR = "checkpoints"
+CKPT_FORMAT = "morphdistill.rl.checkpoint/1"
+_CKPT = re.compile(r"^ckpt-(\d{10})$")
+
+
+class TD3RunError(ValueError):
+    """A run that cannot be created, read or resumed; the message says what to do."""
+
+
+@dataclass
+class TD3Result:
+    """Where a run stands after `run_td3` / `resume_td3`.
+
+    Attributes:
+        run: the run folder.
+        step: transitions trained so far (all bodies together).
+        fitness: body label -> fitness at the last evaluation (None where it failed).
+        actor: the actor file (a Global FC controller).
+    """
+
+    run: Path
+    step: int
+    fitness: dict[str, float | None]
+    actor: Path
+
+
+# ---------------------------------------------------------------------- seeds and schedule
+def env_seed(seed: int) -> np.random.SeedSequence:
+    """Root of the training episodes' noise streams."""
+    return np.random.SeedSequence(int(seed), spawn_key=(0,))
+
+
+def eval_seed(seed: int, step: int, body: int) -> int:
+    """The `evaluate` seed of body index `body`'s evaluation at `step`."""
+    ss = np.random.SeedSequence(int(seed), spawn_key=(1, int(step), int(body)))
+    return int(ss.generate_state(1)[0])
+
+
+def eval_steps(cfg: TD3Config, n_bodies: int) -> list[int]:
+    """The transitions at which evaluations happen: 0, then each multiple of eval_every and
+    `steps`, each rounded up to a whole vectorised step (n_bodies transitions)."""
+    targets = [*range(cfg.eval_every, cfg.steps, cfg.eval_every), cfg.steps]
+    return [0, *sorted({math.ceil(t / n_bodies) * n_bodies for t in targets})]
+
+
+# ---------------------------------------------------------------------- folder helpers
+def _write_json(path: Path, doc: dict) -> None:
+    atomic_write_text(path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+
+def _append_rows(path: Path, rows: Sequence[dict]) -> None:
+    with open(path, "a") as f:
+        for r in rows:
+            f.write(json.dumps(r) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def read_run(run: str | Path) -> tuple[dict[str, Any], TD3Config]:
+    """(config.json document, config) of a TD3 run folder.
+
+    Raises:
+        TD3RunError: not a TD3 run folder, or its config is unreadable.
+    """
+    run = Path(run)
+    path = run / CONFIG_FILE
+    if not run.is_dir():
+        raise TD3RunError(f"run folder {run} does not exist")
+    if not path.is_file():
+        raise TD3RunError(f"{run} is not a run folder (no {CONFIG_FILE})")
+    try:
+        doc = json.loads(path.read_text())
+        if doc.get("kind") != KIND:
+            raise TD3RunError(
+                f"{run} is a {doc.get('kind')!r} run, not a TD3 run (`morphdistill train-td3 "
+                "--out`)"
+            )
+        return doc, config_from_dict(doc["config"], str(path))
+    except (json.JSONDecodeError, KeyError, TypeError, TD3ConfigError) as exc:
+        raise TD3RunError(f"cannot read {path}: {exc}") from None
+
+
+def _attach_log(run: Path) -> logging.Handler:
+    handler = logging.FileHandler(run / LOG_FILE)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    return handler
+
+
+def _require_sb3() -> None:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise TD3RunError(
+            "TD3 needs stable-baselines3 (the `rl` extra): pip install -e '.[rl]' or "
+            "pip install 'stable-baselines3>=2.3,<3'"
+        ) from None
+
+
+def _resolve(task: str, bodies: Sequence[str]):
+    from morphdistill import bodies as B
+    from morphdistill.sim import UnknownTaskError, get_task
+
+    try:
+        spec = get_task(task)
+    except UnknownTaskError as exc:
+        raise TD3RunError(str(exc)) from None
+    if not bodies:
+        raise TD3RunError("give at least one body (--body NAME or text form)")
+    grids, texts = [], []
+    for spec_text in bodies:
+        try:
+            g = B.resolve_body(str(spec_text))
+        except B.InvalidBodyError as exc:
+            raise TD3RunError(f"invalid body {spec_text!r}: {exc}") from None
+        t = B.format_body(g)
+        if t in texts:
+            raise TD3RunError(f"body {spec_text!r} is given twice ({t}); give each body once")
+        grids.append(g)
+        texts.append(t)
+    return spec, grids, texts
+
+
+# ---------------------------------------------------------------------- checkpoints
+def list_checkpoints(run: str | Path) -> list[tuple[int, Path]]:
+    """(step, folder) of the run's complete checkpoints, oldest first."""
+    folder = Path(run) / CKPT_DIR
+    if not folder.is_dir():
+        return []
+    out = []
+    for p in folder.iterdir():
+        m = _CKPT.match(p.name)
+        if m and p.is_dir() and (p / "state.npz").is_file() and (p / "model.zip").is_file():
+            out.append((int(m.group(1)), p))
+    return sorted(out)
+
+
+def _save_checkpoint(run: Path, model, env, meta: dict[str, Any], keep: int) -> Path:
+    """Write a checkpoint folder under a temporary name, then rename it into place."""
+    from morphdistill.rl.agent import buffer_arrays, rng_state
+
+    step = int(model.num_timesteps)
+    folder = run / CKPT_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    final = folder / f"ckpt-{step:010d}"
+    tmp = folder / f".tmp-ckpt-{step:010d}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        atomic_write_bytes(tmp / "model.zip", lambda f: model.save(f))
+        rng_meta, rng_arrays = rng_state(model)
+        env_state = env.state_dict()
+        arrays = {**rng_arrays}
+        arrays.update({f"buf_{k}": v for k, v in buffer_arrays(model.replay_buffer).items()})
+        arrays["env_raw_obs"] = env_state.pop("raw_obs")
+        for k in ("episode", "decision", "ep_return"):
+            arrays[f"env_{k}"] = env_state.pop(k)
+        sim = env_state.pop("sim", None) or {}
+        arrays.update({f"sim_{k}": v for k, v in sim.items()})
+        header = {
+            "format": CKPT_FORMAT,
+            "step": step,
+            "run": meta,
+            "rng": rng_meta,
+            "env": env_state,
+            "physics": sorted(sim),
+        }
+        blob = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+        atomic_write_bytes(tmp / "state.npz", lambda f: np.savez(f, __meta__=blob, **arrays))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    for _, old in list_checkpoints(run)[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def _load_checkpoint(path: Path, env, cfg: TD3Config):
+    """(model, run meta, physics restored?) from a checkpoint folder."""
+    import zipfile
+
+    from stable_baselines3 import TD3
+
+    from morphdistill.rl.agent import load_buffer_arrays, set_rng_state
+
+    try:
+        with np.load(path / "state.npz", allow_pickle=False) as z:
+            members = {k: z[k] for k in z.files}
+        header = json.loads(bytes(members.pop("__meta__")).decode())
+        if header.get("format") != CKPT_FORMAT:
+            raise ValueError(f"format {header.get('format')!r}, expected {CKPT_FORMAT}")
+        model = TD3.load(path / "model.zip", env=env, device="cpu", force_reset=False)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise TD3RunError(f"checkpoint {path} is unreadable ({exc})") from None
+    load_buffer_arrays(
+        model.replay_buffer,
+        {k[4:]: v for k, v in members.items() if k.startswith("buf_")},
+    )
+    env_state = dict(header["env"])
+    env_state["raw_obs"] = members["env_raw_obs"]
+    for k in ("episode", "decision", "ep_return"):
+        env_state[k] = members[f"env_{k}"]
+    if header["physics"]:
+        env_state["sim"] = {k: members[f"sim_{k}"] for k in header["physics"]}
+    physics = env.load_state_dict(env_state)
+    if not physics:
+        # evogym: the episodes in progress cannot be restored; SB3 resets the env (new episodes).
+        model._last_obs = None
+    set_rng_state(model, header["rng"], members)
+    return model, header["run"], physics
+
+
+# ---------------------------------------------------------------------- evaluation
+@contextmanager
+def _rng_untouched():
+    """Leave numpy's, Python's and torch's global generators (SB3's streams) as they were: an
+    evaluation (or a first `n_params` call, which builds a torch model) must not shift training's
+    random numbers, or a resumed run would differ from an uninterrupted one."""
+    import random
+
+    import torch
+
+    np_state, py_state = np.random.get_state(), random.getstate()  # noqa: NPY002
+    with torch.random.fork_rng(devices=[]):
+        try:
+            yield
+        finally:
+            np.random.set_state(np_state)  # noqa: NPY002
+            random.setstate(py_state)
+
+
+def _eval_rows(doc, cfg, model, env, bodies, step, n_updates, wall) -> list[dict]:
+    from morphdistill.evaluation import evaluate
+    from morphdistill.rl.agent import actor_to_global_fc
+
+    params = actor_to_global_fc(model.actor)
+    train = env.pop_episode_stats()
+    rows = []
+    n = len(bodies)
+    for b, body in enumerate(bodies):
+        s = eval_seed(cfg.seed, step, b)
+        res = evaluate(
+            doc["task"],
+            [body],
+            params[None],
+            repeats=cfg.eval_episodes,
+            seed=s,
+            backend=cfg.backend,
+            max_decisions=cfg.max_decisions or None,
+        )
+        fit = float(res.fitness[0])
+        rows.append(
+            {
+                "step": int(step),
+                "body": doc["bodies"][b],
+                "body_text": doc["body_texts"][b],
+                "body_index": b,
+                "body_steps": int(step) // n,
+                "fitness": None if math.isnan(fit) else fit,
+                "returns": [None if math.isnan(v) else float(v) for v in res.returns[0]],
+                "error": res.errors[0],
+                "eval_seed": s,
+                "train_episodes": len(train[b]),
+                "train_return": float(np.mean(train[b])) if train[b] else None,
+                "gradient_steps": int(n_updates),
+                "wall_time": round(float(wall), 3),
+            }
+        )
+    return rows, params
+
+
+def _write_actor(run: Path, doc: dict, params: np.ndarray, step: int) -> Path:
+    from morphdistill.controllers import save_controller
+
+    meta = {
+        "source": "td3",
+        "run": str(run),
+        "task": doc["task"],
+        "bodies": doc["bodies"],
+        "step": int(step),
+    }
+    return save_controller(run / ACTOR_FILE, "global_fc", params, meta)
+
+
+def _plot(run: Path) -> None:
+    try:
+        from morphdistill.rl.plots import plot_td3_curves
+
+        plot_td3_curves([run], run / CURVES_FILE)
+    except Exception as exc:  # a figure must never stop training; say so in the log
+        log.warning("could not draw %s: %s", run / CURVES_FILE, exc)
+
+
+# ---------------------------------------------------------------------- the loop
+def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool) -> TD3Result:
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    from morphdistill import bodies as B
+    from morphdistill.rl.agent import build_model
+    from morphdistill.rl.env import BodiesVecEnv
+
+    bodies = [B.parse_body(t) for t in doc["body_texts"]]
+    n = len(bodies)
+    threads_before = torch.get_num_threads()
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    env = BodiesVecEnv(
+        doc["task"],
+        bodies,
+        seed=env_seed(cfg.seed),
+        backend=cfg.backend,
+        max_decisions=cfg.max_decisions or None,
+    )
+    try:
+        ckpts = list_checkpoints(run) if resume else []
+        metrics = run / METRICS_FILE
+        if ckpts:
+            step0, path = ckpts[-1]
+            model, meta, physics = _load_checkpoint(path, env, cfg)
+            wall0, n_evals = float(meta["wall_time"]), int(meta["n_evals"])
+            kept = [r for r in read_jsonl(metrics) if r.get("step", -1) <= step0]
+            atomic_write_text(metrics, "".join(json.dumps(r) + "\n" for r in kept))
+            log.info(
+                "resumed from %s (step %d%s)",
+                path.name,
+                step0,
+                "" if physics else "; episodes in progress restarted: the evogym backend",
+            )
+        else:
+            model = build_model(env, cfg)
+            wall0, n_evals = 0.0, 0
+            atomic_write_text(metrics, "")
+            (run / ACTOR_FILE).unlink(missing_ok=True)
+        start = time.monotonic()
+        schedule = eval_steps(cfg, n)
+        points = [s for s in schedule if s > model.num_timesteps or (s == 0 and n_evals == 0)]
+        final = schedule[-1]
+
+        class _Bar(BaseCallback):
+            def _on_step(self) -> bool:
+                bar.update(n)
+                return True
+
+        bar = tqdm(
+            total=final,
+            initial=int(model.num_timesteps),
+            unit="step",
+            desc=f"td3 {run.name}",
+            disable=not progress,
+            file=sys.stderr,
+            dynamic_ncols=True,
+        )
+        last_rows: list[dict] = [r for r in read_jsonl(metrics)][-n:]
+        try:
+            for target in points:
+                if target > model.num_timesteps:
+                    model.learn(
+                        total_timesteps=target - model.num_timesteps,
+                        reset_num_timesteps=False,
+                        callback=_Bar(),
+                        log_interval=None,
+                    )
+                step = int(model.num_timesteps)
+                wall = wall0 + time.monotonic() - start
+                with _rng_untouched():
+                    rows, params = _eval_rows(
+                        doc, cfg, model, env, bodies, step, model._n_updates, wall
+                    )
+                    _append_rows(metrics, rows)
+                    _write_actor(run, doc, params, step)
+                last_rows = rows
+                n_evals += 1
+                log.info(
+                    "step %d: %s",
+                    step,
+                    ", ".join(f"{r['body']} {r['fitness']}" for r in rows),
+                )
+                if step > 0 and (n_evals % cfg.checkpoint_every == 0 or step >= final):
+                    with _rng_untouched():
+                        _save_checkpoint(
+                            run,
+                            model,
+                            env,
+                            {"wall_time": wall, "n_evals": n_evals},
+                            cfg.keep_checkpoints,
+                        )
+                        _plot(run)
+        finally:
+            bar.close()
+    finally:
+        env.close()
+        torch.set_num_threads(threads_before)
+    fitness = {r["body"]: r["fitness"] for r in last_rows}
+    return TD3Result(run, int(model.num_timesteps), fitness, run / ACTOR_FILE)
+
+
+def run_td3(
+    out: str | Path,
+    task: str,
+    bodies: Sequence[str],
+    cfg: TD3Config,
+    *,
+    progress: bool = False,
+) -> TD3Result:
+    """Create run folder `out` and train one TD3 policy on all `bodies` at once.
+
+    Args:
+        out: the new run folder (absent or empty).
+        task: task id (`walker`, `bridgewalker`).
+        bodies: body names or text forms; one body = isolated training.
+        cfg: the resolved config.
+        progress: show a tqdm progress bar on stderr.
+
+    Raises:
+        TD3RunError: `out` already holds a run, a bad task or body, or SB3 is missing. Nothing is
+            written then.
+    """
+    from morphdistill.validation import run_lock
+
+    _require_sb3()
+    spec, _, texts = _resolve(task, bodies)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise TD3RunError(f"--out {out}: expected a folder; it is a file")
+    if (out / CONFIG_FILE).exists():
+        raise TD3RunError(f"{out} already holds a run; continue it with --resume {out}")
+    out.mkdir(parents=True, exist_ok=True)
+    with run_lock(out):
+        if (out / CONFIG_FILE).exists():
+            raise TD3RunError(f"{out} already holds a run; continue it with --resume {out}")
+        doc = {
+            "kind": KIND,
+            "task": spec.task_id,
+            "bodies": [str(b).strip() for b in bodies],
+            "body_texts": texts,
+            "config": config_to_dict(cfg),
+            "versions": versions(),
+        }
+        _write_json(out / CONFIG_FILE, doc)
+        handler = _attach_log(out)
+        try:
+            log.info("new run: %s on %s", spec.task_id, ", ".join(doc["bodies"]))
+            return _train(out, doc, cfg, resume=False, progress=progress)
+        finally:
+            log.removeHandler(handler)
+            handler.close()
+
+
+def resume_td3(run: str | Path, *, steps: int | None = None, progress: bool = False) -> TD3Result:
+    """Continue a run from its newest checkpoint (no checkpoint: from the start) with its own
+    config; `steps` raises the run's total (never below its newest checkpoint)."""
+    from morphdistill.validation import run_lock
+
+    _require_sb3()
+    run = Path(run)
+    doc, cfg = read_run(run)
+    with run_lock(run):
+        if steps is not None and steps != cfg.steps:
+            done = max((s for s, _ in list_checkpoints(run)), default=0)
+            if steps < done:
+                raise TD3RunError(
+                    f"--steps {steps} is below the run's newest checkpoint (step {done}); a run "
+                    "cannot shrink"
+                )
+            try:
+                cfg = replace(cfg, steps=steps)
+            except TD3ConfigError as exc:
+                raise TD3RunError(str(exc)) from None
+            doc["config"] = config_to_dict(cfg)
+            _write_json(run / CONFIG_FILE, doc)
+        handler = _attach_log(run)
+        try:
+            return _train(run, doc, cfg, resume=True, progress=progress)
+        finally:
+            log.removeHandler(handler)
+            handler.close()
