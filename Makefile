@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml scripts/build-evogym
 	$(PY) -m pip install --quiet --upgrade pip "setuptools<81" wheel
 	# The CPU wheel: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev]"
+	$(PY) -m pip install --quiet -e ".[dev,rl]"
 	scripts/build-evogym $(PY)
 	touch $(STAMP)
 
