@@ -8,6 +8,7 @@ no longer does: reference-facts section 0.1.)
 from __future__ import annotations
 
 import math
+import re
 
 import torch
 from torch import nn
@@ -91,6 +92,47 @@ class GlobalTx(nn.Module):
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         x = self.embed(tokens) * math.sqrt(self.d_model) + self.positions
         return _squash(self.head(self.encoder(x)).squeeze(-1))
+
+
+class GlobalMLP(nn.Module):
+    """A wider / deeper Global FC student: 201 - (width x depth, ReLU) - 25 - sigmoid + 0.6.
+
+    Kind name `global_fc_w{width}_d{depth}` (`wide_kind`); input and output as Global FC, so it
+    runs on any body and in `evaluate`, `assess` and `unseen` like the other students.
+    """
+
+    def __init__(self, width: int = 32, depth: int = 1) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        size = GLOBAL_OBS
+        for _ in range(depth):
+            layers += [nn.Linear(size, width), nn.ReLU()]
+            size = width
+        layers.append(nn.Linear(size, N_CELLS))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return _squash(self.net(obs))
+
+
+_WIDE = re.compile(r"^global_fc_w([1-9]\d{0,3})_d([1-8])$")
+
+
+def parse_wide(kind: str) -> tuple[int, int] | None:
+    """(width, depth) of a `global_fc_w{W}_d{D}` kind (1 <= W <= 9999, 1 <= D <= 8), else None."""
+    m = _WIDE.match(kind)
+    return (int(m.group(1)), int(m.group(2))) if m else None
+
+
+def wide_kind(width: int, depth: int) -> str:
+    """The kind name of a wider / deeper Global FC."""
+    return f"global_fc_w{int(width)}_d{int(depth)}"
+
+
+def is_global(kind: str) -> bool:
+    """Whether `kind` maps the global observation (201,) to 25 slots (global_fc and its wider /
+    deeper variants)."""
+    return kind == "global_fc" or parse_wide(kind) is not None
 
 
 MODELS: dict[str, type[nn.Module]] = {

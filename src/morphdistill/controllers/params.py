@@ -12,13 +12,17 @@ class UnknownControllerError(ValueError):
 
 
 def _model_cls(kind: str):
-    from morphdistill.controllers.models import MODELS
+    from morphdistill.controllers.models import MODELS, GlobalMLP, parse_wide
 
+    wide = parse_wide(str(kind))
+    if wide is not None:
+        return functools.partial(GlobalMLP, *wide)
     try:
         return MODELS[kind]
     except KeyError:
         raise UnknownControllerError(
-            f"unknown controller kind {kind!r}; known: {', '.join(MODELS)}"
+            f"unknown controller kind {kind!r}; known: {', '.join(MODELS)} and "
+            "global_fc_w{WIDTH}_d{DEPTH}"
         ) from None
 
 

@@ -6,6 +6,7 @@ Imports nothing heavy at module import; numpy, h5py, torch and scipy load inside
 from __future__ import annotations
 
 import argparse
+from contextlib import contextmanager
 
 # Options that define a run; with --resume the run's own config is used instead.
 _RUN_OPTIONS = (
@@ -20,15 +21,51 @@ _RUN_OPTIONS = (
     "val_every",
     "checkpoint_every",
     "backend",
+    "recipe",
+    "recordings",
+    "dtype",
+    "device",
+    "loss",
+    "sampling",
+    "dagger_iters",
 )
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `distill` and `assess`."""
+    from morphdistill import validation as V
+
     p = sub.add_parser(
         "distill", help="distill a map's elites (teachers) into one student controller"
     )
-    p.add_argument("--map", default=None, metavar="RUN", help="MAP-Elites run folder (explore)")
+    p.add_argument(
+        "--map",
+        default=None,
+        action="append",
+        metavar="RUN",
+        help="teacher run: an explore map (its elites) or an evolve run (its champion on its "
+        "body); repeat to pool several runs",
+    )
+    p.add_argument(
+        "--recordings",
+        default=None,
+        metavar="DIR",
+        help="record each teacher once into this store and build the dataset from it (many "
+        "datasets from the same champions)",
+    )
+    p.add_argument(
+        "--recipe",
+        default=None,
+        help="named recipe over the preset: paper (default) or one of presets/distill.toml "
+        "[recipe.NAME]",
+    )
+    p.add_argument("--dtype", default=None, choices=("float64", "float32"))
+    p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"))
+    p.add_argument("--loss", default=None, choices=("all", "actuators"))
+    p.add_argument("--sampling", default=None, choices=("pooled", "per_teacher"))
+    p.add_argument(
+        "--dagger-iters", type=V.nonneg_int, default=None, metavar="N", help="DAgger rounds"
+    )
     p.add_argument(
         "--teachers",
         default=None,
@@ -48,15 +85,25 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--config", default=None, metavar="FILE.toml", help="TOML file of DistillConfig keys"
     )
-    p.add_argument("--steps", type=int, default=None, help="Adam steps (paper 100,000)")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per teacher (paper 100)")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--steps", type=V.positive_int, default=None, help="Adam steps (paper 100,000)")
     p.add_argument(
-        "--max-decisions", type=int, default=None, help="decisions per episode (default 100)"
+        "--episodes", type=V.positive_int, default=None, help="episodes per teacher (paper 100)"
     )
-    p.add_argument("--val-every", type=int, default=None, metavar="N")
-    p.add_argument("--checkpoint-every", type=int, default=None, metavar="N")
-    p.add_argument("--backend", default=None, help="physics backend: evogym (default) or engine")
+    p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
+    p.add_argument(
+        "--max-decisions",
+        type=V.nonneg_int,
+        default=None,
+        help="decisions per episode (default, or 0: the task's 100)",
+    )
+    p.add_argument("--val-every", type=V.positive_int, default=None, metavar="N")
+    p.add_argument("--checkpoint-every", type=V.positive_int, default=None, metavar="N")
+    p.add_argument(
+        "--backend",
+        type=V.backend,
+        default=None,
+        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
+    )
     _executor_options(p)
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
     p.add_argument(
@@ -66,15 +113,20 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     a = sub.add_parser("assess", help="student against teachers on the teachers' bodies")
     a.add_argument("run", metavar="RUN", help="a distill run folder")
-    a.add_argument("--runs", type=int, default=None, help="noisy runs per body (default 10)")
+    a.add_argument(
+        "--runs",
+        type=V.positive_int,
+        default=None,
+        help="noisy runs per body (default: the run's assess_runs, 10)",
+    )
     _executor_options(a)
     a.set_defaults(func=_assess)
 
 
 def _executor_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--address", default=None, help="Dask scheduler address")
+    from morphdistill.validation import add_executor_options
+
+    add_executor_options(p)
 
 
 def _errors():
@@ -84,8 +136,10 @@ def _errors():
     from morphdistill.distill.run import DistillRunError
     from morphdistill.distill.teachers import TeacherError
     from morphdistill.distill.train import TrainError
+    from morphdistill.evaluation.executors import ExecutorError
 
     return (
+        ExecutorError,
         DistillConfigError,
         DistillRunError,
         TeacherError,
@@ -102,6 +156,8 @@ def _distill(args: argparse.Namespace) -> int:
         raise UsageError("distill: give exactly one of --out RUN (new run) or --resume RUN")
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import resume_distill, run_distill
+    from morphdistill.evaluation.executors import connect_timeout_default
+    from morphdistill.validation import check_new_folder, run_lock
 
     ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
     try:
@@ -109,7 +165,9 @@ def _distill(args: argparse.Namespace) -> int:
             reject_options_with_resume(
                 args, _RUN_OPTIONS, "--steps and --executor/--workers/--address"
             )
-            result = resume_distill(args.resume, steps=args.steps, **ex)
+            _check_distill_run(args.resume, "--resume")
+            with connect_timeout_default(args.connect_timeout), run_lock(args.resume):
+                result = resume_distill(args.resume, steps=args.steps, **ex)
         else:
             if args.map is None:
                 raise UsageError("distill: --map RUN (a MAP-Elites run folder) is required")
@@ -123,13 +181,56 @@ def _distill(args: argparse.Namespace) -> int:
                 "val_every": args.val_every,
                 "checkpoint_every": args.checkpoint_every,
                 "backend": args.backend,
+                "dtype": args.dtype,
+                "device": args.device,
+                "loss": args.loss,
+                "sampling": args.sampling,
+                "dagger_iters": args.dagger_iters,
             }
-            cfg = build_config(args.preset or "paper", args.config, overrides)
-            result = run_distill(args.out, args.map, cfg, **ex)
+            cfg = build_config(args.preset or "paper", args.config, overrides, recipe=args.recipe)
+            maps = args.map[0] if len(args.map) == 1 else args.map
+            check_new_folder(args.out, "--out")
+            with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out):
+                result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
     except _errors() as exc:
         raise UsageError(str(exc)) from None
     print(f"{result.student}: step {result.step}, validation MSE {result.val_loss:.6g}")
     return 0
+
+
+def _check_distill_run(run: str, option: str) -> None:
+    """Before anything is written (the lock file included): `run` is a distillation run folder."""
+    from pathlib import Path
+
+    from morphdistill.distill.run import read_run
+    from morphdistill.errors import UsageError
+
+    if Path(run).exists() and not Path(run).is_dir():
+        raise UsageError(f"{option} {run}: expected a distill run folder; it is a file")
+    read_run(run)  # DistillRunError: missing, not a run folder, another kind of run
+
+
+@contextmanager
+def _new_run_lock(out: str):
+    """Create `out` and hold its lock while `run_distill` writes into it; if the run fails before
+    writing its config, remove what this made (nothing is left behind by a rejected request)."""
+    import shutil
+    from pathlib import Path
+
+    from morphdistill.validation import LOCK_FILE, run_lock
+
+    path = Path(out)
+    created = not path.exists()
+    path.mkdir(parents=True, exist_ok=True)
+    try:
+        with run_lock(path):
+            yield
+    finally:
+        if path.is_dir() and not (path / "config.json").exists():
+            if created and {p.name for p in path.iterdir()} <= {LOCK_FILE}:
+                shutil.rmtree(path, ignore_errors=True)
+            elif not created:
+                (path / LOCK_FILE).unlink(missing_ok=True)
 
 
 def _assess(args: argparse.Namespace) -> int:
@@ -139,14 +240,23 @@ def _assess(args: argparse.Namespace) -> int:
         raise UsageError(f"--runs must be >= 1; got {args.runs}")
     from morphdistill.distill.assess import assess
     from morphdistill.evaluation.executors import make_executor
+    from morphdistill.validation import run_lock
 
-    ex = make_executor(args.executor, workers=args.workers, address=args.address)
     try:
-        doc = assess(args.run, runs=args.runs, executor=ex)
+        _check_distill_run(args.run, "RUN")
+        ex = make_executor(
+            args.executor,
+            workers=args.workers,
+            address=args.address,
+            connect_timeout=args.connect_timeout,
+        )
+        try:
+            with run_lock(args.run):  # assess writes assessment.json/png into the run
+                doc = assess(args.run, runs=args.runs, executor=ex)
+        finally:
+            ex.close()
     except _errors() as exc:
         raise UsageError(str(exc)) from None
-    finally:
-        ex.close()
     s = doc["summary"]
     mean = "n/a" if s["mean_ratio"] is None else f"{s['mean_ratio']:.3f}"
     p = "n/a" if s["p_ttest"] is None else f"{s['p_ttest']:.3g}"

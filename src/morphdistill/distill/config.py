@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
@@ -15,6 +16,14 @@ from morphdistill.sim.backend import DEFAULT_BACKEND
 PRESETS = ("smoke", "demo", "paper")
 BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
 MODELS = ("global_fc", "global_tx", "modular_fc")
+# Wider / deeper Global FC students: global_fc_w{width}_d{depth} (see controllers.models).
+DTYPES = ("float64", "float32")
+DEVICES = ("cpu", "cuda", "auto")
+LOSSES = ("all", "actuators")
+SAMPLINGS = ("pooled", "per_teacher")
+
+
+_WIDE = re.compile(r"^global_fc_w([1-9]\d{0,3})_d([1-8])$")
 
 
 class DistillConfigError(ValueError):
@@ -52,6 +61,21 @@ class DistillConfig:
         ratio_offset: relative performance is (student - offset) / (teacher - offset); the
             default -10 is the search's QD offset, below the task's reward floor (about -8), so both
             sides are positive (returns can be negative: -0.05 per decision).
+        recipe: the name of the recipe (`presets/distill.toml` table `recipe.NAME`) applied over
+            the preset; `paper` (the default) changes nothing. Recorded for the record.
+        dtype: float64 (the authors'; bit for bit as before) or float32 (faster; a test shows the
+            assessed student is no worse on the same data).
+        device: cpu (default), cuda, or auto (cuda when available). Where the student trains.
+        loss: all (the paper: MSE over all 25 output slots) or actuators (MSE over each pair's
+            actuator slots only, the slots its body can use).
+        sampling: pooled (the paper with one archive file: uniform over all pairs) or
+            per_teacher (batch_size // T pairs from each teacher, the authors' balancing when
+            several dataset files are given, as for the 81 fixed-body combinations).
+        dagger_iters: DAgger rounds after the first training (0: none, the paper). Each round rolls
+            the student out on every teacher's body, labels the visited observations with that
+            teacher's noise-free action, adds them to the training pairs and trains on.
+        dagger_episodes: student episodes per teacher body per DAgger round.
+        dagger_steps: Adam steps per DAgger round (on the aggregated pairs).
     """
 
     teachers: str = "all"
@@ -72,11 +96,41 @@ class DistillConfig:
     backend: str = DEFAULT_BACKEND
     assess_runs: int = 10
     ratio_offset: float = -10.0
+    recipe: str = "paper"
+    dtype: str = "float64"
+    device: str = "cpu"
+    loss: str = "all"
+    sampling: str = "pooled"
+    dagger_iters: int = 0
+    dagger_episodes: int = 10
+    dagger_steps: int = 20_000
 
     def __post_init__(self) -> None:
-        if self.model not in MODELS:
+        if self.model not in MODELS and not _WIDE.match(self.model):
             raise DistillConfigError(
-                f"unknown model {self.model!r}; choose one of {', '.join(MODELS)}"
+                f"unknown model {self.model!r}; choose one of {', '.join(MODELS)} or "
+                "global_fc_w{WIDTH}_d{DEPTH} (e.g. global_fc_w256_d2)"
+            )
+        for name, choices in (
+            ("dtype", DTYPES),
+            ("device", DEVICES),
+            ("loss", LOSSES),
+            ("sampling", SAMPLINGS),
+        ):
+            if getattr(self, name) not in choices:
+                raise DistillConfigError(
+                    f"{name} must be one of {', '.join(choices)}; got {getattr(self, name)!r}"
+                )
+        for name in ("dagger_iters",):
+            if getattr(self, name) < 0:
+                raise DistillConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
+        for name in ("dagger_episodes", "dagger_steps"):
+            if getattr(self, name) < 1:
+                raise DistillConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
+        if self.sampling == "per_teacher" and self.model == "modular_fc":
+            raise DistillConfigError(
+                "sampling = per_teacher is for global students (global_fc*, global_tx); the "
+                "modular student samples voxel rows"
             )
         for name in (
             "episodes",
@@ -132,21 +186,42 @@ def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
     return out
 
 
+def _presets_toml() -> dict[str, Any]:
+    text = (resources.files("morphdistill") / "presets" / "distill.toml").read_text()
+    return tomllib.loads(text)
+
+
 def preset_values(preset: str) -> dict[str, Any]:
     """The table `preset` of the packaged `presets/distill.toml`."""
     if preset not in PRESETS:
         raise DistillConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
-    text = (resources.files("morphdistill") / "presets" / "distill.toml").read_text()
-    return dict(tomllib.loads(text).get(preset, {}))
+    return dict(_presets_toml().get(preset, {}))
+
+
+def recipes() -> dict[str, dict[str, Any]]:
+    """The named recipes (tables `recipe.NAME` of `presets/distill.toml`): config values applied
+    over the budget preset. `paper` is empty (the paper's recipe is the dataclass default)."""
+    return {k: dict(v) for k, v in _presets_toml().get("recipe", {}).items()}
+
+
+def recipe_values(recipe: str) -> dict[str, Any]:
+    """The values of recipe `recipe` (plus `recipe = NAME`)."""
+    known = recipes()
+    if recipe not in known:
+        raise DistillConfigError(f"unknown recipe {recipe!r}; known: {', '.join(known)}")
+    return {**known[recipe], "recipe": recipe}
 
 
 def build_config(
     preset: str = "paper",
     file: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
+    recipe: str | None = None,
 ) -> DistillConfig:
-    """Dataclass defaults < preset < TOML file < overrides (None values skipped)."""
+    """Dataclass defaults < preset < recipe < TOML file < overrides (None values skipped)."""
     values = _coerce(preset_values(preset), f"preset {preset!r}")
+    if recipe is not None:
+        values.update(_coerce(recipe_values(recipe), f"recipe {recipe!r}"))
     if file is not None:
         path = Path(file)
         try:

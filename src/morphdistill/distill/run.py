@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +84,34 @@ def _record(run: Path, doc: dict, cfg: DistillConfig, teachers, executor: Any) -
     from morphdistill.distill.dataset import build_dataset
 
     log.info("recording %d teachers x %d episodes", len(teachers), cfg.episodes)
+    if doc.get("recordings"):
+        from morphdistill.distill.recordings import dataset_from_store, record_teachers
+
+        keys = record_teachers(
+            doc["recordings"],
+            doc["task"],
+            teachers,
+            episodes=cfg.episodes,
+            seed=cfg.seed,
+            max_decisions=cfg.max_decisions or None,
+            backend=cfg.backend,
+            executor=executor,
+        )
+        dataset_from_store(
+            run / DATASET_FILE,
+            doc["recordings"],
+            keys,
+            teachers,
+            seed=cfg.seed,
+            train_fraction=cfg.train_fraction,
+            attrs={
+                "task": doc["task"],
+                "map": doc["map"],
+                "config": config_to_dict(cfg),
+                "versions": doc["versions"],
+            },
+        )
+        return
     build_dataset(
         run / DATASET_FILE,
         doc["task"],
@@ -106,14 +135,21 @@ def _executor(name: str, workers: int | None, address: str | None):
 
 def run_distill(
     out: str | Path,
-    map_run: str | Path,
+    map_run: str | Path | Sequence[str | Path],
     cfg: DistillConfig,
     *,
+    recordings: str | Path | None = None,
     executor: str = "serial",
     workers: int | None = None,
     address: str | None = None,
 ) -> TrainResult:
     """Create run folder `out`: select the teachers of `map_run`, record the dataset, train.
+
+    `map_run` is one run folder or several: explore maps (their elites) and evolve runs (each
+    run's champion on its body), pooled before `cfg.teachers` selects. With `recordings` (a
+    folder, see `distill.recordings`), each teacher's episodes are recorded once into that store
+    and reused by every later run that names the same store: the 81 fixed-body combinations of
+    the paper's Fig. 4 then replay each of the 12 champions once.
 
     Everything is checked (map, teacher spec, selection) before anything is written.
 
@@ -126,22 +162,25 @@ def run_distill(
     out = Path(out)
     if (out / CONFIG_FILE).exists():
         raise DistillRunError(f"{out} already holds a run; continue it with --resume {out}")
-    map_run = Path(map_run).resolve()
-    task = map_task(map_run)
-    teachers = select_teachers(map_run, cfg.teachers)
+    runs = [map_run] if isinstance(map_run, str | Path) else list(map_run)
+    runs = [Path(r).resolve() for r in runs]
+    task = map_task(runs)
+    teachers = select_teachers(runs, cfg.teachers)
     out.mkdir(parents=True, exist_ok=True)
     doc = {
         "kind": KIND,
-        "map": str(map_run),
+        "map": str(runs[0]) if len(runs) == 1 else [str(r) for r in runs],
         "task": task,
         "n_teachers": len(teachers),
         "config": config_to_dict(cfg),
         "versions": versions(),
     }
+    if recordings is not None:
+        doc["recordings"] = str(Path(recordings).resolve())
     _write_json(out / CONFIG_FILE, doc)
     handler = _attach_log(out)
     try:
-        log.info("new run: %d teachers (%s) from %s", len(teachers), cfg.teachers, map_run)
+        log.info("new run: %d teachers (%s) from %s", len(teachers), cfg.teachers, doc["map"])
         from morphdistill.distill.dataset import DatasetError
 
         ex = _executor(executor, workers, address)

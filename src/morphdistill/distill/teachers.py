@@ -13,12 +13,17 @@ Specs (reference-facts section 8):
 
 Elites are ordered best first (fitness descending, ties by cell index), and every selection is
 returned in that order.
+
+Teachers may also come from `evolve` (AFPO) runs: a run's champion teaches on its body (the paper's
+Fig. 4: one champion per fixed body per repetition). Several runs (`--map` repeated) pool their
+candidates before the spec selects.
 """
 
 from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -158,7 +163,8 @@ def load_map(run: str | Path) -> Teachers:
         raise TeacherError(f"--map: {exc}") from None
     if kind != "explore":
         raise TeacherError(
-            f"--map {run} is an {kind!r} run; teachers come from an explore (map) run"
+            f"--map {run} is an {kind!r} run; load_map reads explore (map) runs (load_run_teachers "
+            "reads evolve runs too)"
         )
     t = elites_table(kind, cfg, state)
     cells = np.stack([t["voxels"], t["active"]], axis=1).astype(np.int64)
@@ -171,18 +177,107 @@ def load_map(run: str | Path) -> Teachers:
     )
 
 
-def map_task(run: str | Path) -> str:
-    """The task a map run was explored on."""
+def load_champion(run: str | Path) -> Teachers:
+    """The champion (fittest individual of the newest checkpoint) of an `evolve` (AFPO) run, as a
+    teacher on each of the run's bodies: one teacher for a fixed-body run (the paper's Fig. 4), K
+    teachers sharing one controller for a joint run on K bodies. The fitness is the champion's
+    fitness on that body (its per-body detail for a joint run).
+
+    Raises:
+        TeacherError: not a readable evolve run, no population yet, or a non-Global-FC champion.
+    """
+    from morphdistill.bodies import descriptors, resolve_body
+    from morphdistill.search.archive_view import elites_table, load_run_state
+    from morphdistill.search.runner import RunError
+
+    try:
+        kind, cfg, state, _ = load_run_state(run)
+    except RunError as exc:
+        raise TeacherError(f"--map: {exc}") from None
+    if kind != "evolve":
+        raise TeacherError(f"--map {run} is an {kind!r} run; expected an evolve (AFPO) run")
+    if cfg.controller != "global_fc":
+        raise TeacherError(
+            f"--map {run}: its champion is a {cfg.controller} controller; teachers must be "
+            "global_fc"
+        )
+    t = elites_table(kind, cfg, state)
+    if len(t["fitness"]) == 0 or not np.isfinite(t["fitness"][0]):
+        raise TeacherError(f"--map {run}: the evolve run has no evaluated population yet")
+    bodies = np.stack([resolve_body(b) for b in cfg.bodies]).astype(np.int8)
+    detail = np.asarray(t["detail"], np.float64).reshape(len(t["fitness"]), -1)[0]
+    fitness = detail if len(detail) == len(bodies) else np.full(len(bodies), t["fitness"][0])
+    cells = np.array([descriptors(b) for b in bodies], np.int64).reshape(-1, 2)
+    params = np.tile(np.asarray(t["params"][0], np.float64), (len(bodies), 1))
+    return Teachers(bodies, params, np.asarray(fitness, np.float64), cells)
+
+
+def run_kind(run: str | Path) -> str:
+    """`explore` or `evolve` (or another search kind) of a run folder."""
     from morphdistill.search.runner import RunError, read_run_config
 
     try:
-        return read_run_config(Path(run))[1].task
+        return read_run_config(Path(run))[0]
     except RunError as exc:
         raise TeacherError(f"--map: {exc}") from None
 
 
-def select_teachers(run: str | Path, spec: str) -> Teachers:
-    """The teachers `spec` selects from the map run `run` (see the module docstring)."""
+def load_run_teachers(run: str | Path) -> Teachers:
+    """All candidate teachers of one run: every elite of an explore map (`load_map`), or the
+    champion of an evolve run on its body or bodies (`load_champion`)."""
+    kind = run_kind(run)
+    if kind == "evolve":
+        return load_champion(run)
+    return load_map(run)
+
+
+def _runs(run: str | Path | Sequence[str | Path]) -> list[Path]:
+    runs = [run] if isinstance(run, str | Path) else list(run)
+    if not runs:
+        raise TeacherError("--map: give at least one explore or evolve run")
+    return [Path(r) for r in runs]
+
+
+def map_task(run: str | Path | Sequence[str | Path]) -> str:
+    """The task the run(s) searched on; several runs must share one task."""
+    from morphdistill.search.runner import RunError, read_run_config
+
+    tasks = []
+    for r in _runs(run):
+        try:
+            tasks.append(read_run_config(r)[1].task)
+        except RunError as exc:
+            raise TeacherError(f"--map: {exc}") from None
+    if len(set(tasks)) > 1:
+        raise TeacherError(
+            f"--map: the runs are on different tasks ({', '.join(sorted(set(tasks)))}); "
+            "teachers of one student must share a task"
+        )
+    return tasks[0]
+
+
+def concat(parts: Sequence[Teachers], spec: str = "all") -> Teachers:
+    """The teachers of several runs, in the given order."""
+    return Teachers(
+        bodies=np.concatenate([p.bodies for p in parts]),
+        params=np.concatenate([p.params for p in parts]),
+        fitness=np.concatenate([p.fitness for p in parts]),
+        cells=np.concatenate([p.cells for p in parts]),
+        spec=spec,
+    )
+
+
+def select_teachers(run: str | Path | Sequence[str | Path], spec: str) -> Teachers:
+    """The teachers `spec` selects from one run or several (see the module docstring).
+
+    Each run is an explore map (its elites) or an evolve run (its champion on its body); the
+    candidates of all runs are pooled, then `spec` selects among them, best first.
+    """
     parse_spec(spec)  # a bad spec fails before the map is read
-    elites = load_map(run)
-    return elites.subset(select(elites.fitness, elites.cells, spec), spec)
+    runs = _runs(run)
+    pool = (
+        load_run_teachers(runs[0])
+        if len(runs) == 1
+        else concat([load_run_teachers(r) for r in runs])
+    )
+    return pool.subset(select(pool.fitness, pool.cells, spec), spec)

@@ -67,18 +67,93 @@ def validation_subset(n_val: int, n_samples: int, seed: int) -> np.ndarray:
     return np.sort(rng.choice(n_val, size=n_samples, replace=False))
 
 
-def mse_over(model, data: StudentData) -> float:
-    """Mean squared error over every output element of every sample of `data`."""
+def mse_over(model, data: StudentData, dtype=None, device=None) -> float:
+    """Mean squared error over every output element of every sample of `data` (computed in the
+    model's `dtype` on `device`; None: float64 on the CPU, as the paper)."""
     import torch
 
     total, count = 0.0, 0
     with torch.no_grad():
         for s in range(0, len(data), _EVAL_CHUNK):
             x, y = data.batch(np.arange(s, min(len(data), s + _EVAL_CHUNK)))
-            err = model(torch.from_numpy(x)) - torch.from_numpy(y)
+            x, y = torch.from_numpy(x), torch.from_numpy(y)
+            if dtype is not None:
+                x, y = x.to(device, dtype), y.to(device, dtype)
+            err = model(x) - y
             total += float((err**2).sum())
             count += err.numel()
     return total / max(count, 1)
+
+
+def resolve_device(name: str) -> str:
+    """`auto` -> cuda when torch sees a GPU, else cpu; `cuda` without a GPU raises TrainError."""
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise TrainError("device = cuda but torch sees no GPU; use --device cpu or auto")
+    return name
+
+
+def torch_dtype(name: str):
+    import torch
+
+    return {"float64": torch.float64, "float32": torch.float32}[name]
+
+
+class _Batches:
+    """Draws the training batches: the paper's path (float64 numpy batches, uniform over pairs)
+    stays exactly as before; float32 / GPU keep the pairs as device tensors; `per_teacher`
+    balances the teachers; `actuators` adds the mask of each pair's actuator slots."""
+
+    def __init__(self, cfg: DistillConfig, data: StudentData, teacher: np.ndarray) -> None:
+        import torch
+
+        self.cfg, self.data = cfg, data
+        self.device = resolve_device(cfg.device)
+        self.dtype = torch_dtype(cfg.dtype)
+        self.legacy = cfg.dtype == "float64" and self.device == "cpu"
+        self.tensors = None
+        if not self.legacy and data.kind != "modular_fc":
+            self.tensors = (
+                torch.from_numpy(data.obs).to(self.device, self.dtype),
+                torch.from_numpy(data.act).to(self.device, self.dtype),
+            )
+        self.mask = None
+        if cfg.loss == "actuators" and data.kind != "modular_fc":
+            from morphdistill.distill.dataset import active_mask
+
+            self.mask = torch.from_numpy(active_mask(data.obs)).to(self.device, self.dtype)
+        if cfg.sampling == "per_teacher":
+            teacher = np.asarray(teacher, np.int64)
+            self.order = np.argsort(teacher, kind="stable")
+            who, self.counts = np.unique(teacher, return_counts=True)
+            self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
+            self.each = max(1, cfg.batch_size // len(who))
+
+    def indices(self, rng: np.random.Generator) -> np.ndarray:
+        if self.cfg.sampling == "per_teacher":
+            highs = np.repeat(self.counts, self.each)
+            return self.order[np.repeat(self.starts, self.each) + rng.integers(0, highs)]
+        return rng.integers(0, len(self.data), size=self.cfg.batch_size)
+
+    def loss(self, model, idx: np.ndarray):
+        import torch
+
+        if self.tensors is not None and self.data.kind != "global_tx":
+            it = torch.from_numpy(idx).to(self.device)
+            x, y = self.tensors[0].index_select(0, it), self.tensors[1].index_select(0, it)
+        else:
+            xn, yn = self.data.batch(idx)
+            x, y = torch.from_numpy(xn), torch.from_numpy(yn)
+            if not self.legacy:
+                x, y = x.to(self.device, self.dtype), y.to(self.device, self.dtype)
+        err2 = (model(x) - y) ** 2
+        if self.mask is None:
+            return torch.mean(err2)  # every element, no mask (the paper)
+        m = self.mask.index_select(0, torch.from_numpy(idx).to(self.device))
+        return (err2 * m).sum() / m.sum().clamp_min(1.0)
 
 
 def checkpoint_path(run: Path, step: int) -> Path:
@@ -118,7 +193,7 @@ def load_latest_checkpoint(run: Path) -> dict | None:
         return None
     for path in sorted((p for p in folder.iterdir() if _CKPT.match(p.name)), reverse=True):
         try:
-            state = torch.load(path, weights_only=True)
+            state = torch.load(path, weights_only=True, map_location="cpu")
             if state.get("format") != CKPT_FORMAT or state["step"] != int(
                 _CKPT.match(path.name).group(1)
             ):
@@ -171,13 +246,30 @@ def torch_threads(n: int):
         torch.set_num_threads(before)
 
 
-def train(run: str | Path, cfg: DistillConfig, *, resume: bool = False) -> TrainResult:
+def train(
+    run: str | Path, cfg: DistillConfig, *, resume: bool = False, extra: list | None = None
+) -> TrainResult:
     """Train the student (see `_train`) with `cfg.torch_threads` torch threads."""
     with torch_threads(cfg.torch_threads):
-        return _train(Path(run), cfg, resume)
+        return _train(Path(run), cfg, resume, extra)
 
 
-def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
+def training_pairs(run: Path, extra: list | None = None):
+    """(dataset, train obs, train act, train teacher): the dataset's training pairs plus the
+    DAgger pairs of the files in `extra` (appended in order)."""
+    data = load_dataset(run / DATASET_FILE)
+    obs, act, who = data.obs_train, data.act_train, data.teacher_train
+    if extra:
+        from morphdistill.distill.dagger import load_round
+
+        parts = [load_round(p) for p in extra]
+        obs = np.concatenate([obs, *[p[0] for p in parts]])
+        act = np.concatenate([act, *[p[1] for p in parts]])
+        who = np.concatenate([who, *[p[2] for p in parts]])
+    return data, obs, act, who
+
+
+def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = None) -> TrainResult:
     """Train the student of `cfg.model` on `RUN/dataset.h5`; write metrics, checkpoints, student.
 
     Args:
@@ -190,18 +282,25 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
 
     from morphdistill.controllers import get_flat, make_model, save_controller
 
-    data = load_dataset(run / DATASET_FILE)
-    train_set = StudentData(cfg.model, data.obs_train, data.act_train)
+    data, obs_train, act_train, teacher_train = training_pairs(run, extra)
+    train_set = StudentData(cfg.model, obs_train, act_train)
     val_idx = validation_subset(len(data.obs_val), cfg.val_samples, cfg.seed)
     val_set = StudentData(cfg.model, data.obs_val[val_idx], data.act_val[val_idx])
     if len(train_set) == 0:
         raise TrainError(f"the training set has no {cfg.model} samples (no active voxel seen)")
 
+    batches = _Batches(cfg, train_set, teacher_train)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         model = make_model(cfg.model)  # float64, PyTorch's default initialization
+    if not batches.legacy:  # initialized in float64 (the same draws), then cast
+        model = model.to(batches.device, batches.dtype)
     model.train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    if batches.legacy:
+        optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    else:  # one fused kernel per step: the same update rule, fewer Python calls
+        optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)
+    vkw = {} if batches.legacy else {"dtype": batches.dtype, "device": batches.device}
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(BATCH_KEY,)))
     step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
 
@@ -227,10 +326,8 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
     start, val_loss = step, float("nan")
     t0 = time.perf_counter() - wall
     while step < cfg.steps:
-        idx = rng.integers(0, len(train_set), size=cfg.batch_size)
-        x, y = train_set.batch(idx)
-        pred = model(torch.from_numpy(x))
-        loss = torch.mean((pred - torch.from_numpy(y)) ** 2)  # every element, no mask
+        idx = batches.indices(rng)
+        loss = batches.loss(model, idx)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -241,7 +338,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
         last = step == cfg.steps
         if step % cfg.val_every == 0 or last:
             model.eval()
-            val_loss = mse_over(model, val_set)
+            val_loss = mse_over(model, val_set, **vkw)
             model.train()
             row = {
                 "step": step,
@@ -270,7 +367,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool) -> TrainResult:
 
     if step == start:  # resumed a finished run: measure the final model again
         model.eval()
-        val_loss = mse_over(model, val_set)
+        val_loss = mse_over(model, val_set, **vkw)
     params = get_flat(model)
     meta = {
         "source": "distill",

@@ -34,11 +34,22 @@ class TorchPolicy:
         uniq, self._which = np.unique(params, axis=0, return_inverse=True)
         self._models = [make_model(kind, p) for p in uniq]
         self._active = [active_cells(b) for b in bodies]
+        from morphdistill.controllers.models import is_global
+
+        self._global = is_global(kind)
 
     def __call__(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         import torch
 
         out = np.zeros((len(rows), N_CELLS))
+        if self._global:  # wider / deeper Global FC students: one forward per distinct model
+            which = self._which[rows]
+            with torch.no_grad():
+                for m in np.unique(which):
+                    sel = np.flatnonzero(which == m)
+                    x = torch.from_numpy(np.ascontiguousarray(obs[sel], dtype=np.float64))
+                    out[sel] = self._models[m](x).numpy()
+            return out
         with torch.no_grad():
             for j, b in enumerate(rows):
                 model = self._models[self._which[b]]
