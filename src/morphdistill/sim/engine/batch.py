@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 from morphdistill.bodies import validate
 from morphdistill.sim.backend import StepResult
 from morphdistill.sim.engine import kernels
-from morphdistill.sim.engine.layout import Packed, pack
+from morphdistill.sim.engine.layout import Packed, pack_from_rows, pack_rows
 from morphdistill.sim.engine.observe import cell_tables, global_views
 from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
 from morphdistill.sim.observation import GLOBAL_SIZE, active_cells
@@ -37,13 +38,13 @@ class EngineBatch:
             raise ValueError("bodies must hold at least one body; got an empty sequence")
         if _meshes is None:
             self.spec = env_spec(env_id)
-            meshes = [build_world(env_id, b) for b in self.bodies]
+            rows = [_robot_rows(env_id, b.tobytes()) for b in self.bodies]
         else:  # test hook: a world of the caller's (e.g. the robot alone, free fall)
             self.spec = EnvSpec(env_id, "", (0, 0), np.inf)
-            meshes = _meshes
+            rows = [pack_rows(m) for m in _meshes]
         self.env_id = env_id
         self.n = len(self.bodies)
-        self.packed: Packed = pack(meshes)
+        self.packed: Packed = pack_from_rows(rows)
         p = self.packed
         self.n_actuators = p.n_act.copy()
         self._nr_max = int(p.n_robot_pts.max())
@@ -294,6 +295,18 @@ class EngineBatch:
             self.com[active] = com[active, n_steps - 1]
             self.time[active] += steps[active]
         return com, unstable, steps
+
+
+@functools.lru_cache(maxsize=1024)
+def _robot_rows(env_id: str, body: bytes) -> dict:
+    """The packed rows of one robot's world (built once per process: MAP-Elites evaluates the
+    same body in every repeat and in every controller mutation). Read only."""
+    grid = np.frombuffer(body, dtype=np.int8).reshape(5, 5)
+    rows = pack_rows(build_world(env_id, grid))
+    for v in rows.values():
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
+    return rows
 
 
 def _interleave(order: np.ndarray, parts: int) -> np.ndarray:

@@ -110,137 +110,144 @@ def _band(l0_rows: list[list], lo: float, hi: float, upper: bool = False) -> np.
     return (l0 * lo) ** 2 * (1 + 1e-9)
 
 
-def pack(meshes: list[Mesh]) -> Packed:
-    """Prune and pad `meshes` (one per robot, robot object first)."""
-    cols: dict[str, list] = {k: [] for k in Packed.__dataclass_fields__}
-    for mesh in meshes:
-        robot = mesh.objects[0]
-        nr = robot.max_point + 1
-        n = mesh.pos.shape[0]
-        free = ~mesh.fixed
-        touches_free = np.zeros(n, dtype=bool)
-        ea, eb = mesh.edge_a, mesh.edge_b
-        for a, b in zip(ea, eb, strict=True):
-            if free[a]:
-                touches_free[b] = True
-            if free[b]:
-                touches_free[a] = True
-        dyn_mask = free | (mesh.fixed & touches_free)
-        dyn = np.flatnonzero(dyn_mask)
-        springs = [e for e in range(len(ea)) if dyn_mask[ea[e]] or dyn_mask[eb[e]]]
+def pack_rows(mesh: Mesh) -> dict:
+    """One robot's unpadded batch rows (the inputs of `pack_from_rows`), pruned exactly."""
+    row: dict = {}
+    robot = mesh.objects[0]
+    nr = robot.max_point + 1
+    n = mesh.pos.shape[0]
+    free = ~mesh.fixed
+    touches_free = np.zeros(n, dtype=bool)
+    ea, eb = mesh.edge_a, mesh.edge_b
+    for a, b in zip(ea, eb, strict=True):
+        if free[a]:
+            touches_free[b] = True
+        if free[b]:
+            touches_free[a] = True
+    dyn_mask = free | (mesh.fixed & touches_free)
+    dyn = np.flatnonzero(dyn_mask)
+    springs = [e for e in range(len(ea)) if dyn_mask[ea[e]] or dyn_mask[eb[e]]]
 
-        local = {e: i for i, e in enumerate(springs)}
-        order = list(springs)
-        ledge = _LocalEdges(local, order)
+    local = {e: i for i, e in enumerate(springs)}
+    order = list(springs)
+    ledge = _LocalEdges(local, order)
 
-        v_pts, v_edges, v_gx, v_gy = [], [], [], []
-        rs, rigid = [], []
-        for i, bx in enumerate(robot.boxels):
+    v_pts, v_edges, v_gx, v_gy = [], [], [], []
+    rs, rigid = [], []
+    for i, bx in enumerate(robot.boxels):
+        v_pts.append(bx.points)
+        v_edges.append([ledge(e) for e in bx.edges])
+        v_gx.append(bx.grid_index % robot.grid_w)
+        v_gy.append(bx.grid_index // robot.grid_w)
+        if bx.cell_type == CELL_RIGID:
+            rigid.append(i)
+    rs = list(robot.surface_boxels)
+
+    ts, t_moving, t_relevant, t_col = [], [], [], []
+    for obj in mesh.objects[1:]:
+        for j in obj.surface_boxels:
+            bx = obj.boxels[j]
+            ts.append(len(v_pts))
             v_pts.append(bx.points)
             v_edges.append([ledge(e) for e in bx.edges])
-            v_gx.append(bx.grid_index % robot.grid_w)
-            v_gy.append(bx.grid_index // robot.grid_w)
-            if bx.cell_type == CELL_RIGID:
-                rigid.append(i)
-        rs = list(robot.surface_boxels)
+            v_gx.append(0)
+            v_gy.append(0)
+            corners = list(bx.points)
+            t_moving.append(bool(free[corners].any()))
+            t_relevant.append(bool(dyn_mask[corners].any()))
+            t_col.append(round(mesh.pos[bx.tl, 0] / CELL))
+    # terrain surface voxels grouped by world column, in voxel order within a column
+    if ts:
+        c0 = min(t_col)
+        ncols = max(t_col) - c0 + 1
+        buckets: list[list[int]] = [[] for _ in range(ncols)]
+        for k, c in enumerate(t_col):
+            buckets[c - c0].append(k)
+    else:
+        ncols, buckets = 0, []
+    col_start, col_len, col_vox = [], [], []
+    for bucket in buckets:
+        col_start.append(len(col_vox))
+        col_len.append(len(bucket))
+        col_vox.extend(bucket)
 
-        ts, t_moving, t_relevant, t_col = [], [], [], []
-        for obj in mesh.objects[1:]:
-            for j in obj.surface_boxels:
-                bx = obj.boxels[j]
-                ts.append(len(v_pts))
-                v_pts.append(bx.points)
-                v_edges.append([ledge(e) for e in bx.edges])
-                v_gx.append(0)
-                v_gy.append(0)
-                corners = list(bx.points)
-                t_moving.append(bool(free[corners].any()))
-                t_relevant.append(bool(dyn_mask[corners].any()))
-                t_col.append(round(mesh.pos[bx.tl, 0] / CELL))
-        # terrain surface voxels grouped by world column, in voxel order within a column
-        if ts:
-            c0 = min(t_col)
-            ncols = max(t_col) - c0 + 1
-            buckets: list[list[int]] = [[] for _ in range(ncols)]
-            for k, c in enumerate(t_col):
-                buckets[c - c0].append(k)
-        else:
-            ncols, buckets = 0, []
-        col_start, col_len, col_vox = [], [], []
-        for bucket in buckets:
-            col_start.append(len(col_vox))
-            col_len.append(len(bucket))
-            col_vox.extend(bucket)
+    # actuator goals: evogym's update_actuator_goals, per actuated edge
+    act_boxels = [robot.boxels[j] for j in robot.actuators]
+    edge_acts: dict[int, list[int]] = {}
+    for ai, bx in enumerate(act_boxels):
+        sides = (bx.e_top, bx.e_bot) if bx.cell_type == CELL_ACT_H else (bx.e_left, bx.e_right)
+        for e in sides:
+            edge_acts.setdefault(e, []).append(ai)
+    ag_edge, ag_a0, ag_a1, ag_fac = [], [], [], []
+    for e, acts in edge_acts.items():
+        ag_edge.append(local[e])
+        ag_a0.append(acts[0])
+        ag_a1.append(acts[1] if len(acts) > 1 else -1)
+        ag_fac.append(mesh.edge_l0[e] / len(acts))
 
-        # actuator goals: evogym's update_actuator_goals, per actuated edge
-        act_boxels = [robot.boxels[j] for j in robot.actuators]
-        edge_acts: dict[int, list[int]] = {}
-        for ai, bx in enumerate(act_boxels):
-            sides = (bx.e_top, bx.e_bot) if bx.cell_type == CELL_ACT_H else (bx.e_left, bx.e_right)
-            for e in sides:
-                edge_acts.setdefault(e, []).append(ai)
-        ag_edge, ag_a0, ag_a1, ag_fac = [], [], [], []
-        for e, acts in edge_acts.items():
-            ag_edge.append(local[e])
-            ag_a0.append(acts[0])
-            ag_a1.append(acts[1] if len(acts) > 1 else -1)
-            ag_fac.append(mesh.edge_l0[e] / len(acts))
+    order_arr = np.array(order, dtype=np.int64)
+    # per integrated point, its springs as endpoint a then as endpoint b, in spring order:
+    # the order in which evogym's F[a] -= f, F[b] += f accumulate on that point
+    sa_l, sb_l = ea[order_arr[: len(springs)]], eb[order_arr[: len(springs)]]
+    pa_ptr, pa_idx, pb_ptr, pb_idx = [0], [], [0], []
+    for pt in dyn:
+        pa_idx.extend(np.flatnonzero(sa_l == pt).tolist())
+        pb_idx.extend(np.flatnonzero(sb_l == pt).tolist())
+        pa_ptr.append(len(pa_idx))
+        pb_ptr.append(len(pb_idx))
+    row["n_pts"] = n
+    row["n_robot_pts"] = nr
+    row["pos0"] = mesh.pos
+    row["fixed"] = list(mesh.fixed)
+    row["dyn"] = list(dyn)
+    row["n_dyn"] = len(dyn)
+    row["e_a"] = list(ea[order_arr])
+    row["e_b"] = list(eb[order_arr])
+    row["e_l0"] = list(mesh.edge_l0[order_arr])
+    row["e_k"] = list(mesh.edge_k[order_arr])
+    row["e_surf"] = list(mesh.edge_surface[order_arr])
+    row["n_springs"] = len(springs)
+    row["pa_ptr"] = pa_ptr
+    row["pa_idx"] = pa_idx
+    row["pb_ptr"] = pb_ptr
+    row["pb_idx"] = pb_idx
+    row["vox"] = np.concatenate([np.array(v_pts), np.array(v_edges)], axis=1).astype(np.int64)
+    row["v_gx"] = v_gx
+    row["v_gy"] = v_gy
+    row["rs"] = rs
+    row["n_rs"] = len(rs)
+    row["n_surface"] = robot.n_surface
+    row["rigid"] = rigid
+    row["n_rigid"] = len(rigid)
+    row["ts"] = ts
+    row["n_ts"] = len(ts)
+    row["t_moving"] = t_moving
+    row["t_relevant"] = t_relevant
+    row["col_start"] = col_start
+    row["col_len"] = col_len
+    row["col_vox"] = col_vox
+    row["n_cols"] = ncols
+    row["col_origin"] = min(t_col) if t_col else 0
+    row["t_col"] = [c - min(t_col) for c in t_col]
+    row["any_moving"] = bool(any(t_moving))
+    row["ag_edge"] = ag_edge
+    row["ag_a0"] = ag_a0
+    row["ag_a1"] = ag_a1
+    row["ag_fac"] = ag_fac
+    row["n_ag"] = len(ag_edge)
+    row["n_act"] = len(act_boxels)
+    row["actuator_grid"] = np.array([bx.grid_index for bx in act_boxels], dtype=np.int64)
+    return {k: v if np.isscalar(v) else np.asarray(v) for k, v in row.items()}
 
-        order_arr = np.array(order, dtype=np.int64)
-        # per integrated point, its springs as endpoint a then as endpoint b, in spring order:
-        # the order in which evogym's F[a] -= f, F[b] += f accumulate on that point
-        sa_l, sb_l = ea[order_arr[: len(springs)]], eb[order_arr[: len(springs)]]
-        pa_ptr, pa_idx, pb_ptr, pb_idx = [0], [], [0], []
-        for pt in dyn:
-            pa_idx.extend(np.flatnonzero(sa_l == pt).tolist())
-            pb_idx.extend(np.flatnonzero(sb_l == pt).tolist())
-            pa_ptr.append(len(pa_idx))
-            pb_ptr.append(len(pb_idx))
-        cols["n_pts"].append(n)
-        cols["n_robot_pts"].append(nr)
-        cols["pos0"].append(mesh.pos)
-        cols["fixed"].append(list(mesh.fixed))
-        cols["dyn"].append(list(dyn))
-        cols["n_dyn"].append(len(dyn))
-        cols["e_a"].append(list(ea[order_arr]))
-        cols["e_b"].append(list(eb[order_arr]))
-        cols["e_l0"].append(list(mesh.edge_l0[order_arr]))
-        cols["e_k"].append(list(mesh.edge_k[order_arr]))
-        cols["e_surf"].append(list(mesh.edge_surface[order_arr]))
-        cols["n_springs"].append(len(springs))
-        cols["pa_ptr"].append(pa_ptr)
-        cols["pa_idx"].append(pa_idx)
-        cols["pb_ptr"].append(pb_ptr)
-        cols["pb_idx"].append(pb_idx)
-        cols["vox"].append(
-            np.concatenate([np.array(v_pts), np.array(v_edges)], axis=1).astype(np.int64)
-        )
-        cols["v_gx"].append(v_gx)
-        cols["v_gy"].append(v_gy)
-        cols["rs"].append(rs)
-        cols["n_rs"].append(len(rs))
-        cols["n_surface"].append(robot.n_surface)
-        cols["rigid"].append(rigid)
-        cols["n_rigid"].append(len(rigid))
-        cols["ts"].append(ts)
-        cols["n_ts"].append(len(ts))
-        cols["t_moving"].append(t_moving)
-        cols["t_relevant"].append(t_relevant)
-        cols["col_start"].append(col_start)
-        cols["col_len"].append(col_len)
-        cols["col_vox"].append(col_vox)
-        cols["n_cols"].append(ncols)
-        cols["col_origin"].append(min(t_col) if t_col else 0)
-        cols["t_col"].append([c - min(t_col) for c in t_col])
-        cols["any_moving"].append(bool(any(t_moving)))
-        cols["ag_edge"].append(ag_edge)
-        cols["ag_a0"].append(ag_a0)
-        cols["ag_a1"].append(ag_a1)
-        cols["ag_fac"].append(ag_fac)
-        cols["n_ag"].append(len(ag_edge))
-        cols["n_act"].append(len(act_boxels))
-        cols["actuator_grid"].append(np.array([bx.grid_index for bx in act_boxels], dtype=np.int64))
 
+def pack(meshes: list[Mesh]) -> Packed:
+    """Prune and pad `meshes` (one per robot, robot object first)."""
+    return pack_from_rows([pack_rows(m) for m in meshes])
+
+
+def pack_from_rows(rows: list[dict]) -> Packed:
+    """Pad the robots' `pack_rows` into batch arrays."""
+    cols = {k: [r[k] for r in rows] for k in rows[0]}
     i64, f64 = np.int64, np.float64
     return Packed(
         n_pts=np.array(cols["n_pts"], dtype=i64),
