@@ -11,7 +11,8 @@ import multiprocessing as mp
 import os
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any, Protocol
@@ -342,6 +343,23 @@ def _connect(client_cls: Any, address: str, timeout: float) -> Any:
         return _Client(address, timeout=f"{timeout:g}s", set_as_default=False)
     except Exception as exc:  # not a Dask scheduler there, or it did not answer in time
         raise fail(_first_line(exc)) from None
+
+
+@contextmanager
+def connect_timeout_default(seconds: float | None) -> Iterator[None]:
+    """Within the block, `make_executor` calls without `connect_timeout` use `seconds` (None: keep).
+
+    For stage code that builds its executor itself (distill): the CLI's `--connect-timeout`
+    reaches it without threading the value through every function.
+    """
+    global DEFAULT_CONNECT_TIMEOUT
+    old = DEFAULT_CONNECT_TIMEOUT
+    if seconds is not None:
+        DEFAULT_CONNECT_TIMEOUT = float(seconds)
+    try:
+        yield
+    finally:
+        DEFAULT_CONNECT_TIMEOUT = old
 
 
 def _first_line(exc: BaseException) -> str:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from contextlib import contextmanager
+from pathlib import Path
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -11,15 +13,36 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("unseen", help="zero-shot control of unseen bodies vs the closest map body")
     p.add_argument("--map", required=True, help="the explore run the student was distilled from")
     p.add_argument("--student", required=True, help="a distill run folder or a controller .npz")
-    p.add_argument("--pairs", type=int, default=30, help="elite pairs to interpolate (paper: 30)")
-    p.add_argument("--runs", type=int, default=10, help="noisy episodes per body (paper: 10)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-decisions", type=int, default=None)
-    p.add_argument("--backend", default=None, help="physics backend: engine or evogym")
-    p.add_argument("--executor", default="serial", choices=("serial", "process", "dask"))
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--address", default=None)
-    p.add_argument("--out", required=True, help="results folder")
+    from morphdistill import validation as V
+
+    p.add_argument(
+        "--pairs",
+        type=V.positive_int,
+        default=30,
+        help="elite pairs to interpolate (default 30, as the paper)",
+    )
+    p.add_argument(
+        "--runs",
+        type=V.positive_int,
+        default=10,
+        help="noisy episodes per body (default 10, as the paper)",
+    )
+    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
+    p.add_argument(
+        "--max-decisions",
+        type=V.nonneg_int,
+        default=None,
+        help="decisions per episode (default, or 0: the task's 100)",
+    )
+    p.add_argument(
+        "--backend",
+        type=V.backend,
+        default=None,
+        help=f"physics backend: {' or '.join(V.BACKENDS)} (default: the student's run's, else "
+        f"{V.DEFAULT_BACKEND})",
+    )
+    V.add_executor_options(p)
+    p.add_argument("--out", required=True, help="results folder (new, or an earlier unseen run)")
     p.set_defaults(func=_unseen)
 
 
@@ -28,15 +51,26 @@ def _unseen(args: argparse.Namespace) -> int:
     from morphdistill.distill.teachers import TeacherError
     from morphdistill.errors import UsageError
     from morphdistill.evaluation import make_executor
+    from morphdistill.evaluation.executors import ExecutorError
     from morphdistill.experiments.unseen import run_unseen
-    from morphdistill.sim import BACKENDS
+    from morphdistill.validation import check_new_folder, max_decisions_arg, run_lock
 
-    if args.pairs < 1 or args.runs < 1:
-        raise UsageError("--pairs and --runs must be >= 1")
-    if args.backend is not None and args.backend not in BACKENDS:
-        raise UsageError(f"unknown backend {args.backend!r}; known: {', '.join(BACKENDS)}")
+    out = check_new_folder(args.out, "--out")
+    for opt, path in (("--map", args.map), ("--student", args.student)):
+        if not Path(path).exists():
+            raise UsageError(f"{opt} {path}: no such run folder or file")
+    if not Path(args.map).is_dir():
+        raise UsageError(f"--map {args.map}: expected an explore run folder; it is a file")
     try:
-        with make_executor(args.executor, workers=args.workers, address=args.address) as ex:
+        with (
+            make_executor(
+                args.executor,
+                workers=args.workers,
+                address=args.address,
+                connect_timeout=args.connect_timeout,
+            ) as ex,
+            _locked_out(out, run_lock),
+        ):
             s = run_unseen(
                 args.map,
                 args.student,
@@ -44,22 +78,33 @@ def _unseen(args: argparse.Namespace) -> int:
                 pairs=args.pairs,
                 runs=args.runs,
                 seed=args.seed,
-                max_decisions=args.max_decisions,
+                max_decisions=max_decisions_arg(args.max_decisions),
                 executor=ex,
                 backend=args.backend,
             )
-    except (ControllerFileError, TeacherError, ValueError) as exc:
+    except (ControllerFileError, TeacherError, ValueError, ExecutorError) as exc:
         raise UsageError(str(exc)) from None
     p = s["p_ttest_greater"]
+    mean = "n/a" if s["mean_ratio"] is None else f"{s['mean_ratio']:.3f}"
     print(
         f"{args.out}: {s['unseen_bodies']} unseen bodies from {s['pairs']} pairs; student "
-        f"better on {s['student_better']}; mean ratio {s['mean_ratio']:.3f} "
+        f"better on {s['student_better']}; mean ratio {mean} "
         f"(one-sided t-test > 1: p={'n/a' if p is None else f'{p:.3g}'})"
     )
     return 0
 
 
-# ---- study / reproduce ----------------------------------------------------------------------------
+@contextmanager
+def _locked_out(out: Path, run_lock):
+    """Lock `out` while writing into it, if it exists (run_unseen checks everything first)."""
+    if out.is_dir():
+        with run_lock(out):
+            yield
+    else:
+        yield
+
+
+# ---- study / reproduce ---------------------------------------------------------------------------
 
 _PRESETS = ("smoke", "demo", "laptop", "paper")
 

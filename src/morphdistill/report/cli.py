@@ -21,9 +21,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="run folders (explore, evolve, distill), or one reproduce run / study folder",
     )
     r.add_argument("--out", default=None, help="the HTML file (default: FIRST_RUN/report.html)")
-    r.add_argument(
-        "--gifs", type=V.nonneg_int, default=3, help="GIFs of the best elites (default 3)"
-    )
+    r.add_argument("--gifs", type=int, default=3, help="GIFs of the best elites (default 3)")
     r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
     p.add_argument("--task", default="walker", help="walker (default) or bridgewalker")
@@ -69,8 +67,9 @@ def _report(args: argparse.Namespace) -> int:
 
     for run in args.runs:
         if not Path(run).is_dir():
-            what = "a file" if Path(run).exists() else "missing"
-            raise UsageError(f"report: RUN {run} must be a run folder; it is {what}")
+            if not Path(run).exists():
+                raise UsageError(f"report: run folder not found: {run}")
+            raise UsageError(f"report: RUN {run} must be a run folder; it is a file")
     out = args.out or str(Path(args.runs[0]) / "report.html")
     check_new_file(out, "--out", (".html", ".htm"))
     studies = [r for r in args.runs if is_study_run(r)]
