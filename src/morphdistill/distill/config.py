@@ -156,8 +156,11 @@ class DistillConfig:
             raise DistillConfigError(f"val_samples must be >= 0 (0: all); got {self.val_samples}")
         if not 0.0 < self.train_fraction < 1.0:
             raise DistillConfigError(f"train_fraction must be in (0, 1); got {self.train_fraction}")
-        if not self.lr > 0:
-            raise DistillConfigError(f"lr must be > 0; got {self.lr}")
+        from morphdistill import validation as V
+
+        V.check_float(DistillConfigError, "lr", self.lr, lo=0.0, lo_open=True)
+        V.check_float(DistillConfigError, "ratio_offset", self.ratio_offset)
+        V.check_int(DistillConfigError, "seed", self.seed, lo=0, hi=V.SEED_MAX)
         if self.backend not in BACKENDS:
             raise DistillConfigError(
                 f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
@@ -174,16 +177,10 @@ def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
         raise DistillConfigError(
             f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}"
         )
-    defaults = DistillConfig()
-    out = {}
-    for k, v in values.items():
-        default = getattr(defaults, k)
-        if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        if isinstance(v, bool) or not isinstance(v, type(default)):
-            raise DistillConfigError(f"{source}: {k} must be {type(default).__name__}; got {v!r}")
-        out[k] = v
-    return out
+    from morphdistill.validation import coerce_fields
+
+    # a bool is not an int; floats are finite; ints are accepted for float keys
+    return coerce_fields(DistillConfig, values, source, DistillConfigError)
 
 
 def _presets_toml() -> dict[str, Any]:
