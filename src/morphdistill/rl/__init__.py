@@ -12,7 +12,13 @@ from morphdistill.rl.config import (
     config_from_dict,
     config_to_dict,
 )
-from morphdistill.rl.plots import CurveError, mean_se, plot_td3_curves, read_curves
+from morphdistill.rl.plots import (
+    CurveError,
+    draw_td3_curves,
+    mean_se,
+    plot_td3_curves,
+    read_curves,
+)
 from morphdistill.rl.run import (
     ACTOR_FILE,
     CONFIG_FILE,
@@ -40,6 +46,7 @@ __all__ = [
     "build_td3_config",
     "config_from_dict",
     "config_to_dict",
+    "draw_td3_curves",
     "eval_seed",
     "eval_steps",
     "list_checkpoints",

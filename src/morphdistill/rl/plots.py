@@ -18,7 +18,8 @@ class CurveError(ValueError):
     """Run folders whose curves cannot be read or combined; the message says which."""
 
 
-def _bodies(run: Path) -> list[str]:
+def _bodies(run: Path) -> tuple[list[str], list[str]]:
+    """(labels as given, canonical text forms) of a TD3 run."""
     path = run / "config.json"
     try:
         doc = json.loads(path.read_text())
@@ -86,6 +87,34 @@ def mean_se(
     return common, mean, se
 
 
+def draw_td3_curves(ax, runs: Sequence[str | Path], *, x: str = "step", groups=None) -> list:
+    """Draw the curves of `runs` on a matplotlib axis (see `plot_td3_curves`); returns the lines,
+    each labelled "<body> (isolated|joint, n=<runs>)", solid for isolated and dashed for joint."""
+    import matplotlib.pyplot as plt
+
+    groups = _group(runs, x) if groups is None else groups
+    texts = list(dict.fromkeys(text for text, _ in groups))
+    colours = plt.get_cmap("tab10")
+    lines = []
+    for i, text in enumerate(texts):
+        for joint in (False, True):
+            if (text, joint) not in groups:
+                continue
+            label, curves = groups[(text, joint)]
+            xs, mean, se = mean_se(curves)
+            kind = "joint" if joint else "isolated"
+            (line,) = ax.plot(
+                xs,
+                mean,
+                ls="--" if joint else "-",
+                color=colours(i % 10),
+                label=f"{label} ({kind}, n={len(curves)})",
+            )
+            ax.fill_between(xs, mean - se, mean + se, color=colours(i % 10), alpha=0.2, lw=0)
+            lines.append(line)
+    return lines
+
+
 def plot_td3_curves(
     runs: Sequence[str | Path],
     out: str | Path,
@@ -114,30 +143,14 @@ def plot_td3_curves(
 
     if not runs:
         raise CurveError("give at least one TD3 run folder")
-    groups = _group(runs, x)
-    texts = list(dict.fromkeys(text for text, _ in groups))
-    colours = plt.get_cmap("tab10")
+    groups = _group(runs, x)  # read everything before drawing anything
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     try:
-        for i, text in enumerate(texts):
-            for joint in (False, True):
-                if (text, joint) not in groups:
-                    continue
-                label, curves = groups[(text, joint)]
-                xs, mean, se = mean_se(curves)
-                kind = "joint" if joint else "isolated"
-                ax.plot(
-                    xs,
-                    mean,
-                    ls="--" if joint else "-",
-                    color=colours(i % 10),
-                    label=f"{label} ({kind}, n={len(curves)})",
-                )
-                ax.fill_between(xs, mean - se, mean + se, color=colours(i % 10), alpha=0.2, lw=0)
+        draw_td3_curves(ax, runs, x=x, groups=groups)
         ax.set_xlabel(
             "environment steps (all bodies)" if x == "step" else "environment steps (this body)"
         )
-        ax.set_ylabel("fitness (mean of 5 noisy episodes)")
+        ax.set_ylabel("fitness (mean of the noisy evaluation episodes)")
         ax.set_title(title or "TD3: isolated (solid) vs joint (dashed), mean ± SE")
         ax.legend(fontsize=7)
         fig.tight_layout()
