@@ -8,13 +8,15 @@ STAMP := $(VENV)/.morphdistill-installed
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml scripts/build-evogym
+$(STAMP): pyproject.toml scripts/build-evogym scripts/install-chromium
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip "setuptools<81" wheel
 	# The CPU wheel: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e ".[dev,rl]"
 	scripts/build-evogym $(PY)
+	# Chromium for the report's browser test (apt-get as root; otherwise a hint, never a failure).
+	scripts/install-chromium
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -28,7 +30,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
 bench: $(STAMP)
-	$(PY) benchmarks/evaluate_throughput.py
+	$(PY) benchmarks/table.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,12 +1,15 @@
 """Engine vs evogym: env steps/s per core and on 2 threads, measured side by side in one run.
 
-    python benchmarks/engine_vs_evogym.py [--quick]
+    python benchmarks/engine_vs_evogym.py [--quick] [--bodies sampled,mutated] [--map RUN]
+        [--json PATH]
 
 evogym is timed as `sim.set_action` + `sim.step` (its C++ only, the baseline the engine issue
 quotes), one robot after another in this process (per core) and in 2 processes at once (2 cores).
 The engine is timed through `EngineBatch.step` (actions, physics and evogym's reward), on a batch
-of the same sampled bodies, with numba on 1 and on 2 threads. The JIT is warmed up (and cached on
-disk) before timing. Prints one line per task and measure, ratios as `...: 21.3x`.
+of the same bodies, with numba on 1 and on 2 threads. The JIT is warmed up (and cached on
+disk) before timing. Body sets: `random_body` samples, MAP-Elites-like mutants, and with `--map`
+a grown map's elites. Prints one line per set, task and measure, ratios as `...: 21.3x`;
+`--json` writes the `make bench` rows.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import json
 import multiprocessing
 import os
 import time
@@ -91,48 +95,119 @@ def _engine_rate(env_id: str, bodies: list[np.ndarray], n_steps: int, threads: i
     return steps / (time.perf_counter() - t0)
 
 
+def _body_sets(args, rng: np.random.Generator, n: int) -> dict[str, list[np.ndarray]]:
+    """Named body sets: `random_body` samples; MAP-Elites-like mutants (each a chain of 10 body
+    mutations of a sample, as lineages in a map); a grown map's elite bodies (`--map RUN`)."""
+    from morphdistill.bodies import mutate_body
+
+    sets = {}
+    for name in args.bodies.split(","):
+        name = name.strip()
+        if name == "sampled":
+            sets[name] = [random_body(rng) for _ in range(n)]
+        elif name == "mutated":
+            out = []
+            for _ in range(n):
+                b = random_body(rng)
+                for _ in range(10):
+                    b = mutate_body(b, rng)
+                out.append(b)
+            sets[name] = out
+        elif name:
+            raise SystemExit(f"--bodies: unknown set {name!r} (sampled, mutated)")
+    if args.map:
+        from morphdistill.search.archive_view import elites_table, load_run_state
+
+        kind, cfg, state, _ = load_run_state(args.map)
+        table = elites_table(kind, cfg, state)
+        bodies = list(table["bodies"])
+        pick = rng.choice(len(bodies), size=min(n, len(bodies)), replace=False)
+        sets["map"] = [bodies[i] for i in sorted(pick)]
+    return sets
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small run, well under 4 minutes")
+    parser.add_argument(
+        "--bodies", default="sampled,mutated", help="comma list of body sets: sampled, mutated"
+    )
+    parser.add_argument("--map", help="also a grown explore run's elite bodies (a run folder)")
+    parser.add_argument("--tasks", default=",".join(TASKS), help="comma list of env ids")
+    parser.add_argument("--json", help="write the table rows here (benchmarks/table.py)")
     args = parser.parse_args()
 
     rng = np.random.default_rng(2024)
     n_bodies = 8 if args.quick else 32
-    bodies = [random_body(rng) for _ in range(n_bodies)]
+    sets = _body_sets(args, rng, n_bodies)
     evo_steps = {
         "Walker-v0": 60 if args.quick else 300,
         "BridgeWalker-v0": 40 if args.quick else 200,
     }
-    eng_bodies = bodies * (4 if args.quick else 2)
     eng_steps = {
         "Walker-v0": 60 if args.quick else 200,
         "BridgeWalker-v0": 30 if args.quick else 100,
     }
     cores = os.cpu_count() or 1
-    print(f"{n_bodies} sampled bodies; engine batch {len(eng_bodies)}; machine: {cores} cores")
-
+    rep = 4 if args.quick else 2
+    print(f"{n_bodies} bodies per set; engine batch {n_bodies * rep}; machine: {cores} cores")
+    goals = {"Walker-v0": 20.0, "BridgeWalker-v0": 5.0}
+    rows = []
     ctx = multiprocessing.get_context("spawn")
-    for env_id in TASKS:
-        s, t = _evogym_rate((env_id, bodies, evo_steps[env_id], None))
-        evo1 = s / t
-        half = len(bodies) // 2
-        with ctx.Pool(2) as pool:  # both loops start together; rate = steps / the slower loop
-            start_at = time.time() + 5.0
-            parts = pool.map(
-                _evogym_rate,
-                [
-                    (env_id, bodies[:half], evo_steps[env_id], start_at),
-                    (env_id, bodies[half:], evo_steps[env_id], start_at),
-                ],
+    for set_name, bodies in sets.items():
+        eng_bodies = bodies * rep
+        for env_id in [t.strip() for t in args.tasks.split(",") if t.strip()]:
+            s, t = _evogym_rate((env_id, bodies, evo_steps[env_id], None))
+            evo1 = s / t
+            half = len(bodies) // 2
+            with ctx.Pool(2) as pool:  # both loops start together; rate = steps / the slower loop
+                start_at = time.time() + 5.0
+                parts = pool.map(
+                    _evogym_rate,
+                    [
+                        (env_id, bodies[:half], evo_steps[env_id], start_at),
+                        (env_id, bodies[half:], evo_steps[env_id], start_at),
+                    ],
+                )
+                evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
+            eng1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)
+            eng2 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 2)
+            tag = f"{env_id} ({set_name})" if set_name != "sampled" else env_id
+            print(f"{tag} evogym: {evo1:.0f} env steps/s per core, {evo2:.0f} on 2 processes")
+            print(f"{tag} engine: {eng1:.0f} env steps/s on 1 thread, {eng2:.0f} on 2 threads")
+            print(f"{tag} engine/evogym per core: {eng1 / evo1:.1f}x")
+            print(f"{tag} engine/evogym on 2 cores: {eng2 / evo2:.1f}x")
+            print(f"{tag} engine 2 threads/1 thread: {eng2 / eng1:.2f}x")
+            note = (
+                f"{set_name} bodies ({n_bodies}, batch {len(eng_bodies)}): evogym {evo1:.0f}, "
+                f"engine {eng1:.0f} env steps/s per core"
             )
-            evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
-        eng1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)
-        eng2 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 2)
-        print(f"{env_id} evogym: {evo1:.0f} env steps/s per core, {evo2:.0f} on 2 processes")
-        print(f"{env_id} engine: {eng1:.0f} env steps/s on 1 thread, {eng2:.0f} on 2 threads")
-        print(f"{env_id} engine/evogym per core: {eng1 / evo1:.1f}x")
-        print(f"{env_id} engine/evogym on 2 cores: {eng2 / evo2:.1f}x")
-        print(f"{env_id} engine 2 threads/1 thread: {eng2 / eng1:.2f}x")
+            g = goals.get(env_id)
+            rows.append(
+                {
+                    "figure": f"{tag} engine/evogym per core",
+                    "value": round(eng1 / evo1, 2),
+                    "unit": "x",
+                    "goal": f">= {g:g}x" if g else "",
+                    "met": bool(eng1 / evo1 >= g) if g else None,
+                    "note": note,
+                }
+            )
+            rows.append(
+                {
+                    "figure": f"{tag} engine 2 threads / 1 thread",
+                    "value": round(eng2 / eng1, 2),
+                    "unit": "x",
+                    "goal": ">= 1.9x",
+                    "met": bool(eng2 / eng1 >= 1.9),
+                    "note": f"{eng2:.0f} vs {eng1:.0f} env steps/s (needs an idle machine)",
+                }
+            )
+    if args.json:
+        tmp = f"{args.json}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(rows, f, indent=1)
+        os.replace(tmp, args.json)
 
 
 if __name__ == "__main__":

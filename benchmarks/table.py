@@ -1,0 +1,118 @@
+"""`make bench`: run the speed benchmarks and print one table (figure, value, goal, met or not).
+
+    python benchmarks/table.py [--only NAME] [--json PATH] [--full]
+
+Each benchmark script below is run as its own process with `--quick --json FILE` (`--full`
+drops `--quick`) and writes a JSON list of rows
+`{"figure", "value", "unit", "goal", "met", "note"}` (the contract is in docs/engine.md,
+"The bench table"). A script that is not there is listed as not present; one that fails is
+listed as FAILED with its exit status and last error line. This is a report: it exits 0 unless
+asked for a script that does not exist.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SCRIPTS = ("engine_vs_evogym", "explore_throughput", "distill_throughput", "td3_throughput")
+KEYS = ("figure", "value", "unit", "goal", "met", "note")
+
+
+def run_script(name: str, full: bool, tmp: Path) -> tuple[list[dict], str | None, float]:
+    """(rows, error or None, seconds) of one benchmark script."""
+    path = HERE / f"{name}.py"
+    if not path.is_file():
+        return [], "not present", 0.0
+    out = tmp / f"{name}.json"
+    cmd = [sys.executable, str(path), "--json", str(out)] + ([] if full else ["--quick"])
+    print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, stdout=None, stderr=subprocess.PIPE, text=True)
+    dt = time.monotonic() - t0
+    if proc.stderr:
+        sys.stderr.write(proc.stderr[-4000:])
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or [""])[-1]
+        return [], f"FAILED (rc {proc.returncode}): {last}", dt
+    try:
+        rows = json.loads(out.read_text())
+        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+            raise ValueError("not a JSON list of objects")
+        rows = [{k: r.get(k) for k in KEYS} for r in rows]
+    except (OSError, ValueError) as exc:
+        return [], f"FAILED: no valid rows in {out.name} ({exc})", dt
+    return rows, None, dt
+
+
+def _value(r: dict) -> str:
+    v = r["value"]
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    unit = r.get("unit") or ""
+    text = f"{v:,.2f}".rstrip("0").rstrip(".") if isinstance(v, float) else str(v)
+    return f"{text}{unit}" if unit in ("x", "%") else f"{text} {unit}".strip()
+
+
+def format_table(results: list[tuple[str, list[dict], str | None, float]]) -> str:
+    lines = []
+    header = ("figure", "value", "goal", "met", "note")
+    body = []
+    for name, rows, err, _ in results:
+        if err:
+            body.append((f"[{name}]", "", "", err, ""))
+            continue
+        for r in rows:
+            met = {True: "yes", False: "NO", None: "-"}[
+                r["met"] if r["met"] in (True, False) else None
+            ]
+            body.append(
+                (str(r["figure"]), _value(r), str(r["goal"] or ""), met, str(r["note"] or ""))
+            )
+    widths = [max(len(x[i]) for x in [header, *body]) for i in range(4)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
+    lines.append(fmt.format(*header))
+    lines.append(fmt.format(*("-" * w for w in widths), "-" * 4))
+    lines.extend(fmt.format(*row) for row in body)
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", action="append", choices=SCRIPTS, help="run only this script")
+    ap.add_argument("--full", action="store_true", help="full runs instead of --quick")
+    ap.add_argument("--json", help="also write all rows (with the script name) here")
+    args = ap.parse_args()
+    names = args.only or list(SCRIPTS)
+    results = []
+    with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
+        for name in names:
+            rows, err, dt = run_script(name, args.full, Path(tmp))
+            results.append((name, rows, err, dt))
+    print()
+    print(format_table(results))
+    print(
+        f"({os.cpu_count()} cores; "
+        + ", ".join(f"{n} {dt:.0f} s" for n, _, e, dt in results if dt)
+        + ")"
+    )
+    if args.json:
+        doc = [{"script": n, **r} for n, rows, _, _ in results for r in rows]
+        doc += [{"script": n, "error": e} for n, _, e, _ in results if e]
+        tmp_path = f"{args.json}.tmp"
+        with open(tmp_path, "w") as f:
+            json.dump(doc, f, indent=1)
+        os.replace(tmp_path, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
