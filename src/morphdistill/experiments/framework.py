@@ -193,9 +193,17 @@ class Context:
             run_search(kind, folder, resume=True, progress=False, **ex)
         return folder
 
-    def distill(self, folder: Path, map_run: Path, overrides: dict[str, Any]) -> dict[str, Any]:
+    def distill(
+        self,
+        folder: Path,
+        map_run: Path | list[Path],
+        overrides: dict[str, Any],
+        recordings: Path | None = None,
+    ) -> dict[str, Any]:
         """A distill run in `folder` (preset paper + overrides), new or resumed, then assessed.
 
+        `map_run` is a map (explore run) or a list of runs (evolve runs: their champions teach);
+        `recordings` a shared store of teacher recordings (`distill.recordings`).
         Returns the assessment document (also in `folder/assessment.json`).
         """
         from morphdistill.distill.assess import assess
@@ -208,6 +216,8 @@ class Context:
         ov = {k: v for k, v in overrides.items() if k != "assess_runs"}
         if self._fresh(folder):
             cfg = build_config("paper", None, {**ov, "assess_runs": overrides.get("assess_runs")})
+            if recordings is not None:
+                ex["recordings"] = recordings
             run_distill(folder, map_run, cfg, **ex)
         else:
             resume_distill(folder, **ex)
@@ -250,7 +260,9 @@ def study_module(name: str) -> Any:
         return importlib.import_module(reg[name])
     except ModuleNotFoundError as exc:
         if exc.name == reg[name]:
-            raise StudyError(f"study {name!r} is registered but {reg[name]} does not exist yet")
+            raise StudyError(
+                f"study {name!r} is registered but {reg[name]} does not exist yet"
+            ) from None
         raise
 
 
@@ -274,6 +286,13 @@ def _finish_stage(mod: Any, stage_names: list[str], commands: list[str]) -> Stag
         out.mkdir(parents=True, exist_ok=True)
         doc = mod.summarize(ctx)
         figures = doc.get("figures", [])
+        if ctx.preset == "smoke":  # a pipeline check: its numbers cannot agree or differ
+            for f in figures:
+                f["verdict"] = "inconclusive"
+                f["notes"] = (
+                    "smoke preset: a check that the study runs; its numbers mean nothing. "
+                    + f.get("notes", "")
+                ).strip()
         stats = [s for f in figures for s in f.get("stats", [])]
         atomic_write_text(out / STATS_FILE, json.dumps(stats, indent=1) + "\n")
         atomic_write_text(out / COMMANDS_FILE, "".join(c + "\n" for c in commands))

@@ -48,8 +48,8 @@ PAPER_FIGURES: dict[int, dict[str, Any]] = {
     },
     5: {
         "title": "The MAP-Elites map",
-        "caption": "An example map produced by the MAP-Elites algorithm. Each cell corresponds to a "
-        "robot-controller pair with its fitness shown as the color of the cell. The X-axis "
+        "caption": "An example map produced by the MAP-Elites algorithm. Each cell corresponds to "
+        "a robot-controller pair with its fitness shown as the color of the cell. The X-axis "
         "differentiates bins in the map by the number of total voxels present in the robot, while "
         "the y-axis stratifies robots by their number of active voxels. MAP-Elites successfully "
         "evolves a variety of high-performing robots.",
@@ -63,11 +63,11 @@ PAPER_FIGURES: dict[int, dict[str, Any]] = {
         "title": "Top 10% of the map as teachers",
         "caption": "(left) Top 10% of individuals (29 in total) used as teachers for distilling a "
         "multi-morphology controller, marked with an x. (right) Performance of the distilled "
-        "multi-morphology controller on each trained morphology compared to their original teacher "
-        "controllers across 10 runs with noise. Each data point is plotted and its color represents "
-        "the fitness of the original controller. The mean point is labeled with an x. The "
-        "distilled controller achieves almost perfect performance, matching the performances of "
-        "teacher single-morphology controllers.",
+        "multi-morphology controller on each trained morphology compared to their original "
+        "teacher controllers across 10 runs with noise. Each data point is plotted and its color "
+        "represents the fitness of the original controller. The mean point is labeled with an x. "
+        "The distilled controller achieves almost perfect performance, matching the performances "
+        "of teacher single-morphology controllers.",
         "numbers": {
             "teachers (top 10%)": "29",
             "runs per body": "10",
@@ -76,8 +76,8 @@ PAPER_FIGURES: dict[int, dict[str, Any]] = {
     },
     7: {
         "title": "35 teachers spread over the map",
-        "caption": "(left) 35 individuals maximally spread across the feature space, marked with an "
-        "x. (right) Performance of the distilled multi-morphology controller on each trained "
+        "caption": "(left) 35 individuals maximally spread across the feature space, marked with "
+        "an x. (right) Performance of the distilled multi-morphology controller on each trained "
         "morphology compared to their original teacher controllers across 10 runs with noise. The "
         "distilled controller matches the performance of teacher controllers in most cases. The "
         "cases where there is a performance drop occur where the teacher controller does not "
@@ -169,7 +169,9 @@ def paper_compare(number: int, ours: dict[str, str]) -> list[dict[str, str]]:
         {"quantity": q, "paper": v, "ours": str(ours.get(q, "not measured"))}
         for q, v in paper.items()
     ]
-    rows += [{"quantity": q, "paper": "-", "ours": str(v)} for q, v in ours.items() if q not in paper]
+    rows += [
+        {"quantity": q, "paper": "-", "ours": str(v)} for q, v in ours.items() if q not in paper
+    ]
     return rows
 
 

@@ -114,9 +114,10 @@ def student_stage(
     folder = ctx.student_dir(name)
     ov = distill_overrides(ctx, spec, model, **extra)
     d = ctx.settings("distill")
-    cost = d.get("steps", 100_000) / 1000 * (5 if model == "global_tx" else 1) + d.get(
-        "episodes", 100
-    ) * (d.get("max_decisions") or 100) * 5 / 1000 * 10
+    cost = (
+        d.get("steps", 100_000) / 1000 * (5 if model == "global_tx" else 1)
+        + d.get("episodes", 100) * (d.get("max_decisions") or 100) * 5 / 1000 * 10
+    )
 
     def run(c: Context) -> dict[str, Any]:
         doc = c.distill(folder, c.map_dir, ov)

@@ -70,16 +70,17 @@ def summarize(ctx: Context) -> dict[str, Any]:
         verdict = S.verdict_of(t["p"], w["p"])
         notes = ""
         if verdict == "differs":
+            how = "worse" if cmp["worse"] > cmp["better"] else "different"
             notes = (
-                f"Here the student is significantly {'worse' if cmp['worse'] > cmp['better'] else 'different'}"
-                f" than its teachers (t-test p = {S.fmt(t['p'], 3)}, signed-rank p = "
-                f"{S.fmt(w['p'], 3)}; {S.counts_text(cmp)} match/worse/better): this contradicts the "
-                "paper, which finds teacher level."
+                f"Here the student is significantly {how} than its teachers (t-test p = "
+                f"{S.fmt(t['p'], 3)}, signed-rank p = {S.fmt(w['p'], 3)}; {S.counts_text(cmp)} "
+                "match/worse/better): this contradicts the paper, which finds teacher level."
             )
-        if float(np.nanmean(a["teacher"])) <= still + 0.5:
+        mean_t = float(np.nanmean(a["teacher"]))
+        if mean_t <= still + 0.5:
             notes += (
-                f" The teachers barely move (mean fitness {S.fmt(float(np.nanmean(a['teacher'])), 4)}"
-                f" vs {still:g} standing still), so this preset cannot test the paper's claim."
+                f" The teachers barely move (mean fitness {S.fmt(mean_t, 4)} vs {still:g} "
+                "standing still), so this preset cannot test the paper's claim."
             )
         figures.append(
             figure_entry(

@@ -137,6 +137,27 @@ def emit_children(
     return Genomes(child_bodies, child_params, tuple(origin))
 
 
+def count_migrations(
+    origin: np.ndarray, parent_cell: np.ndarray, child_cell: np.ndarray, inserted: np.ndarray
+) -> int:
+    """Migrations in one generation: body-mutated children that became the elite of a cell other
+    than their parent's (the paper's section 5: "solutions that move from one cell of the map to
+    another via a mutation to their morphology").
+
+    Args:
+        origin: (B,) str, "body" for a body mutation ("controller", "random" otherwise).
+        parent_cell: (B,) int, the parent's cell index (-1 for random newcomers).
+        child_cell: (B,) int, the cell the child's descriptors fall in.
+        inserted: (B,) bool, the child entered its cell (new cell or a fitter elite).
+    """
+    origin = np.asarray(origin)
+    parent_cell = np.asarray(parent_cell, dtype=np.int64)
+    child_cell = np.asarray(child_cell, dtype=np.int64)
+    inserted = np.asarray(inserted, dtype=bool)
+    moved = (origin == "body") & (parent_cell >= 0) & (child_cell != parent_cell)
+    return int(np.sum(moved & inserted))
+
+
 def random_genomes(n: int, rng: np.random.Generator, init_params: InitParamsFn) -> Genomes:
     """n random bodies, each with a freshly initialised controller."""
     bodies, params = [], []
@@ -232,7 +253,9 @@ class MapElites:
             fitness: (B,) float64, NaN for failed evaluations (those are dropped).
 
         Returns:
-            counts: {"new": cells discovered, "improved": elites replaced, "failed": NaN}.
+            counts: {"new": cells discovered, "improved": elites replaced, "failed": NaN,
+                "migrations": body-mutated children that became the elite of another cell
+                than their parent's (`count_migrations`)}.
         """
         if self._pending is None:
             raise RuntimeError("tell() without a pending ask(); call ask() first")
@@ -243,7 +266,7 @@ class MapElites:
         if self.archive is None:
             self.archive = _make_archive(batch.params.shape[1])
         ok = np.isfinite(fitness)
-        counts = {"new": 0, "improved": 0, "failed": int((~ok).sum())}
+        counts = {"new": 0, "improved": 0, "failed": int((~ok).sum()), "migrations": 0}
         if ok.any():
             meas = np.array([descriptors(b) for b in batch.bodies[ok]], dtype=np.float64)
             info = self.archive.add(
@@ -254,6 +277,13 @@ class MapElites:
             )
             counts["new"] = int((info["status"] == 2).sum())
             counts["improved"] = int((info["status"] == 1).sum())
+            if batch.parent is not None:
+                counts["migrations"] = count_migrations(
+                    np.asarray(batch.origin)[ok],
+                    np.asarray(batch.parent)[ok],
+                    np.asarray(self.archive.index_of(meas), dtype=np.int64),
+                    np.asarray(info["status"]) > 0,
+                )
         self.generation += 1
         self.n_evaluations += len(batch)
         self.n_failed += counts["failed"]

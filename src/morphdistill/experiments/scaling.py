@@ -1,0 +1,188 @@
+"""Study `scaling` (paper Fig. 9): the top 10/40/75/100% of the map x Global FC, Global Tx,
+Modular FC; relative performance (mean +/- SE over the teachers) against the number of teachers.
+
+Optional remedies (`[<preset>.scaling] remedies`, names of the distillation's recipes, see
+docs/distill.md) are run side by side with the paper's recipe on the full map."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from morphdistill.experiments import shared as S
+from morphdistill.experiments.framework import Context, Stage, student_name
+from morphdistill.experiments.paper import figure_entry, paper_compare
+
+NAME = "scaling"
+FIGURES = (9,)
+_LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Modular FC"}
+
+
+def _grid(ctx: Context) -> tuple[list[int], list[str]]:
+    s = ctx.settings(NAME)
+    return list(s.get("percents", [10, 40, 75, 100])), list(
+        s.get("models", ["global_fc", "global_tx", "modular_fc"])
+    )
+
+
+def _remedies(ctx: Context) -> dict[str, dict[str, Any]]:
+    """name -> extra distill config keys, from [<preset>.scaling.remedies.NAME] tables."""
+    return {k: dict(v) for k, v in ctx.settings(NAME).get("remedies", {}).items()}
+
+
+def stages(ctx: Context) -> list[Stage]:
+    percents, models = _grid(ctx)
+    out = [S.map_stage(ctx)]
+    for m in models:
+        for p in percents:
+            out.append(S.student_stage(ctx, f"top:{p}%", m))
+    for rname, extra in _remedies(ctx).items():
+        out.append(
+            S.student_stage(ctx, "top:100%", "global_fc", f"full_global_fc_{rname}", **extra)
+        )
+    return out
+
+
+def summarize(ctx: Context) -> dict[str, Any]:
+    from morphdistill import stats as St
+
+    out = ctx.study_dir(NAME)
+    percents, models = _grid(ctx)
+    plt = S.plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), dpi=110)
+    rows, stats, runs, labels, ours, worst = [], [], {}, set(), {}, []
+    n_by_p = {}
+    for m in models:
+        xs, ms, ses = [], [], []
+        for p in percents:
+            name = student_name(f"top:{p}%", m)
+            runs[name] = ctx.rel(ctx.student_dir(name))
+            cmp = S.student_comparison(S.read_assessment(ctx.student_dir(name)), name)
+            mean, se = St.mean_se(cmp["rel"].values)
+            xs.append(cmp["n"])
+            ms.append(float(mean))
+            ses.append(float(se))
+            n_by_p[p] = cmp["n"]
+            labels.add(cmp["rel"].label)
+            stats += [cmp["ttest"].as_dict(), cmp["signed_rank"].as_dict()]
+            rows.append(
+                [
+                    m,
+                    p,
+                    cmp["n"],
+                    mean,
+                    se,
+                    cmp["ttest"].p,
+                    cmp["signed_rank"].p,
+                    cmp["match"],
+                    cmp["worse"],
+                    cmp["better"],
+                    cmp["rel"].kind,
+                ]
+            )
+            if S.verdict_of(cmp["ttest"].p, cmp["signed_rank"].p) == "differs":
+                worst.append(
+                    f"{_LABEL[m]} at {cmp['n']} teachers ({S.counts_text(cmp)} match/worse/better)"
+                )
+            ours[f"{_LABEL[m]}, {cmp['n']} teachers (top {p}%)"] = (
+                f"mean ratio {S.fmt(float(mean), 4)} +/- {S.fmt(float(se), 2)}; "
+                f"{S.counts_text(cmp)} match/worse/better"
+            )
+        ax.errorbar(xs, ms, yerr=ses, marker="o", capsize=3, label=_LABEL[m])
+    remedy_rows = []
+    for rname in _remedies(ctx):
+        name = f"full_global_fc_{rname}"
+        runs[name] = ctx.rel(ctx.student_dir(name))
+        cmp = S.student_comparison(S.read_assessment(ctx.student_dir(name)), name)
+        mean, se = St.mean_se(cmp["rel"].values)
+        stats += [cmp["ttest"].as_dict(), cmp["signed_rank"].as_dict()]
+        remedy_rows.append(
+            [
+                rname,
+                cmp["n"],
+                mean,
+                se,
+                cmp["ttest"].p,
+                cmp["signed_rank"].p,
+                cmp["match"],
+                cmp["worse"],
+                cmp["better"],
+            ]
+        )
+        ours[f"remedy {rname} (Global FC, full map)"] = (
+            f"mean ratio {S.fmt(float(mean), 4)} +/- {S.fmt(float(se), 2)}; "
+            f"{S.counts_text(cmp)} match/worse/better"
+        )
+        ax.errorbar(
+            [cmp["n"]],
+            [float(mean)],
+            yerr=[float(se)],
+            marker="s",
+            capsize=3,
+            ls="none",
+            label=f"Global FC + {rname}",
+        )
+    ax.axhline(1.0, ls=":", c="k", lw=1)
+    ax.set_xlabel("number of teachers")
+    ax.set_ylabel("relative performance (mean +/- SE)")
+    ax.legend(fontsize=8)
+    img = S.save(fig, out / "figures" / "fig9_scaling.png")
+    S.write_csv(
+        out / "tables" / "scaling.csv",
+        [
+            "model",
+            "percent",
+            "teachers",
+            "mean_ratio",
+            "se",
+            "p_ttest",
+            "p_signed_rank",
+            "match",
+            "worse",
+            "better",
+            "ratio_kind",
+        ],
+        rows,
+    )
+    if remedy_rows:
+        S.write_csv(
+            out / "tables" / "scaling_remedies.csv",
+            [
+                "remedy",
+                "teachers",
+                "mean_ratio",
+                "se",
+                "p_ttest",
+                "p_signed_rank",
+                "match",
+                "worse",
+                "better",
+            ],
+            remedy_rows,
+        )
+    ours["teachers (top 10/40/75/100%)"] = " / ".join(str(n_by_p[p]) for p in percents) + (
+        f" (top {'/'.join(str(p) for p in percents)}%)"
+    )
+    notes = ""
+    if worst:
+        notes = (
+            "Unlike the paper (near teacher level up to 296 teachers), here the student is "
+            "significantly below its teachers (t-test and signed-rank p < .05) for: "
+            + "; ".join(worst)
+            + "."
+        )
+    fig9 = figure_entry(
+        9,
+        caption=f"{figure_entry(9)['caption']} Here: {'; '.join(sorted(labels))}.",
+        images=[img],
+        sample_sizes={f"top {p}%": n_by_p[p] for p in percents},
+        stats=stats,
+        compare=paper_compare(9, ours),
+        verdict="differs" if worst else ("agrees" if ctx.preset == "paper" else "inconclusive"),
+        notes=notes,
+        ratio="; ".join(sorted(labels)),
+    )
+    return {
+        "figures": [fig9],
+        "runs": runs,
+        "configs": {"distill": ctx.settings("distill"), "remedies": _remedies(ctx)},
+    }

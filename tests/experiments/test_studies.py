@@ -1,0 +1,136 @@
+"""Every study end to end at the smoke preset; reproduce killed mid-way (a real SIGKILL) and
+resumed gives the same tables as an uninterrupted run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from morphdistill.experiments.paper import PAPER_FIGURES
+
+CMD = [sys.executable, "-m", "morphdistill"]
+OURS = ("fixed-bodies", "map", "teachers", "models", "scaling")
+FIGS = {"fixed-bodies": {2, 3, 4}, "map": {5}, "teachers": {6, 7}, "models": {8}, "scaling": {9}}
+
+pytestmark = pytest.mark.evogym
+
+
+def _run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MORPHDISTILL_TRACEBACK": "1"}
+    return subprocess.run([*CMD, *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def _tables(root: Path) -> dict[str, bytes]:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        rel = p.relative_to(root)
+        if p.is_file() and (rel.parts[-2:-1] == ("tables",) or p.name == "stats.json"):
+            out[str(rel)] = p.read_bytes()
+    return out
+
+
+def test_paper_figures_cover_2_to_12():
+    assert sorted(PAPER_FIGURES) == list(range(2, 13))
+    for f in PAPER_FIGURES.values():
+        assert f["title"] and f["caption"] and f["numbers"]
+
+
+def test_every_study_at_smoke(tmp_path):
+    out = tmp_path / "R"
+    r = _run("reproduce", "--preset", "smoke", "--studies", ",".join(OURS), "--out", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "left)" in r.stderr  # the stage lines: elapsed and an estimate of what is left
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["kind"] == "reproduce" and cfg["studies"] == list(OURS)
+    assert "numpy" in cfg["versions"] and cfg["settings"]["map"]["generations"] >= 1
+    for name in OURS:
+        d = out / name
+        doc = json.loads((d / "study.json").read_text())
+        assert doc["study"] == name and doc["preset"] == "smoke"
+        assert {f["number"] for f in doc["figures"]} == FIGS[name]
+        for f in doc["figures"]:
+            assert f["images"], f["number"]
+            for img in f["images"]:
+                assert (d / img).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert f["compare"] and all(
+                {"quantity", "paper", "ours"} <= set(c) for c in f["compare"]
+            )
+            assert f["verdict"] == "inconclusive" and "smoke preset" in f["notes"]
+            for s in f["stats"]:
+                assert {"name", "test", "n", "statistic", "p", "alternative"} <= set(s)
+        assert list((d / "tables").glob("*.csv"))
+        assert (d / "commands.txt").read_text().startswith("morphdistill ")
+        assert isinstance(json.loads((d / "stats.json").read_text()), list)
+    # the ratio used is named in the captions and the signed-rank test sits next to the t-test
+    t = json.loads((out / "teachers" / "study.json").read_text())["figures"][0]
+    assert "relative performance = " in t["caption"]
+    assert [s["test"] for s in t["stats"]] == ["ttest_1samp", "wilcoxon_signed_rank"]
+    # one map and one set of students, shared: the models study reused the teachers' spread student
+    assert (out / "map" / "config.json").is_file()
+    stages = [json.loads(x)["stage"] for x in (out / "stages.jsonl").read_text().splitlines()]
+    assert len(stages) == len(set(stages)) and stages.count("map") == 1
+    # migrations are counted per generation in the map's metrics and tabled by the map study
+    m = (out / "map" / "tables" / "map_metrics.csv").read_text().splitlines()
+    assert m[0].split(",")[4] == "migrations" and all(row.split(",")[4].isdigit() for row in m[1:])
+    # Fig. 4: the champions' combinations were distilled from evolve runs
+    bars = (out / "fixed-bodies" / "tables" / "fig4_bars.csv").read_text().splitlines()
+    assert [row.split(",")[0] for row in bars[1:]] == ["biped", "worm", "triped", "block"]
+
+
+def test_reproduce_killed_and_resumed_equals_uninterrupted(tmp_path):
+    args = ["reproduce", "--preset", "smoke", "--studies", "map,teachers"]
+    a, b = tmp_path / "A", tmp_path / "B"
+    r = _run(*args, "--out", str(a))
+    assert r.returncode == 0, r.stderr[-3000:]
+    env = {**os.environ, "MORPHDISTILL_TRACEBACK": "1"}
+    proc = subprocess.Popen(
+        [*CMD, *args, "--out", str(b)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
+    # kill it while the first student is being distilled: after the map stage, mid-way
+    deadline = time.monotonic() + 240
+    target = b / "students" / "top25_global_fc" / "config.json"
+    while not target.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = (b / "stages.jsonl").read_text().splitlines()
+    assert 1 <= len(done) < 5  # killed mid-way
+    assert not (b / "teachers" / "study.json").exists()
+    r = _run("reproduce", "--resume", str(b))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resume" in r.stderr
+    ta, tb = _tables(a), _tables(b)
+    assert ta and set(ta) == set(tb)
+    for k in ta:
+        assert ta[k] == tb[k], k
+    # a finished run resumed again runs nothing and changes nothing
+    r = _run("reproduce", "--resume", str(b))
+    assert r.returncode == 0 and _tables(b) == tb
+
+
+def test_single_study_and_usage_errors(tmp_path):
+    s = tmp_path / "S"
+    r = _run("study", "map", "--preset", "smoke", "--out", str(s))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((s / "study.json").read_text())["figures"][0]["number"] == 5
+    assert (s / "figures" / "fig5_migrations.png").is_file() and (s / "map").is_dir()
+    r = _run("study", "map", "--preset", "smoke", "--out", str(s))
+    assert r.returncode == 2 and "already holds a run" in r.stderr
+    r = _run("study", "nosuch", "--out", str(tmp_path / "X"))
+    assert r.returncode == 2 and "unknown NAME" in r.stderr and not (tmp_path / "X").exists()
+    r = _run("reproduce", "--studies", "map,bogus", "--out", str(tmp_path / "Y"))
+    assert r.returncode == 2 and "--studies" in r.stderr and not (tmp_path / "Y").exists()
+    r = _run("reproduce", "--resume", str(s), "--preset", "demo")
+    assert r.returncode == 2 and "--preset" in r.stderr
