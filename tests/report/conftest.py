@@ -3,22 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-BROWSER_FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def _png(path: Path, seed: int) -> None:
@@ -144,54 +132,16 @@ def fake_reproduce_run(tmp_path: Path) -> Path:
     return make_fake_reproduce_run(tmp_path)
 
 
-def find_chromium() -> str | None:
-    """Debian's chromium (or $MORPHDISTILL_CHROMIUM)."""
-    env = os.environ.get("MORPHDISTILL_CHROMIUM")
-    if env:
-        return env
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
-
-
 def open_in_browser(page_path: Path) -> dict:
-    """Load `page_path` in headless chromium; returns console errors and each image's decode result.
+    """`morphdistill.report.browser.check_page`, skipped (with the reason) where no browser can be
+    installed."""
+    from morphdistill.report.browser import BrowserUnavailable, check_page
 
-    Returns:
-        {"errors": [str], "images": [{"src": prefix, "ok": bool, "width": int, "error": str}]}
-    """
-    playwright = pytest.importorskip(
-        "playwright.sync_api", reason="playwright (a dev dependency) is not installed"
-    )
-    exe = find_chromium()
-    if exe is None:
-        pytest.skip(
-            "no chromium browser: install it with scripts/install-chromium (apt-get install "
-            "chromium; `make setup` does it when run as root on Debian/Ubuntu)"
-        )
-    errors: list[str] = []
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=exe, args=BROWSER_FLAGS)
-        try:
-            page = browser.new_page()
-            page.on(
-                "console",
-                lambda m: errors.append(f"console.error: {m.text}") if m.type == "error" else None,
-            )
-            page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
-            page.on("requestfailed", lambda r: errors.append(f"request failed: {r.url[:80]}"))
-            page.goto(page_path.resolve().as_uri(), wait_until="load")
-            images = page.evaluate(
-                """async () => Promise.all([...document.images].map(img => img.decode().then(
-                    () => ({src: img.src.slice(0, 40), ok: img.naturalWidth > 0,
-                            width: img.naturalWidth, error: ""}),
-                    e => ({src: img.src.slice(0, 40), ok: false, width: 0, error: String(e)}))))"""
-            )
-        finally:
-            browser.close()
-    return {"errors": errors, "images": images}
+    try:
+        seen = check_page(page_path)
+    except BrowserUnavailable as exc:
+        pytest.skip(str(exc))
+    return {"errors": seen.errors, "images": seen.images}
 
 
 @pytest.fixture

@@ -23,8 +23,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from morphdistill import __version__
 
 FIGURES = tuple(range(2, 13))
@@ -62,7 +60,7 @@ font-size:.9em}
 .verdict{display:inline-block;padding:.05em .5em;border-radius:.3em;font-weight:600}
 .agrees{background:#d8f0d8} .differs{background:#f8d8d0} .inconclusive{background:#eee}
 .notrun{background:#fff6e0;border:1px solid #e8d8a8;padding:.6em}
-.missing{color:#a33}
+.missing{color:#a33} .gifs figure{width:260px} .gifs figcaption{text-align:left}
 """
 
 
@@ -228,7 +226,9 @@ def _figure_section(
     if images:
         parts.append('<div class="row">' + "".join(_figure(p, p.stem) for p in images) + "</div>")
     if gifs:
-        parts.append('<div class="row">' + "".join(_figure(p, p.stem) for p in gifs) + "</div>")
+        parts.append(
+            '<div class="row gifs">' + "".join(_figure(p, p.stem) for p in gifs) + "</div>"
+        )
     if fig.get("caption"):
         parts.append(f'<p class="caption"><b>Here:</b> {_e(fig["caption"])}</p>')
     if paper.get("caption"):
@@ -293,24 +293,9 @@ def _overview(
 
 # -- robots --------------------------------------------------------------------------------------
 def _gif_of(task, backend, max_decisions, body, kind, params, seed, path: Path) -> float:
-    """Simulate one episode and save its GIF; returns the episode's return."""
-    from morphdistill.evaluation.evaluate import item_seed
-    from morphdistill.evaluation.policies import make_policy
-    from morphdistill.report.gif import save_gif
-    from morphdistill.sim import rollout
+    from morphdistill.report.robots import episode_gif
 
-    rng = np.random.default_rng(item_seed(np.random.SeedSequence(seed), 0, 0))
-    res = rollout(
-        task,
-        [body],
-        make_policy(kind, np.asarray(params)[None], [body]),
-        [rng],
-        backend=backend,
-        max_decisions=max_decisions,
-        record_points=True,
-    )
-    save_gif(path, body, res.points[0], ground_y=0.1 if task.env_id == "Walker-v0" else None)
-    return float(res.returns[0])
+    return episode_gif(path, task, body, kind, params, seed, backend, max_decisions)
 
 
 def _students(run: Path) -> list[Path]:
@@ -381,7 +366,7 @@ def _robots_section(run: Path, gifs: int) -> str:
         )
     if made:
         parts.append("<h3>The best elites of the map</h3>")
-        parts.append('<div class="row">' + "".join(_figure(p, c) for p, c in made) + "</div>")
+        parts.append('<div class="row gifs">' + "".join(_figure(p, c) for p, c in made) + "</div>")
     students = _students(run)
     student = None
     if students:
@@ -392,6 +377,8 @@ def _robots_section(run: Path, gifs: int) -> str:
             student = None
     if student is not None and len(table["fitness"]):
         name, skind, sparams = student
+        # full-map and top-k students were distilled from the best elites; others may not be
+        seen = "one of its teachers" if name.startswith(("full", "top")) else "a map elite"
         made = []
         for i in range(min(gifs, len(table["fitness"]))):
             path = out_dir / f"student-seen-{i + 1}.gif"
@@ -401,13 +388,13 @@ def _robots_section(run: Path, gifs: int) -> str:
             made.append(
                 (
                     path,
-                    f"student {name} on elite #{i + 1}'s body (seen in distillation if the "
-                    f"student's teachers include it): this episode {ret:.3f}, the elite's own "
-                    f"controller scored {table['fitness'][i]:.3f} in the map",
+                    f"student {name} on elite #{i + 1}'s body ({seen}): this episode "
+                    f"{ret:.3f}; the elite's own controller scored {table['fitness'][i]:.3f} in "
+                    "the map",
                 )
             )
         parts.append(f"<h3>The student ({_e(name)}) on seen bodies</h3>")
-        parts.append('<div class="row">' + "".join(_figure(p, c) for p, c in made) + "</div>")
+        parts.append('<div class="row gifs">' + "".join(_figure(p, c) for p, c in made) + "</div>")
     made = []
     for name in FIXED_BODIES:
         body = B.named_body(name)
@@ -425,7 +412,7 @@ def _robots_section(run: Path, gifs: int) -> str:
         made.append((path, f"{name} driven by {who}: this episode {ret:.3f}"))
     if made:
         parts.append("<h3>The four fixed bodies (Fig. 2)</h3>")
-        parts.append('<div class="row">' + "".join(_figure(p, c) for p, c in made) + "</div>")
+        parts.append('<div class="row gifs">' + "".join(_figure(p, c) for p, c in made) + "</div>")
     parts.append(
         "<p>The student on unseen bodies: see Figure 10-11 (the <code>unseen</code> study's "
         "GIFs).</p>"

@@ -1,0 +1,476 @@
+"""Study `unseen` (the paper's Figs. 10-11): the full-map students on bodies the map never saw.
+
+Stages (names shared with other studies run once):
+
+* `map`, `students/full_<model>` for each model (Global FC, Global Tx, Modular FC): the shared map
+  and its full-map students (made here when the study runs alone).
+* `unseen/bodies`: `pairs` random elite pairs, the valid bodies on the one-voxel-at-a-time paths
+  between them that are not in the map (`experiments.unseen.unseen_bodies`), each with the
+  closest map body (Hamming distance; the fitter elite on ties). Written to `data/bodies.json`;
+  the `finetune` study reuses it.
+* `unseen/closest`, `unseen/full_<model>`: `runs` noisy episodes per unseen body of the closest
+  elite's own controller (the baseline) and of each student; `data/<name>.json`.
+* `unseen/study`: Fig. 10 (the map with the example pair marked; the transition curve, mean +/- SE
+  over the runs, of the three students and the baseline) and Fig. 11 (per model: student vs
+  baseline fitness, the count above the diagonal, the mean ratio and the one-sided t-test that it
+  is > 1, as the paper; next to it the offset-free one-sided signed-rank test of student -
+  baseline).
+
+The seeds are those of `morphdistill unseen` (bodies: spawn key 0, the student: 1, the baseline: 2)
+so `commands.txt`'s `morphdistill unseen ...` lines give the same numbers for each student.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from morphdistill.experiments.framework import Context, Stage, student_name
+from morphdistill.experiments.shared import map_stage, student_stage
+from morphdistill.fileio import atomic_write_text
+
+NAME = "unseen"
+FIGURES = (10, 11)
+MODELS = ("global_fc", "global_tx", "modular_fc")
+MODEL_LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Modular FC"}
+BASELINE = "closest"
+MIN_BODIES_FOR_VERDICT = 20  # fewer unseen bodies: a non-significant test says nothing
+
+
+def settings(ctx: Context) -> dict[str, Any]:
+    """[<preset>.unseen]: pairs, runs, models (all three by default)."""
+    s = {"pairs": 30, "runs": 10, "models": list(MODELS), **ctx.settings("unseen")}
+    bad = [m for m in s["models"] if m not in MODELS]
+    if bad:
+        from morphdistill.experiments.framework import StudyError
+
+        raise StudyError(f"[unseen] models must be among {', '.join(MODELS)}; got {bad}")
+    return s
+
+
+def data_dir(ctx: Context) -> Path:
+    return ctx.study_dir(NAME) / "data"
+
+
+def _map_eval_options(ctx: Context) -> dict[str, Any]:
+    """Task, backend and episode length of the map (the teachers were scored that way)."""
+    from morphdistill.search.runner import read_run_config
+
+    _, cfg = read_run_config(ctx.map_dir)
+    return {"task": cfg.task, "backend": cfg.backend, "max_decisions": cfg.max_decisions or None}
+
+
+def bodies_stage(ctx: Context) -> Stage:
+    """The unseen bodies between `pairs` elite pairs of the shared map (`data/bodies.json`)."""
+    s = settings(ctx)
+
+    def run(c: Context) -> dict[str, Any]:
+        from morphdistill import bodies as B
+        from morphdistill.distill.teachers import load_map
+        from morphdistill.experiments.unseen import unseen_bodies
+
+        elites = load_map(c.map_dir)
+        rng = np.random.default_rng(np.random.SeedSequence(c.seed, spawn_key=(0,)))
+        u = unseen_bodies(elites.bodies, elites.fitness, int(s["pairs"]), rng)
+        doc = {
+            "pairs": [
+                [B.format_body(elites.bodies[i]), B.format_body(elites.bodies[j])]
+                for i, j in u.pairs
+            ],
+            "pair_cells": [
+                [elites.cells[i].tolist(), elites.cells[j].tolist()] for i, j in u.pairs
+            ],
+            "bodies": [
+                {
+                    "body": B.format_body(u.bodies[k]),
+                    "pair": int(u.pair[k]),
+                    "step": int(u.step[k]),
+                    "closest": int(u.closest[k]),
+                    "closest_body": B.format_body(elites.bodies[u.closest[k]]),
+                    "closest_fitness": float(elites.fitness[u.closest[k]]),
+                    "distance": int(u.distance[k]),
+                    "cell": list(B.descriptors(u.bodies[k])),
+                }
+                for k in range(len(u.bodies))
+            ],
+        }
+        out = data_dir(c)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "bodies.json", json.dumps(doc, indent=1))
+        return {"pairs": len(u.pairs), "unseen_bodies": len(u.bodies)}
+
+    return Stage(f"{NAME}/bodies", run, cost=0.1)
+
+
+def read_bodies(ctx: Context) -> dict[str, Any]:
+    return json.loads((data_dir(ctx) / "bodies.json").read_text())
+
+
+def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stage:
+    """`runs` episodes of one controller (a student, or each body's closest elite) per body."""
+    s = settings(ctx)
+    md = ctx.settings("map").get("max_decisions") or 100
+    # the paper found 357 unseen bodies on 30 paths: about 12 a pair (for the estimate only)
+    cost = 12 * int(s["pairs"]) * int(s["runs"]) * md * 5 / 1000
+
+    def run(c: Context) -> dict[str, Any]:
+        from morphdistill import bodies as B
+        from morphdistill.controllers import load_controller
+        from morphdistill.distill.teachers import load_map
+        from morphdistill.evaluation import evaluate
+
+        doc = read_bodies(c)
+        bodies = [B.parse_body(b["body"]) for b in doc["bodies"]]
+        opts = _map_eval_options(c)
+        if name == BASELINE:
+            elites = load_map(c.map_dir)
+            params = elites.params[[b["closest"] for b in doc["bodies"]]]
+            kind, key = "global_fc", 2
+        else:
+            kind, p, _ = load_controller(c.student_dir(name) / "student.npz")
+            params, key = np.tile(p, (len(bodies), 1)), 1
+        with c.executor() as ex:
+            res = evaluate(
+                opts["task"],
+                bodies,
+                params,
+                kind=kind,
+                repeats=int(s["runs"]),
+                seed=np.random.SeedSequence(c.seed, spawn_key=(key,)),
+                executor=ex,
+                backend=opts["backend"],
+                max_decisions=opts["max_decisions"],
+            )
+        rets = [[None if not np.isfinite(x) else float(x) for x in row] for row in res.returns]
+        out = {"controller": name, "kind": kind, "returns": rets, "errors": res.errors}
+        atomic_write_text(data_dir(c) / f"{name}.json", json.dumps(out))
+        return {"bodies": len(bodies), "failed": int(sum(e is not None for e in res.errors))}
+
+    return Stage(f"{NAME}/{name}", run, cost=cost, commands=commands)
+
+
+def stages(ctx: Context) -> list[Stage]:
+    s = settings(ctx)
+    students = [student_name("top:100%", m) for m in s["models"]]
+    out = [map_stage(ctx)]
+    out += [student_stage(ctx, "top:100%", m) for m in s["models"]]
+    out.append(bodies_stage(ctx))
+    out.append(_eval_stage(ctx, BASELINE))
+    md = ctx.settings("map").get("max_decisions")
+    for n in students:
+        # the equivalent one-student command (same seeds: the same numbers for that student)
+        cmd = (
+            f"morphdistill unseen --map {ctx.rel(ctx.map_dir)} --student "
+            f"{ctx.rel(ctx.student_dir(n))} --pairs {s['pairs']} --runs {s['runs']} "
+            f"--seed {ctx.seed}"
+            + (f" --max-decisions {md}" if md else "")
+            + f" --out {ctx.rel(ctx.study_dir(NAME) / 'cli' / n)}"
+        )
+        out.append(_eval_stage(ctx, n, (cmd,)))
+    return out
+
+
+# ---- summary ------------------------------------------------------------------------------------
+def _returns(ctx: Context, name: str) -> np.ndarray:
+    doc = json.loads((data_dir(ctx) / f"{name}.json").read_text())
+    return np.array([[np.nan if x is None else x for x in row] for row in doc["returns"]], float)
+
+
+def example_pair(doc: dict[str, Any]) -> int:
+    """The pair whose path holds the most unseen bodies (the first such pair on ties): the
+    longest transition curve, as the paper's example (10 steps) was."""
+    counts = np.bincount([b["pair"] for b in doc["bodies"]], minlength=len(doc["pairs"]))
+    return int(np.argmax(counts))
+
+
+def model_comparison(student: np.ndarray, baseline: np.ndarray, label: str) -> dict[str, Any]:
+    """Fig. 11 numbers of one student: bodies above the diagonal, the mean ratio (the paper's
+    student / baseline where every baseline fitness is > 0, else the named shifted fallback), the
+    one-sided t-test of the ratio > 1 and the one-sided signed-rank test of student - baseline."""
+    from morphdistill import stats as S
+
+    ok = np.isfinite(student) & np.isfinite(baseline)
+    s, b = student[ok], baseline[ok]
+    rel = S.relative_performance(s, b)
+    return {
+        "n": int(ok.sum()),
+        "failed": int((~ok).sum()),
+        "above": int((s > b).sum()),
+        "mean_ratio": float(np.nanmean(rel.values)) if len(s) else float("nan"),
+        "ratio_label": rel.label,
+        "ratio_kind": rel.kind,
+        "ttest": S.ttest_1samp(rel.values, 1.0, "greater", name=f"{label}: ratio > 1"),
+        "signed_rank": S.signed_rank(s, b, "greater", name=f"{label}: student - closest > 0"),
+    }
+
+
+def _verdict_11(cmps: dict[str, dict[str, Any]]) -> tuple[str, str]:
+    notes = []
+    verdicts = []
+    for m, c in cmps.items():
+        p, pw, n = c["ttest"].p, c["signed_rank"].p, c["n"]
+        if np.isfinite(p) and p < 0.05 and np.isfinite(pw) and pw < 0.05:
+            verdicts.append("agrees")
+        elif n < MIN_BODIES_FOR_VERDICT:
+            verdicts.append("inconclusive")
+            notes.append(f"{MODEL_LABEL[m]}: only {n} unseen bodies, too few to contradict")
+        else:
+            verdicts.append("differs")
+            notes.append(
+                f"{MODEL_LABEL[m]} beats the closest map controller on {c['above']} of {n} unseen "
+                f"bodies (paper: most of 357), mean ratio {c['mean_ratio']:.4f} "
+                f"({c['ratio_kind']}; paper: about 1.5), one-sided t-test p = {p:.3g} (paper: "
+                "p < .001)"
+            )
+    if verdicts and all(v == "agrees" for v in verdicts):
+        return "agrees", ""
+    if "differs" in verdicts:
+        return "differs", "; ".join(notes) + "."
+    return "inconclusive", "; ".join(notes) + "." if notes else ""
+
+
+def _plot_10(ctx, doc, k, curves, out: Path) -> list[str]:
+    from morphdistill import stats as S
+    from morphdistill.experiments.shared import map_plot, plt, save
+
+    pyplot = plt()
+    fig, axes = pyplot.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1, 1.4]})
+    cells = np.array(doc["pair_cells"][k], float).reshape(-1, 2)
+    map_plot(axes[0], ctx.map_dir, cells, title=f"the example pair (pair {k}) marked x")
+    idx = [i for i, b in enumerate(doc["bodies"]) if b["pair"] == k]
+    steps = np.array([doc["bodies"][i]["step"] for i in idx])
+    order = np.argsort(steps, kind="stable")
+    ax = axes[1]
+    for name, rets in curves.items():
+        m, se = S.mean_se(rets[idx][order], axis=1)
+        label = "closest map controller" if name == BASELINE else f"distilled {name}"
+        ls = "--" if name == BASELINE else "-"
+        ax.plot(steps[order], m, ls, marker="o", ms=3, label=label)
+        ax.fill_between(steps[order], m - se, m + se, alpha=0.2)
+    ax.set_xlabel("transition step (voxels changed from the first elite)")
+    ax.set_ylabel("fitness (mean +/- SE)")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{len(idx)} unseen bodies between the pair", fontsize=9)
+    fig.tight_layout()
+    return [save(fig, out / "fig10_transition.png")]
+
+
+def _plot_11(cmps, data, out: Path) -> list[str]:
+    from morphdistill.experiments.shared import plt, save
+
+    pyplot = plt()
+    n = len(cmps)
+    fig, axes = pyplot.subplots(1, n, figsize=(4.2 * n, 4.2), squeeze=False)
+    for ax, (m, c) in zip(axes[0], cmps.items(), strict=True):
+        s, b = data[m]
+        ok = np.isfinite(s) & np.isfinite(b)
+        ax.scatter(b[ok], s[ok], s=10, alpha=0.7)
+        both = np.concatenate([s[ok], b[ok]])
+        lo, hi = (float(both.min()), float(both.max())) if len(both) else (0.0, 1.0)
+        pad = 0.05 * (hi - lo) or 0.01
+        ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], "k:", lw=1)
+        ax.set_xlim(lo - pad, hi + pad)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.set_xlabel("closest map controller fitness")
+        ax.set_ylabel(f"distilled {MODEL_LABEL[m]} fitness")
+        ax.set_title(
+            f"{MODEL_LABEL[m]}: {c['above']} of {c['n']} above the diagonal\nmean ratio "
+            f"{c['mean_ratio']:.3f}, t-test p = {c['ttest'].p:.3g}",
+            fontsize=9,
+        )
+    fig.tight_layout()
+    return [save(fig, out / "fig11_scatter.png")]
+
+
+def _gifs(ctx: Context, doc, k: int, out: Path) -> list[str]:
+    """The full-map Global FC (or the first student) and the closest elite on the middle unseen
+    body of the example pair."""
+    from morphdistill import bodies as B
+    from morphdistill.controllers import load_controller
+    from morphdistill.distill.teachers import load_map
+    from morphdistill.report.robots import episode_gif  # drawing only, not the page
+    from morphdistill.sim import get_task
+
+    s = settings(ctx)
+    idx = [i for i, b in enumerate(doc["bodies"]) if b["pair"] == k]
+    if not idx:
+        return []
+    i = sorted(idx, key=lambda j: doc["bodies"][j]["step"])[len(idx) // 2]
+    body = B.parse_body(doc["bodies"][i]["body"])
+    opts = _map_eval_options(ctx)
+    task = get_task(opts["task"])
+    student = student_name("top:100%", s["models"][0])
+    kind, params, _ = load_controller(ctx.student_dir(student) / "student.npz")
+    elites = load_map(ctx.map_dir)
+    made = []
+    for tag, ckind, cparams in (
+        (student, kind, params),
+        (BASELINE, "global_fc", elites.params[doc["bodies"][i]["closest"]]),
+    ):
+        path = out / f"unseen_{tag}.gif"
+        episode_gif(
+            path, task, body, ckind, cparams, ctx.seed, opts["backend"], opts["max_decisions"]
+        )
+        made.append(f"gifs/{path.name}")
+    return made
+
+
+def summarize(ctx: Context) -> dict[str, Any]:
+    from morphdistill.experiments.paper import figure_entry, paper_compare
+    from morphdistill.experiments.shared import write_csv
+
+    s = settings(ctx)
+    root = ctx.study_dir(NAME)
+    doc = read_bodies(ctx)
+    students = {m: student_name("top:100%", m) for m in s["models"]}
+    base = _returns(ctx, BASELINE)
+    rets = {m: _returns(ctx, n) for m, n in students.items()}
+    base_fit = np.nanmean(base, axis=1) if base.size else np.zeros(0)
+    fits = {m: np.nanmean(r, axis=1) if r.size else np.zeros(0) for m, r in rets.items()}
+    cmps = {m: model_comparison(fits[m], base_fit, MODEL_LABEL[m]) for m in s["models"]}
+    n_bodies = len(doc["bodies"])
+
+    # tables
+    write_csv(
+        root / "tables" / "unseen_bodies.csv",
+        ["body", "pair", "step", "distance", "closest_body", "closest_fitness", "closest_now"]
+        + [f"{m}_fitness" for m in s["models"]],
+        [
+            [
+                b["body"],
+                b["pair"],
+                b["step"],
+                b["distance"],
+                b["closest_body"],
+                b["closest_fitness"],
+                base_fit[i],
+            ]
+            + [fits[m][i] for m in s["models"]]
+            for i, b in enumerate(doc["bodies"])
+        ],
+    )
+    write_csv(
+        root / "tables" / "unseen_summary.csv",
+        ["model", "n", "above_diagonal", "mean_ratio", "ratio", "t", "p_ttest_greater", "p_signed"],
+        [
+            [
+                m,
+                c["n"],
+                c["above"],
+                c["mean_ratio"],
+                c["ratio_kind"],
+                c["ttest"].statistic,
+                c["ttest"].p,
+                c["signed_rank"].p,
+            ]
+            for m, c in cmps.items()
+        ],
+    )
+    # Fig. 10
+    k = example_pair(doc) if n_bodies else 0
+    idx = [i for i, b in enumerate(doc["bodies"]) if b["pair"] == k]
+    curves = {BASELINE: base, **{students[m]: rets[m] for m in s["models"]}}
+    images10 = _plot_10(ctx, doc, k, curves, root / "figures") if idx else []
+    gifs = _gifs(ctx, doc, k, root / "gifs") if idx else []
+    steps_better = {
+        m: int((np.nanmean(rets[m][idx], axis=1) > np.nanmean(base[idx], axis=1)).sum())
+        for m in s["models"]
+    }
+    steps_worse = {
+        m: int((np.nanmean(rets[m][idx], axis=1) < np.nanmean(base[idx], axis=1)).sum())
+        for m in s["models"]
+    }
+    if not idx:
+        v10, n10 = "inconclusive", "no unseen body on any path"
+    elif all(steps_better[m] > len(idx) / 2 for m in s["models"]):
+        v10, n10 = "agrees", ""
+    elif all(steps_better[m] < len(idx) / 2 for m in s["models"]):
+        v10 = "differs"
+        n10 = (
+            "on the example pair the distilled controllers beat the closest map controller on "
+            "fewer than half of the transition steps ("
+            + ", ".join(f"{MODEL_LABEL[m]} {steps_better[m]} of {len(idx)}" for m in s["models"])
+            + "); the paper's students are never worse and better on most steps"
+        )
+    else:
+        v10, n10 = "inconclusive", "the models disagree on the example pair"
+    ours10 = {
+        "evaluations per body": str(s["runs"]),
+        "student vs closest elite": "; ".join(
+            f"{MODEL_LABEL[m]} better on {steps_better[m]}, worse on {steps_worse[m]} of "
+            f"{len(idx)} steps"
+            for m in s["models"]
+        ),
+    }
+    fig10 = figure_entry(
+        10,
+        caption_ours=None,
+        images=images10,
+        gifs=gifs,
+        sample_sizes={"unseen bodies on the pair": len(idx), "runs per body": int(s["runs"])},
+        compare=paper_compare(10, ours10),
+        verdict=v10,
+        notes=n10,
+    )
+    fig10["caption"] = (
+        f"Left: the map, the example pair (the pair with the most unseen bodies, {len(idx)}) "
+        f"marked x. Right: fitness of the full-map students and of the closest map controller on "
+        f"each unseen body between them, mean +/- SE of {s['runs']} noisy episodes. GIFs: "
+        f"{MODEL_LABEL[s['models'][0]]} and the closest elite's controller on the middle body."
+    )
+    fig10.pop("caption_ours", None)
+    # Fig. 11
+    images11 = _plot_11(cmps, {m: (fits[m], base_fit) for m in s["models"]}, root / "figures")
+    v11, n11 = _verdict_11(cmps)
+    label = next(iter(cmps.values()))["ratio_label"] if cmps else ""
+    shifted = any(c["ratio_kind"] == "shifted" for c in cmps.values())
+    above = " / ".join(f"{cmps[m]['above']}" if m in cmps else "not run" for m in MODELS)
+    ours11 = {
+        "pairs": str(len(doc["pairs"])),
+        "unseen bodies": str(n_bodies),
+        "above the diagonal (Global FC / Global Tx / Modular FC)": f"{above} of {n_bodies}",
+        "mean ratio student / closest elite": " / ".join(
+            f"{cmps[m]['mean_ratio']:.4f}" if m in cmps else "not run" for m in MODELS
+        )
+        + (" (shifted ratio, offset -10: not comparable to the paper's 1.5)" if shifted else ""),
+        "one-sided t-test (mean ratio > 1)": " / ".join(
+            f"p = {cmps[m]['ttest'].p:.3g}" if m in cmps else "not run" for m in MODELS
+        ),
+        "one-sided signed-rank (student - closest > 0)": " / ".join(
+            f"p = {cmps[m]['signed_rank'].p:.3g}" if m in cmps else "not run" for m in MODELS
+        ),
+    }
+    fig11 = figure_entry(
+        11,
+        images=images11,
+        sample_sizes={
+            "pairs": len(doc["pairs"]),
+            "unseen bodies": n_bodies,
+            "runs per body": int(s["runs"]),
+        },
+        stats=[
+            x for c in cmps.values() for x in (c["ttest"].as_dict(), c["signed_rank"].as_dict())
+        ],
+        compare=paper_compare(11, ours11),
+        verdict=v11,
+        notes=n11,
+    )
+    fig11["caption"] = (
+        f"Each full-map student against the closest map controller on the {n_bodies} unseen "
+        f"bodies of {len(doc['pairs'])} pairs (fitness = mean of {s['runs']} noisy episodes); "
+        f"points above the dotted diagonal: the student is better. Ratio: {label}."
+    )
+    return {
+        "figures": [fig10, fig11],
+        "configs": {"unseen": s, "evaluation": _map_eval_options(ctx)},
+        "runs": {
+            "map": "../map" if ctx.kind == "reproduce" else "map",
+            **{
+                n: (f"../students/{n}" if ctx.kind == "reproduce" else f"students/{n}")
+                for n in students.values()
+            },
+        },
+    }

@@ -1,0 +1,101 @@
+"""The finetuning study (Fig. 12): the speed metric on hand-made curves; end to end at smoke."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from morphdistill.experiments.finetune import (
+    chosen_bodies,
+    generations_to_fraction,
+    run_seed,
+)
+
+
+def test_generations_to_fraction_on_hand_made_curves():
+    # start -5, final -1: a gain of 4; 90% = 3.6 (reached at -1.4), 95% = 3.8, 99% = 3.96
+    best = [-5.0, -4.0, -2.0, -1.5, -1.3, -1.1, -1.0, -1.0]
+    assert generations_to_fraction(best, 0.90) == 4  # -1.3 - (-5) = 3.7 >= 3.6; -1.5 gives 3.5
+    assert generations_to_fraction(best, 0.95) == 5  # 3.9 >= 3.8
+    assert generations_to_fraction(best, 0.99) == 6  # 4.0 >= 3.96; 3.9 is not
+    assert generations_to_fraction(best, 0.0) == 0
+    assert generations_to_fraction(best, 1.0) == 6  # the first generation at the final value
+    # positive fitness: the same definition (the gain from the start), not q * final
+    assert generations_to_fraction([1.0, 1.5, 2.0, 3.0], 0.5) == 2  # gain 2; 1.0 reached at g=2
+    # a run that never improves reaches its final at once
+    assert generations_to_fraction([-2.0, -2.0, -2.0], 0.95) == 0
+    # a noisy dip never counts: the curve is taken as best-so-far
+    assert generations_to_fraction([-3.0, -1.0, -2.0, -0.9], 0.95) == 3
+    assert generations_to_fraction([-3.0, -1.0, -2.0, -0.9], 0.9) == 1  # 2.0 >= 0.9 * 2.1
+    assert math.isnan(generations_to_fraction([-3.0, float("nan"), -1.0], 0.9))
+
+
+def test_generations_to_fraction_rejects_bad_input():
+    with pytest.raises(ValueError, match="q must be in"):
+        generations_to_fraction([0.0, 1.0], 1.5)
+    with pytest.raises(ValueError, match="non-empty 1-d"):
+        generations_to_fraction([], 0.9)
+
+
+def test_bodies_are_spread_and_seeds_are_per_body_and_task():
+    assert chosen_bodies(10, 0).tolist() == list(range(10))
+    assert chosen_bodies(10, 3).tolist() == [0, 4, 9]  # round(4.5) = 4 (banker's rounding)
+    assert chosen_bodies(3, 5).tolist() == [0, 1, 2]
+    seeds = {run_seed(0, b, t) for b in range(5) for t in range(2)}
+    assert len(seeds) == 10 and run_seed(0, 1, 1) == run_seed(0, 1, 1)
+
+
+@pytest.mark.evogym
+def test_finetune_study_at_smoke(unseen_finetune_run):
+    run = unseen_finetune_run
+    d = run / "finetune"
+    doc = json.loads((d / "study.json").read_text())
+    (fig,) = doc["figures"]
+    assert fig["number"] == 12 and fig["verdict"] == "inconclusive"  # smoke: always
+    assert [p.split("/")[-1] for p in fig["images"]] == ["fig12_box.png", "fig12_curves.png"]
+    for img in fig["images"]:
+        assert (d / img).read_bytes()[:4] == b"\x89PNG"
+    tasks = doc["configs"]["finetune"]["tasks"]
+    assert tasks == ["walker", "bridgewalker"]
+    # one rank-sum per task for 90/95/99% and the final fitness
+    names = [s["name"] for s in fig["stats"]]
+    assert len(names) == 8 and all(s["test"] == "ranksums" for s in fig["stats"])
+    rows = list(csv.DictReader((d / "tables" / "finetune_runs.csv").open()))
+    n_bodies = fig["sample_sizes"]["unseen bodies"]
+    assert len(rows) == 2 * 2 * n_bodies >= 4
+    for r in rows:
+        # each run's metric recomputed from its own metrics.jsonl
+        folder = d / "runs" / r["task"] / f"body{int(r['body_index']):03d}_{r['init']}"
+        best = [json.loads(x)["best_ever"] for x in (folder / "metrics.jsonl").read_text().split()]
+        assert len(best) == 3  # smoke: 3 generations, the initial population's included
+        assert float(r["g95"]) == generations_to_fraction(best, 0.95)
+        assert float(r["final_fitness"]) == pytest.approx(max(best), rel=1e-5)
+        cfg = json.loads((folder / "config.json").read_text())
+        cfg = cfg.get("config", cfg)
+        assert cfg["task"].startswith(r["task"]) and cfg["bodies"] == [r["body"]]
+        assert cfg["init_params"].endswith(
+            "student.npz" if r["init"] == "student" else f"closest_{int(r['body_index']):03d}.npz"
+        )
+    # both starts of one (body, task) share the AFPO seed; the starts differ
+    for task in tasks:
+        pair = [r for r in rows if r["task"] == task and r["body_index"] == rows[0]["body_index"]]
+        seeds = {
+            json.loads(
+                (
+                    d
+                    / "runs"
+                    / task
+                    / f"body{int(r['body_index']):03d}_{r['init']}"
+                    / "config.json"
+                ).read_text()
+            )
+            .get("config", {})
+            .get("seed")
+            for r in pair
+        }
+        assert len(seeds) == 1
+    assert np.isfinite([float(r["start_fitness"]) for r in rows]).all()

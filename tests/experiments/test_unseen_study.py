@@ -1,0 +1,122 @@
+"""The unseen study (Figs. 10-11) end to end at smoke, its numbers checked against its own data
+and against `morphdistill unseen`; and the report of that real run in a browser."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from morphdistill.experiments.unseen_study import example_pair, model_comparison
+
+CMD = [sys.executable, "-m", "morphdistill"]
+
+
+def test_model_comparison_on_hand_made_numbers():
+    s = np.array([-1.0, -2.0, -3.0, -1.5, np.nan])
+    b = np.array([-2.0, -2.5, -2.0, -3.0, -1.0])
+    c = model_comparison(s, b, "x")
+    assert c["n"] == 4 and c["failed"] == 1 and c["above"] == 3
+    # every baseline fitness <= 0: the shifted fallback (offset -10), and it is named
+    ratio = (s[:4] + 10) / (b[:4] + 10)
+    assert c["ratio_kind"] == "shifted" and "shifted" in c["ratio_label"]
+    assert c["mean_ratio"] == pytest.approx(ratio.mean())
+    from scipy import stats
+
+    assert c["ttest"].p == pytest.approx(
+        stats.ttest_1samp(ratio, 1.0, alternative="greater").pvalue
+    )
+    assert c["ttest"].alternative == "greater" and c["signed_rank"].alternative == "greater"
+    # positive baselines: the paper's plain ratio
+    c = model_comparison(np.array([3.0, 2.0, 1.0]), np.array([2.0, 2.0, 2.0]), "y")
+    assert c["ratio_kind"] == "paper" and c["mean_ratio"] == pytest.approx(1.0)
+
+
+def test_example_pair_is_the_longest_path():
+    doc = {"pairs": [0, 1, 2], "bodies": [{"pair": p} for p in (0, 1, 1, 2, 2)]}
+    assert example_pair(doc) == 1  # pairs 1 and 2 tie at 2 bodies: the first
+
+
+@pytest.mark.evogym
+def test_unseen_study_at_smoke(unseen_finetune_run, tmp_path):
+    run = unseen_finetune_run
+    d = run / "unseen"
+    doc = json.loads((d / "study.json").read_text())
+    f10, f11 = doc["figures"]
+    assert (f10["number"], f11["number"]) == (10, 11)
+    assert (d / f10["images"][0]).read_bytes()[:4] == b"\x89PNG"
+    assert [g.split("/")[-1] for g in f10["gifs"]] == [
+        "unseen_full_global_fc.gif",
+        "unseen_closest.gif",
+    ]
+    for g in f10["gifs"]:
+        assert (d / g).read_bytes()[:6] == b"GIF89a"
+    models = doc["configs"]["unseen"]["models"]
+    # the full-map students are the shared ones of the run
+    for m in models:
+        assert (run / "students" / f"full_{m}" / "student.npz").is_file()
+    rows = list(csv.DictReader((d / "tables" / "unseen_bodies.csv").open()))
+    bodies = json.loads((d / "data" / "bodies.json").read_text())["bodies"]
+    assert len(rows) == len(bodies) == f11["sample_sizes"]["unseen bodies"] > 0
+    # Fig. 11's count above the diagonal is the count in the table
+    summary = {r["model"]: r for r in csv.DictReader((d / "tables" / "unseen_summary.csv").open())}
+    for m in models:
+        above = sum(float(r[f"{m}_fitness"]) > float(r["closest_now"]) for r in rows)
+        assert int(summary[m]["above_diagonal"]) == above
+    assert [s["test"] for s in f11["stats"]] == ["ttest_1samp", "wilcoxon_signed_rank"] * len(
+        models
+    )
+    q = {c["quantity"]: c for c in f11["compare"]}
+    assert (
+        q["above the diagonal (Global FC / Global Tx / Modular FC)"]["paper"] == "250 / 267 / 246"
+    )
+    assert q["unseen bodies"]["ours"] == str(len(bodies))
+    # `morphdistill unseen` with the study's seeds gives the same Global FC numbers (commands.txt)
+    cmd = next(c for c in (d / "commands.txt").read_text().splitlines() if " unseen " in c)
+    args = cmd.replace("RUN", str(run)).split()[1:]
+    args[args.index("--out") + 1] = str(tmp_path / "u")
+    r = subprocess.run([*CMD, *args], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    cli = json.loads((tmp_path / "u" / "unseen.json").read_text())
+    assert cli["unseen_bodies"] == len(bodies)
+    assert [b["student"] for b in cli["bodies"]] == pytest.approx(
+        [float(r["global_fc_fitness"]) for r in rows]
+    )
+    assert [b["baseline"] for b in cli["bodies"]] == pytest.approx(
+        [float(r["closest_now"]) for r in rows]
+    )
+
+
+@pytest.mark.evogym
+def test_report_of_a_real_run_names_every_figure_and_renders(unseen_finetune_run, tmp_path):
+    from morphdistill.report.browser import BrowserUnavailable, check_page
+
+    out = tmp_path / "report.html"
+    r = subprocess.run(
+        [*CMD, "report", str(unseen_finetune_run), "--gifs", "1", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    page = out.read_text()
+    for n in range(2, 13):
+        assert f'<section id="fig-{n}"><h2>Figure {n}.' in page
+    for n in (10, 11, 12):  # made by this run
+        sec = page[page.index(f'id="fig-{n}"') :].split("</section>")[0]
+        assert 'class="notrun"' not in sec and "data:image/png;base64," in sec
+        assert "Paper and here" in sec
+    for n in (2, 5, 9):  # not made: named, with the command
+        sec = page[page.index(f'id="fig-{n}"') :].split("</section>")[0]
+        assert "not run" in sec and f"reproduce --resume {unseen_finetune_run}" in sec
+    assert "The best elites of the map" in page and "on seen bodies" in page
+    assert page.count("data:image/gif;base64,") >= 2 + 1 + 1 + 4  # unseen, elite, student, fixed
+    try:
+        seen = check_page(out)
+    except BrowserUnavailable as exc:
+        pytest.skip(str(exc))
+    assert seen.errors == []
+    assert len(seen.images) == page.count('src="data:image/') and seen.ok, seen.images
