@@ -13,7 +13,7 @@ import numpy as np
 from morphdistill.bodies import format_body
 from morphdistill.fileio import atomic_write_bytes, read_jsonl
 from morphdistill.search.checkpoint import CheckpointError, load_latest
-from morphdistill.search.runner import CKPT_DIR, METRICS_FILE, RunError, read_run_config
+from morphdistill.search.runfolder import CKPT_DIR, METRICS_FILE, RunError, read_run_config
 
 
 def load_run_state(run: str | Path) -> tuple[str, Any, dict[str, Any], Path]:

@@ -213,7 +213,7 @@ def _call_run(run_search, kind: str, args: argparse.Namespace, cfg):
 
 def _check_bodies(specs) -> None:
     from morphdistill.bodies import InvalidBodyError, resolve_body
-    from morphdistill.cli import UsageError
+    from morphdistill.errors import UsageError
 
     for s in specs:
         try:
@@ -246,7 +246,7 @@ def _evolve(args: argparse.Namespace) -> int:
 
 
 def _wrap(fn):
-    from morphdistill.cli import UsageError
+    from morphdistill.errors import UsageError
     from morphdistill.search.runner import RunError
 
     try:

@@ -42,23 +42,25 @@ from morphdistill.search.config import (
     ConfigError,
     EvolveConfig,
     ExploreConfig,
-    config_from_dict,
     config_to_dict,
+)
+
+# the run folder's names, error and config reader live in `runfolder` (no circle through the
+# plots and archive views, which read run folders too); re-exported here
+from morphdistill.search.runfolder import (
+    CKPT_DIR,
+    CONFIG_FILE,
+    LOG_FILE,
+    METRICS_FILE,
+    RunError,
+    read_run_config,
 )
 
 log = logging.getLogger("morphdistill.search")
 
-CONFIG_FILE = "config.json"
-METRICS_FILE = "metrics.jsonl"
-LOG_FILE = "log.txt"
-CKPT_DIR = "checkpoints"
 SEARCH_KEY, EVAL_KEY = 0, 1
 
 EvaluateFn = Callable[..., Any]
-
-
-class RunError(ValueError):
-    """A run folder that cannot be created or resumed; the message says what to do."""
 
 
 @dataclass
@@ -91,27 +93,6 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
     return out
-
-
-def read_run_config(run: Path) -> tuple[str, ExploreConfig | EvolveConfig]:
-    """(kind, config) of a run folder ("explore" or "evolve").
-
-    Raises:
-        RunError: not a run folder, or its config is unreadable.
-    """
-    run = Path(run)
-    path = run / CONFIG_FILE
-    if not run.is_dir():
-        raise RunError(f"run folder {run} does not exist")
-    if not path.is_file():
-        raise RunError(f"{run} is not a run folder (no {CONFIG_FILE})")
-    try:
-        doc = json.loads(path.read_text())
-        kind = doc["kind"]
-        cls = {"explore": ExploreConfig, "evolve": EvolveConfig}[kind]
-        return kind, config_from_dict(cls, doc["config"], str(path))
-    except (json.JSONDecodeError, KeyError, TypeError, ConfigError) as exc:
-        raise RunError(f"cannot read {path}: {exc}") from None
 
 
 def _validate(kind: str, cfg: Any) -> None:

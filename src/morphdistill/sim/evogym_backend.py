@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from morphdistill.sim.backend import BackendUnavailableError, StepResult
+from morphdistill.sim.physics import BackendUnavailableError, StepResult
 from morphdistill.sim.tasks import TASKS
 
 _GOAL_X = {t.env_id: t.goal_x for t in TASKS.values()}

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from morphdistill.bodies import validate
-from morphdistill.sim.backend import StepResult
+from morphdistill.sim.physics import StepResult
 from morphdistill.sim.engine import kernels
 from morphdistill.sim.engine.layout import Packed, pack_from_rows, pack_rows
 from morphdistill.sim.engine.observe import cell_tables, global_views

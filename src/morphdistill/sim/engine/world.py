@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from morphdistill.sim.backend import BackendUnavailableError
+from morphdistill.sim.physics import BackendUnavailableError
 from morphdistill.sim.engine.builder import (
     CELL_ACT_H,
     CELL_ACT_V,
