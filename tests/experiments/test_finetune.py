@@ -29,8 +29,9 @@ def test_generations_to_fraction_on_hand_made_curves():
     # a run that never improves reaches its final at once
     assert generations_to_fraction([-2.0, -2.0, -2.0], 0.95) == 0
     # a noisy dip never counts: the curve is taken as best-so-far
-    assert generations_to_fraction([-3.0, -1.0, -2.0, -0.9], 0.95) == 3
-    assert generations_to_fraction([-3.0, -1.0, -2.0, -0.9], 0.9) == 1  # 2.0 >= 0.9 * 2.1
+    # (gain 2.1: 99% = 2.079 only at g = 3; 95% = 1.995 already at g = 1 with 2.0)
+    assert generations_to_fraction([-3.0, -1.0, -2.5, -0.9], 0.99) == 3
+    assert generations_to_fraction([-3.0, -1.0, -2.5, -0.9], 0.95) == 1
     assert math.isnan(generations_to_fraction([-3.0, float("nan"), -1.0], 0.9))
 
 
@@ -70,8 +71,10 @@ def test_finetune_study_at_smoke(unseen_finetune_run):
     for r in rows:
         # each run's metric recomputed from its own metrics.jsonl
         folder = d / "runs" / r["task"] / f"body{int(r['body_index']):03d}_{r['init']}"
-        best = [json.loads(x)["best_ever"] for x in (folder / "metrics.jsonl").read_text().split()]
-        assert len(best) == 3  # smoke: 3 generations, the initial population's included
+        best = [
+            json.loads(x)["best_ever"] for x in (folder / "metrics.jsonl").read_text().splitlines()
+        ]
+        assert len(best) == doc["configs"]["finetune"]["generations"] >= 2
         assert float(r["g95"]) == generations_to_fraction(best, 0.95)
         assert float(r["final_fitness"]) == pytest.approx(max(best), rel=1e-5)
         cfg = json.loads((folder / "config.json").read_text())
