@@ -41,8 +41,10 @@ MIN_BODIES_FOR_VERDICT = 20  # fewer unseen bodies: a non-significant test says 
 
 
 def settings(ctx: Context) -> dict[str, Any]:
-    """[<preset>.unseen]: pairs, runs, models (all three by default)."""
-    s = {"pairs": 30, "runs": 10, "models": list(MODELS), **ctx.settings("unseen")}
+    """[<preset>.unseen]: pairs, runs, models (all three by default), remedies (name -> extra
+    distill config keys, from [<preset>.unseen.remedies.NAME] tables; none by default)."""
+    s = {"pairs": 30, "runs": 10, "models": list(MODELS), "remedies": {}, **ctx.settings("unseen")}
+    s["remedies"] = {k: dict(v) for k, v in s["remedies"].items()}
     bad = [m for m in s["models"] if m not in MODELS]
     if bad:
         from morphdistill.experiments.framework import StudyError
@@ -152,11 +154,21 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
     return Stage(f"{NAME}/{name}", run, cost=cost, commands=commands)
 
 
+def remedy_student(rname: str) -> str:
+    """The shared folder name of a remedy's full-map Global FC (the scaling study's too)."""
+    return f"full_global_fc_{rname}"
+
+
 def stages(ctx: Context) -> list[Stage]:
     s = settings(ctx)
     students = [student_name("top:100%", m) for m in s["models"]]
+    students += [remedy_student(r) for r in s["remedies"]]
     out = [map_stage(ctx)]
     out += [student_stage(ctx, "top:100%", m) for m in s["models"]]
+    out += [
+        student_stage(ctx, "top:100%", "global_fc", remedy_student(r), **extra)
+        for r, extra in s["remedies"].items()
+    ]
     out.append(bodies_stage(ctx))
     out.append(_eval_stage(ctx, BASELINE))
     md = ctx.settings("map").get("max_decisions")
@@ -258,7 +270,7 @@ def _plot_10(ctx, doc, k, curves, out: Path) -> list[str]:
     return [save(fig, out / "fig10_transition.png")]
 
 
-def _plot_11(cmps, data, out: Path) -> list[str]:
+def _plot_11(cmps, data, labels, out: Path) -> list[str]:
     from morphdistill.experiments.shared import plt, save
 
     pyplot = plt()
@@ -275,9 +287,9 @@ def _plot_11(cmps, data, out: Path) -> list[str]:
         ax.set_xlim(lo - pad, hi + pad)
         ax.set_ylim(lo - pad, hi + pad)
         ax.set_xlabel("closest map controller fitness")
-        ax.set_ylabel(f"distilled {MODEL_LABEL[m]} fitness")
+        ax.set_ylabel(f"distilled {labels[m]} fitness")
         ax.set_title(
-            f"{MODEL_LABEL[m]}: {c['above']} of {c['n']} above the diagonal\nmean ratio "
+            f"{labels[m]}: {c['above']} of {c['n']} above the diagonal\nmean ratio "
             f"{c['mean_ratio']:.3f}, t-test p = {c['ttest'].p:.3g}",
             fontsize=9,
         )
@@ -331,13 +343,21 @@ def summarize(ctx: Context) -> dict[str, Any]:
     base_fit = np.nanmean(base, axis=1) if base.size else np.zeros(0)
     fits = {m: np.nanmean(r, axis=1) if r.size else np.zeros(0) for m, r in rets.items()}
     cmps = {m: model_comparison(fits[m], base_fit, MODEL_LABEL[m]) for m in s["models"]}
+    # remedies (extra full-map Global FC students): beside the paper's, never in its verdict
+    labels = dict(MODEL_LABEL)
+    cmps_all = dict(cmps)
+    for r in s["remedies"]:
+        key = f"global_fc+{r}"
+        labels[key] = f"Global FC + {r}"
+        fits[key] = np.nanmean(_returns(ctx, remedy_student(r)), axis=1)
+        cmps_all[key] = model_comparison(fits[key], base_fit, labels[key])
     n_bodies = len(doc["bodies"])
 
     # tables
     write_csv(
         root / "tables" / "unseen_bodies.csv",
         ["body", "pair", "step", "distance", "closest_body", "closest_fitness", "closest_now"]
-        + [f"{m}_fitness" for m in s["models"]],
+        + [f"{m}_fitness" for m in cmps_all],
         [
             [
                 b["body"],
@@ -348,7 +368,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 b["closest_fitness"],
                 base_fit[i],
             ]
-            + [fits[m][i] for m in s["models"]]
+            + [fits[m][i] for m in cmps_all]
             for i, b in enumerate(doc["bodies"])
         ],
     )
@@ -366,7 +386,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 c["ttest"].p,
                 c["signed_rank"].p,
             ]
-            for m, c in cmps.items()
+            for m, c in cmps_all.items()
         ],
     )
     # Fig. 10
@@ -423,7 +443,9 @@ def summarize(ctx: Context) -> dict[str, Any]:
     )
     fig10.pop("caption_ours", None)
     # Fig. 11
-    images11 = _plot_11(cmps, {m: (fits[m], base_fit) for m in s["models"]}, root / "figures")
+    images11 = _plot_11(
+        cmps_all, {m: (fits[m], base_fit) for m in cmps_all}, labels, root / "figures"
+    )
     v11, n11 = _verdict_11(cmps)
     label = next(iter(cmps.values()))["ratio_label"] if cmps else ""
     shifted = any(c["ratio_kind"] == "shifted" for c in cmps.values())
@@ -443,6 +465,13 @@ def summarize(ctx: Context) -> dict[str, Any]:
             f"p = {cmps[m]['signed_rank'].p:.3g}" if m in cmps else "not run" for m in MODELS
         ),
     }
+    for m in cmps_all:
+        if m not in cmps:
+            c = cmps_all[m]
+            ours11[f"remedy: {labels[m]} (full map)"] = (
+                f"{c['above']} of {c['n']} above the diagonal, mean ratio {c['mean_ratio']:.4f}, "
+                f"t-test p = {c['ttest'].p:.3g}, signed-rank p = {c['signed_rank'].p:.3g}"
+            )
     fig11 = figure_entry(
         11,
         images=images11,
@@ -452,7 +481,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             "runs per body": int(s["runs"]),
         },
         stats=[
-            x for c in cmps.values() for x in (c["ttest"].as_dict(), c["signed_rank"].as_dict())
+            x for c in cmps_all.values() for x in (c["ttest"].as_dict(), c["signed_rank"].as_dict())
         ],
         compare=paper_compare(11, ours11),
         verdict=v11,
@@ -470,7 +499,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             "map": "../map" if ctx.kind == "reproduce" else "map",
             **{
                 n: (f"../students/{n}" if ctx.kind == "reproduce" else f"students/{n}")
-                for n in students.values()
+                for n in [*students.values(), *map(remedy_student, s["remedies"])]
             },
         },
     }
