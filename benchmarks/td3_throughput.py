@@ -5,7 +5,7 @@ Usage:
         [--backend engine] [--json PATH]
 
 Measured in one run, on this machine, with the paper preset's networks (Global FC actor,
-critics 256-256, batch 256, torch 1 thread):
+critics 256-256, batch 256, torch 1 thread, engine 1 numba thread as in `train-td3`):
 
 1. env: the bodies' vectorised env alone (one engine batch, random actions, full 100-decision
    episodes with auto-reset): transitions/s (one transition = one body's decision = 5 env steps).
@@ -42,7 +42,8 @@ def main() -> None:
     ap.add_argument("--backend", default="engine")
     ap.add_argument("--json", default=None, metavar="PATH", help="also write `make bench` rows")
     args = ap.parse_args()
-
+    # As `train-td3` runs the engine: one numba thread (its OpenMP threads spin after every call).
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     import torch
 
     from morphdistill import bodies as B

@@ -111,6 +111,17 @@ def _errors():
     return (TD3ConfigError, TD3RunError, CurveError)
 
 
+def _one_engine_thread() -> None:
+    """NUMBA_NUM_THREADS=1 unless the user set it, before numba loads (see rl.run: numba's
+    OpenMP threads spin after every engine call and take the core torch trains on; setting the
+    count at run time does not stop all of it). Results do not depend on it."""
+    import os
+    import sys
+
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+
 def _train_td3(args: argparse.Namespace) -> int:
     from morphdistill.errors import UsageError, reject_options_with_resume
 
@@ -120,6 +131,7 @@ def _train_td3(args: argparse.Namespace) -> int:
     from morphdistill.rl.run import resume_td3, run_td3
 
     progress = not args.no_progress
+    _one_engine_thread()
     try:
         if args.resume:
             reject_options_with_resume(args, _RUN_OPTIONS, "--steps and --no-progress")

@@ -351,6 +351,19 @@ def _plot(run: Path) -> None:
 
 
 # ---------------------------------------------------------------------- the loop
+def _set_numba_threads(n: int | None) -> int | None:
+    """Set numba's thread count (if numba is installed); returns the previous one."""
+    if n is None:
+        return None
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return None
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    return before
+
+
 def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool) -> TD3Result:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
@@ -365,6 +378,10 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
     threads_before = torch.get_num_threads()
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
+    # The engine on one thread: a batch of a few bodies gains nothing from more, and numba's
+    # OpenMP threads spin after every call, taking the core torch trains on (the smoke run used
+    # 2.7x the CPU time with the default 2 threads here). Results do not depend on it.
+    numba_before = _set_numba_threads(1)
     env = BodiesVecEnv(
         doc["task"],
         bodies,
@@ -451,6 +468,7 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
     finally:
         env.close()
         torch.set_num_threads(threads_before)
+        _set_numba_threads(numba_before)
     fitness = {r["body"]: r["fitness"] for r in last_rows}
     return TD3Result(run, int(model.num_timesteps), fitness, run / ACTOR_FILE)
 
