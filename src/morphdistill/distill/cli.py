@@ -260,9 +260,13 @@ def _assess(args: argparse.Namespace) -> int:
     s = doc["summary"]
     mean = "n/a" if s["mean_ratio"] is None else f"{s['mean_ratio']:.3f}"
     p = "n/a" if s["p_ttest"] is None else f"{s['p_ttest']:.3g}"
+    w = s.get("p_signed_rank")
     print(
         f"{args.run}: {doc['n_teachers']} bodies, mean relative performance {mean} "
-        f"(t-test vs 1: p={p}); {s['matched']} match, {s['worse']} worse, {s['better']} better"
-        + (f", {s['failed']} failed" if s["failed"] else "")
+        f"(t-test vs 1: p={p}; signed-rank of student - teacher: "
+        f"p={'n/a' if w is None else f'{w:.3g}'}); {s['matched']} match, {s['worse']} worse, "
+        f"{s['better']} better" + (f", {s['failed']} failed" if s["failed"] else "")
     )
+    if s.get("relative_performance"):
+        print(f"  ({doc['ratio']}; the paper's definition here: {s['relative_performance']})")
     return 0
