@@ -122,7 +122,7 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
     return Stage(
         f"{NAME}/{folder.name}",
         run,
-        cost=float(ov.get("steps", 1000)) / 100,
+        cost=float(ov.get("steps", 1000)) / 16,  # docs/td3.md: about 16 transitions/s
         commands=(
             f"morphdistill train-td3 --task {ctx.task} {flags} --preset {preset} {extra} "
             f"--out {ctx.rel(folder)}",
@@ -138,7 +138,7 @@ def stages(ctx: Context) -> list[Stage]:
 
     def afpo(folder: Path, bodies: tuple[str, ...], r: int, joint: bool) -> Stage:
         ov = _afpo_overrides(ctx, bodies, r, joint)
-        cost = ov["generations"] * 17 * ov["repeats"] * md * 5 / 1000 * len(bodies)
+        cost = ov["generations"] * 17 * ov["repeats"] * md / 100 * 0.12 * len(bodies)  # CPU s
 
         def run(cx: Context) -> dict[str, Any]:
             from morphdistill.search.archive_view import read_metrics
@@ -164,7 +164,14 @@ def stages(ctx: Context) -> list[Stage]:
                 out.append(_td3_stage(ctx, _td3_dir(ctx, b, r), (b,), r))
             out.append(_td3_stage(ctx, _joint_dir(ctx, "td3", r), BODIES, r))
     store = ctx.study_dir(NAME) / "recordings"
-    ov = {**ctx.settings("distill"), "teachers": "all", "model": "global_fc", "seed": ctx.seed}
+    # one teacher per body: per-teacher batches, as the authors' several dataset files gave
+    ov = {
+        **ctx.settings("distill"),
+        "teachers": "all",
+        "model": "global_fc",
+        "seed": ctx.seed,
+        "sampling": "per_teacher",
+    }
     ov["max_decisions"] = int(c.get("max_decisions", ov.get("max_decisions", 0)))
     d = ctx.settings("distill")
     for combo in combinations(ctx):
@@ -187,7 +194,7 @@ def stages(ctx: Context) -> list[Stage]:
             Stage(
                 f"{NAME}/students/{folder.name}",
                 run,
-                cost=d.get("steps", 100_000) / 1000 + 4 * d.get("episodes", 100) * md * 5 / 1000,
+                cost=d.get("steps", 100_000) * 0.001 + 8 * d.get("assess_runs", 10) * 0.12,
                 commands=cmd,
             )
         )

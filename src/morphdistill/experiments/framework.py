@@ -56,7 +56,7 @@ class Stage:
         name: unique within a run folder; stages of the same name (from several studies) run once.
         run: does the work, `run(ctx)`; must be restartable after a kill (see the module docstring).
             Its JSON-able return value is kept in stages.jsonl (`Context.result`).
-        cost: relative cost (about 1 per 1,000 env steps or training steps) for the estimate of
+        cost: relative cost (about CPU seconds: benchmarks/study_costs.py) for the estimate of
             the time left.
         commands: the equivalent `morphdistill ...` command lines, for commands.txt.
     """

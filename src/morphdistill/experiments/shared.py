@@ -84,8 +84,8 @@ def map_overrides(ctx: Context) -> dict[str, Any]:
 def map_stage(ctx: Context) -> Stage:
     """The shared MAP-Elites run RUN/map."""
     ov = map_overrides(ctx)
-    cost = ov.get("generations", 1) * 16 * ov.get("repeats", 5) * (ov.get("max_decisions") or 100)
-    cost = cost * 5 / 1000  # env steps / 1000
+    md = ov.get("max_decisions") or 100
+    cost = ov.get("generations", 1) * 16 * ov.get("repeats", 5) * md / 100 * 0.12  # CPU s
 
     def run(c: Context) -> dict[str, Any]:
         from morphdistill.search.archive_view import read_metrics
@@ -99,8 +99,22 @@ def map_stage(ctx: Context) -> Stage:
 
 
 def distill_overrides(ctx: Context, spec: str, model: str, **extra: Any) -> dict[str, Any]:
-    """A shared student's distill config keys: [<preset>.distill] + teachers, model, seed."""
-    return {**ctx.settings("distill"), "teachers": spec, "model": model, "seed": ctx.seed, **extra}
+    """A shared student's distill config keys: [<preset>.distill], then [<preset>.distill_<model>]
+    (e.g. fewer steps for the slow Global Tx), then teachers, model, seed and `extra`."""
+    return {
+        **ctx.settings("distill"),
+        **ctx.settings(f"distill_{model}"),
+        "teachers": spec,
+        "model": model,
+        "seed": ctx.seed,
+        **extra,
+    }
+
+
+def recordings_dir(ctx: Context) -> Path:
+    """The shared store of teacher recordings (`distill.recordings`): every student of the run
+    that has a teacher with the same episodes, seed and episode length reuses its recording."""
+    return ctx.root / "recordings"
 
 
 def student_stage(
@@ -113,21 +127,22 @@ def student_stage(
     name = name or student_name(spec, model)
     folder = ctx.student_dir(name)
     ov = distill_overrides(ctx, spec, model, **extra)
-    d = ctx.settings("distill")
-    cost = (
-        d.get("steps", 100_000) / 1000 * (5 if model == "global_tx" else 1)
-        + d.get("episodes", 100) * (d.get("max_decisions") or 100) * 5 / 1000 * 10
-    )
+    # relative cost: CPU seconds measured by benchmarks/study_costs.py (docs/studies.md)
+    step_s = {"global_tx": 0.25}.get(ov["model"], 0.001)
+    episode_s = 6.0 if ov["model"] == "global_tx" else 0.12
+    cost = ov.get("steps", 100_000) * step_s + 20 * ov.get("assess_runs", 10) * episode_s
+    store = recordings_dir(ctx)
 
     def run(c: Context) -> dict[str, Any]:
-        doc = c.distill(folder, c.map_dir, ov)
+        doc = c.distill(folder, c.map_dir, ov, recordings=store)
         return {"n_teachers": doc["n_teachers"], **doc["summary"]}
 
+    cmd = distill_commands(ctx, folder, ctx.map_dir, ov)
     return Stage(
         f"students/{name}",
         run,
         cost=cost,
-        commands=distill_commands(ctx, folder, ctx.map_dir, ov),
+        commands=(f"{cmd[0]} --recordings {ctx.rel(store)}", cmd[1]),
     )
 
 
