@@ -66,48 +66,62 @@ def main() -> None:
         env.step(rng.uniform(0.6, 1.6, (k, 25)))
 
         # 1. the env alone
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(env_steps):
             env.step(rng.uniform(0.6, 1.6, (k, 25)))
         env_rate = env_steps * k / (time.perf_counter() - t0)
+        env_cpu = env_steps * k / (time.process_time() - c0)
 
         # 2. gradient steps on a filled buffer (random transitions from the env)
         model = build_model(env, cfg)
         model.learning_starts = 10**9  # fill only: random actions, no training
         model.learn(total_timesteps=max(cfg.batch_size, 64 * k), log_interval=None)
         model.train(gradient_steps=10, batch_size=cfg.batch_size)  # warm-up
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model.train(gradient_steps=grad_steps, batch_size=cfg.batch_size)
         grad_rate = grad_steps / (time.perf_counter() - t0)
+        grad_cpu = grad_steps / (time.process_time() - c0)
 
         # 3. the training loop past learning_starts
         model.learning_starts = 0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model.learn(total_timesteps=loop_steps * k, reset_num_timesteps=False, log_interval=None)
         loop_rate = loop_steps * k / (time.perf_counter() - t0)
+        loop_cpu = loop_steps * k / (time.process_time() - c0)
     finally:
         env.close()
 
     n_evals = len(eval_steps(paper, k))
     eval_transitions = n_evals * k * paper.eval_episodes * 100
-    hours = (
-        paper.learning_starts / env_rate
-        + (paper.steps - paper.learning_starts) / loop_rate
-        + eval_transitions / env_rate
-    ) / 3600
+
+    def project(env_r: float, loop_r: float) -> float:
+        return (
+            paper.learning_starts / env_r
+            + (paper.steps - paper.learning_starts) / loop_r
+            + eval_transitions / env_r
+        ) / 3600
+
+    hours, hours_cpu = project(env_rate, loop_rate), project(env_cpu, loop_cpu)
     # Fig. 3 left: 3 repetitions of (one isolated run per body + one joint run), same budget each.
     fig3_hours = 3 * (k + 1) * hours
     names = "+".join(args.bodies)
-    print(f"TD3 on {names} ({k} bodies, one {args.backend} batch), torch 1 thread")
-    print(f"  env alone           {env_rate:9.1f} transitions/s   ({env_rate * 5:.0f} env steps/s)")
-    print(f"  gradient steps      {grad_rate:9.1f} steps/s (batch 256, critics 256-256)")
-    print(f"  training loop       {loop_rate:9.1f} transitions/s (collect + 1 gradient step each)")
+    load = os.getloadavg()[0]
     print(
-        f"  projected: paper preset (1e6 transitions, {n_evals} evaluations) {hours:.1f} h per "
-        f"run; Fig. 3 left (3 x ({k} isolated + 1 joint) runs) {fig3_hours:.0f} h on one core"
+        f"TD3 on {names} ({k} bodies, one {args.backend} batch), torch 1 thread, load average "
+        f"{load:.1f} on {os.cpu_count()} cores; rates per wall second (per CPU second)"
+    )
+    print(f"  env alone       {env_rate:8.1f} ({env_cpu:.1f}) transitions/s, 5 env steps each")
+    print(f"  gradient steps  {grad_rate:8.1f} ({grad_cpu:.1f}) steps/s (batch 256)")
+    print(f"  training loop   {loop_rate:8.1f} ({loop_cpu:.1f}) transitions/s (1 grad step each)")
+    print(
+        f"  projected: paper preset (1e6 transitions, {n_evals} evaluations) {hours:.1f} h per run "
+        f"({hours_cpu:.1f} h of CPU); Fig. 3 left (3 x ({k} isolated + 1 joint) runs) "
+        f"{fig3_hours:.0f} h"
     )
     if args.json:
-        note = f"{names}, {args.backend}, torch 1 thread" + (", --quick" if args.quick else "")
+        note = f"{names}, {args.backend}, torch 1 thread, load {load:.1f}" + (
+            ", --quick" if args.quick else ""
+        )
         rows = [
             {
                 "figure": "TD3 env transitions/s (4 bodies, one batch)",
@@ -115,7 +129,7 @@ def main() -> None:
                 "unit": "transitions/s",
                 "goal": "",
                 "met": None,
-                "note": note + "; 1 transition = 1 decision = 5 env steps",
+                "note": note + f"; 1 transition = 5 env steps; {env_cpu:.1f} per CPU second",
             },
             {
                 "figure": "TD3 gradient steps/s",
@@ -123,7 +137,7 @@ def main() -> None:
                 "unit": "steps/s",
                 "goal": "",
                 "met": None,
-                "note": note + "; batch 256, Global FC actor, critics 256-256",
+                "note": note + f"; batch 256, critics 256-256; {grad_cpu:.1f} per CPU second",
             },
             {
                 "figure": "TD3 training loop transitions/s",
@@ -131,7 +145,7 @@ def main() -> None:
                 "unit": "transitions/s",
                 "goal": "",
                 "met": None,
-                "note": note + "; collect + 1 gradient step per transition",
+                "note": note + f"; 1 gradient step per transition; {loop_cpu:.1f} per CPU second",
             },
             {
                 "figure": "TD3 paper preset, projected",
@@ -139,8 +153,8 @@ def main() -> None:
                 "unit": "h",
                 "goal": "",
                 "met": None,
-                "note": f"1e6 transitions, {n_evals} evaluations; projected from the rates "
-                f"above, not run; Fig. 3 left = {fig3_hours:.0f} h",
+                "note": f"1e6 transitions, {n_evals} evaluations; projected from the wall rates "
+                f"above, not run ({hours_cpu:.1f} h of CPU); Fig. 3 left = {fig3_hours:.0f} h",
             },
         ]
         _rows_out(args.json, rows)
