@@ -31,7 +31,19 @@ ASSESS_KEY = 5
 ALPHA = 0.05
 ASSESSMENT_FILE = "assessment.json"
 ASSESSMENT_PNG = "assessment.png"
-_SUMMARY = ("mean_ratio", "t_statistic", "p_ttest", "matched", "worse", "better", "failed")
+_SUMMARY = (
+    "mean_ratio",
+    "t_statistic",
+    "p_ttest",
+    "matched",
+    "worse",
+    "better",
+    "failed",
+    "relative_performance",
+    "paper_ratio_mean",
+    "w_signed_rank",
+    "p_signed_rank",
+)
 
 
 def _clean(v: Any) -> Any:
@@ -83,6 +95,10 @@ def compare(
         else:
             verdict.append("worse" if s_fit[b] < t_fit[b] else "better")
     good = ratio[ok]
+    from morphdistill import stats as _stats
+
+    _rel = _stats.relative_performance(s_fit[ok], t_fit[ok], offset)
+    _w = _stats.signed_rank(s_fit[ok], t_fit[ok])
     if len(good) >= 2:
         t = stats.ttest_1samp(good, 1.0)
         t_stat, p_t = float(t.statistic), float(t.pvalue)
@@ -103,6 +119,13 @@ def compare(
         "worse": verdict.count("worse"),
         "better": verdict.count("better"),
         "failed": verdict.count("failed"),
+        # morphdistill.stats: which ratio the paper's definition allows here (student / teacher
+        # needs every teacher fitness > 0, else the shifted fallback, named), the plain ratio's
+        # mean where defined, and the offset-free paired test of student - teacher over bodies
+        "relative_performance": _rel.label,
+        "paper_ratio_mean": float(np.nanmean(plain[ok])) if np.isfinite(plain[ok]).any() else None,
+        "w_signed_rank": _w.statistic,
+        "p_signed_rank": _w.p,
     }
 
 
@@ -111,9 +134,16 @@ def assess(
     *,
     runs: int | None = None,
     executor: Any = None,
+    teacher_returns: np.ndarray | None = None,
+    bodies: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Evaluate `RUN/student.npz` and the teachers on the teachers' bodies; write
-    `RUN/assessment.json` and `RUN/assessment.png`; return the assessment document."""
+    `RUN/assessment.json` and `RUN/assessment.png`; return the assessment document.
+
+    `teacher_returns` (T', runs), from an earlier assessment of the same teachers with the same
+    seed and runs (`teacher_returns_of`), skips the teachers' episodes: students trained on one
+    dataset are then compared with the very same teacher runs. `bodies` (indices into the
+    teachers) restricts the assessment to those bodies (side-by-side screening)."""
     from morphdistill.controllers import load_controller
     from morphdistill.distill.dataset import load_teachers
     from morphdistill.distill.run import read_run
@@ -128,6 +158,8 @@ def assess(
         raise ValueError(f"runs must be >= 1; got {runs}")
     kind, params, _ = load_controller(run / STUDENT_FILE)
     teachers = load_teachers(run / DATASET_FILE)
+    if bodies is not None:
+        teachers = teachers.subset(np.asarray(bodies, np.int64), teachers.spec)
     common = dict(
         repeats=runs,
         executor=executor,
@@ -145,15 +177,25 @@ def assess(
             seed=np.random.SeedSequence(cfg.seed, spawn_key=(ASSESS_KEY, 0)),
             **common,
         )
-    tea = evaluate(
-        doc["task"],
-        teachers.bodies,
-        teachers.params,
-        kind="global_fc",
-        seed=np.random.SeedSequence(cfg.seed, spawn_key=(ASSESS_KEY, 1)),
-        **common,
-    )
-    stats = compare(stu.returns, tea.returns, offset=cfg.ratio_offset)
+    if teacher_returns is None:
+        tea = evaluate(
+            doc["task"],
+            teachers.bodies,
+            teachers.params,
+            kind="global_fc",
+            seed=np.random.SeedSequence(cfg.seed, spawn_key=(ASSESS_KEY, 1)),
+            **common,
+        )
+        tea_returns, tea_errors = tea.returns, tea.errors
+    else:
+        tea_returns = np.asarray(teacher_returns, np.float64)
+        if tea_returns.shape != (len(teachers), runs):
+            raise ValueError(
+                f"teacher_returns must have shape ({len(teachers)}, {runs}); "
+                f"got {tea_returns.shape}"
+            )
+        tea_errors = [None if np.isfinite(r).all() else "teacher failed" for r in tea_returns]
+    stats = compare(stu.returns, tea_returns, offset=cfg.ratio_offset)
     from morphdistill.bodies import format_body
 
     bodies = []
@@ -170,9 +212,9 @@ def assess(
                 "difference": stats["difference"][b],
                 "p_ranksum": stats["p_ranksum"][b],
                 "verdict": stats["verdict"][b],
-                "error": stu.errors[b] or tea.errors[b],
+                "error": stu.errors[b] or tea_errors[b],
                 "student_returns": stu.returns[b],
-                "teacher_returns": tea.returns[b],
+                "teacher_returns": tea_returns[b],
             }
         )
     out = {
@@ -187,7 +229,7 @@ def assess(
     }
     out = _clean(out)
     atomic_write_text(run / ASSESSMENT_FILE, json.dumps(out, indent=2) + "\n")
-    plot_assessment(stu.returns, tea.returns, cfg.ratio_offset, run / ASSESSMENT_PNG, stats)
+    plot_assessment(stu.returns, tea_returns, cfg.ratio_offset, run / ASSESSMENT_PNG, stats)
     return out
 
 

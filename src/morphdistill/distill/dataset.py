@@ -313,9 +313,11 @@ class StudentData:
     """
 
     def __init__(self, kind: str, obs: np.ndarray, act: np.ndarray) -> None:
-        if kind not in ("global_fc", "global_tx", "modular_fc"):
+        from morphdistill.controllers.models import is_global
+
+        if kind not in ("global_tx", "modular_fc") and not is_global(kind):
             raise ValueError(f"unknown student kind {kind!r}")
-        self.kind = kind
+        self.kind = "global_fc" if is_global(kind) else kind  # wider / deeper: the same view
         self.obs = np.asarray(obs, dtype=np.float64)
         self.act = np.asarray(act, dtype=np.float64)
         if kind == "modular_fc":

@@ -127,6 +127,15 @@ def _record(run: Path, doc: dict, cfg: DistillConfig, teachers, executor: Any) -
     )
 
 
+def _train_run(run: Path, doc: dict, cfg: DistillConfig, *, resume: bool, executor: Any):
+    """Train the student; with `cfg.dagger_iters`, then the DAgger rounds (`distill.dagger`)."""
+    if cfg.dagger_iters:
+        from morphdistill.distill.dagger import run_dagger
+
+        return run_dagger(run, doc["task"], cfg, resume=resume, executor=executor)
+    return train(run, cfg, resume=resume)
+
+
 def _executor(name: str, workers: int | None, address: str | None):
     from morphdistill.evaluation.executors import make_executor
 
@@ -185,12 +194,15 @@ def run_distill(
 
         ex = _executor(executor, workers, address)
         try:
-            _record(out, doc, cfg, teachers, ex)
-        except DatasetError as exc:
-            raise DatasetError(f"{exc}; {out} is kept: continue it with --resume {out}") from None
+            try:
+                _record(out, doc, cfg, teachers, ex)
+            except DatasetError as exc:
+                raise DatasetError(
+                    f"{exc}; {out} is kept: continue it with --resume {out}"
+                ) from None
+            return _train_run(out, doc, cfg, resume=False, executor=ex)
         finally:
             ex.close()
-        return train(out, cfg)
     finally:
         logging.getLogger("morphdistill.distill").removeHandler(handler)
         handler.close()
@@ -225,15 +237,60 @@ def resume_distill(
         _write_json(run / CONFIG_FILE, doc)
     handler = _attach_log(run)
     try:
-        if not (run / DATASET_FILE).is_file():
-            log.info("dataset missing: recording it again")
-            teachers = select_teachers(doc["map"], cfg.teachers)
-            ex = _executor(executor, workers, address)
-            try:
+        ex = _executor(executor, workers, address)
+        try:
+            if not (run / DATASET_FILE).is_file():
+                log.info("dataset missing: recording it again")
+                teachers = select_teachers(doc["map"], cfg.teachers)
                 _record(run, doc, cfg, teachers, ex)
-            finally:
-                ex.close()
-        return train(run, cfg, resume=True)
+            return _train_run(run, doc, cfg, resume=True, executor=ex)
+        finally:
+            ex.close()
     finally:
         logging.getLogger("morphdistill.distill").removeHandler(handler)
         handler.close()
+
+
+# Config fields that decide the recorded dataset: a forked run must share them with its source.
+RECORDING_FIELDS = (
+    "teachers",
+    "episodes",
+    "max_decisions",
+    "train_fraction",
+    "collect_block",
+    "seed",
+    "backend",
+)
+
+
+def fork_run(src: str | Path, out: str | Path, cfg: DistillConfig) -> Path:
+    """A new run folder `out` that trains with `cfg` on the dataset of run `src` (hard-linked,
+    or copied across file systems): training-only remedies compared on the very same pairs.
+    Train it with `resume_distill(out)`.
+
+    Raises:
+        DistillRunError: `out` holds a run, `src` has no dataset, or `cfg` differs from the
+            source's config in a field that decides the recording (`RECORDING_FIELDS`).
+    """
+    import os
+    import shutil
+
+    src, out = Path(src), Path(out)
+    doc, src_cfg = read_run(src)
+    if (out / CONFIG_FILE).exists():
+        raise DistillRunError(f"{out} already holds a run; continue it with --resume {out}")
+    differ = [f for f in RECORDING_FIELDS if getattr(cfg, f) != getattr(src_cfg, f)]
+    if differ:
+        raise DistillRunError(
+            f"cannot reuse the dataset of {src}: {', '.join(differ)} differ from its config"
+        )
+    if not (src / DATASET_FILE).is_file():
+        raise DistillRunError(f"{src} has no {DATASET_FILE} to reuse")
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src / DATASET_FILE, out / DATASET_FILE)
+    except OSError:
+        shutil.copyfile(src / DATASET_FILE, out / DATASET_FILE)
+    new = dict(doc, config=config_to_dict(cfg), versions=versions(), dataset_from=str(src))
+    _write_json(out / CONFIG_FILE, new)
+    return out

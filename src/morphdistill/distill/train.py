@@ -181,10 +181,12 @@ def checkpoint_steps(run: Path) -> list[int]:
     return sorted(int(m.group(1)) for p in folder.iterdir() if (m := _CKPT.match(p.name)))
 
 
-def load_latest_checkpoint(run: Path) -> dict | None:
+def load_latest_checkpoint(run: Path, accept=None) -> dict | None:
     """The newest readable checkpoint's state, or None if there is none.
 
     An unreadable one is logged by name, renamed `*.corrupt` (kept) and the previous one is tried.
+    `accept(state)` may raise to reject one that reads but does not fit the run (tensor shapes,
+    optimizer groups): it is treated exactly like a corrupt one.
     """
     import torch
 
@@ -198,6 +200,8 @@ def load_latest_checkpoint(run: Path) -> dict | None:
                 _CKPT.match(path.name).group(1)
             ):
                 raise ValueError("not a distillation checkpoint of this step")
+            if accept is not None:
+                accept(state)
             return state
         except Exception as exc:  # any unreadable file: report it, keep it, fall back
             log.warning(
@@ -207,6 +211,31 @@ def load_latest_checkpoint(run: Path) -> dict | None:
             )
             path.rename(path.with_name(path.name + ".corrupt"))
     return None
+
+
+def _fits(model, optimizer):
+    """A check that a checkpoint's model, optimizer and counters load into copies of this run's."""
+
+    def check(state: dict) -> None:
+        import copy
+
+        trial = copy.deepcopy(model)
+        trial.load_state_dict(state["model"])  # strict: names and shapes
+        opt = type(optimizer)(trial.parameters(), **optimizer.defaults)
+        opt.load_state_dict(state["optimizer"])  # group and parameter counts
+        for param in trial.parameters():  # Adam's moments must match their parameter
+            moments = opt.state.get(param, {})
+            for name in ("exp_avg", "exp_avg_sq"):
+                if name in moments and tuple(moments[name].shape) != tuple(param.shape):
+                    raise ValueError(
+                        f"optimizer {name} has shape {tuple(moments[name].shape)} for a "
+                        f"parameter of shape {tuple(param.shape)}"
+                    )
+        np.random.default_rng(0).bit_generator.state = json.loads(state["rng"])
+        int(state["step"]), float(state["loss_sum"]), int(state["loss_count"])
+        float(state["wall_time"])
+
+    return check
 
 
 def truncate_metrics(path: Path, step: int) -> None:
@@ -305,7 +334,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
     step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
 
     metrics = run / METRICS_FILE
-    state = load_latest_checkpoint(run) if resume else None
+    state = load_latest_checkpoint(run, accept=_fits(model, optimizer)) if resume else None
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
