@@ -134,7 +134,11 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
         else:
             kind, p, _ = load_controller(c.student_dir(name) / "student.npz")
             params, key = np.tile(p, (len(bodies), 1)), 1
-        with c.executor() as ex:
+        from morphdistill.distill.train import torch_threads
+
+        # Global Tx / Modular FC run one tiny torch forward per robot: torch's default
+        # intra-op threads make each ~50x slower on a busy machine (measured here: 300 vs 5 ms)
+        with c.executor() as ex, torch_threads(1):
             res = evaluate(
                 opts["task"],
                 bodies,

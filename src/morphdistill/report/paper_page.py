@@ -44,6 +44,7 @@ STUDY_JSON = "study.json"
 FIXED_BODIES = ("biped", "worm", "triped", "block")
 MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".svg": "image/svg+xml"}
 VERDICTS = ("agrees", "differs", "inconclusive")
+MAX_CONFIGS = 80  # run configs shown on the page; the rest are counted
 
 _CSS = """
 body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222;
@@ -229,8 +230,13 @@ def _figure_section(
         parts.append(
             '<div class="row gifs">' + "".join(_figure(p, p.stem) for p in gifs) + "</div>"
         )
-    if fig.get("caption"):
-        parts.append(f'<p class="caption"><b>Here:</b> {_e(fig["caption"])}</p>')
+    ours = str(fig.get("caption") or "")
+    theirs = str(paper.get("caption") or "")
+    if theirs and ours.startswith(theirs):  # a study that quotes the paper and adds its own words
+        ours = ours[len(theirs) :].strip()
+        ours = ours[len("Here:") :].strip() if ours.startswith("Here:") else ours
+    if ours:
+        parts.append(f'<p class="caption"><b>Here:</b> {_e(ours)}</p>')
     if paper.get("caption"):
         parts.append(f'<p class="paper"><b>Paper:</b> {_e(paper["caption"])}</p>')
     sizes = fig.get("sample_sizes") or {}
@@ -432,13 +438,21 @@ def _configs_section(run: Path, studies: dict[str, tuple[Path, dict]]) -> str:
         if doc.get("runs"):
             parts.append(_details(f"study {name}: run folders used", doc["runs"]))
     seen = {(run / "config.json").resolve()}
+    shown = 0
+    more = 0
     for path in sorted(run.rglob("config.json")):
         if path.resolve() in seen or len(path.relative_to(run).parts) > 5:
             continue
         seen.add(path.resolve())
+        if shown >= MAX_CONFIGS:  # the paper preset has ~1,400 finetuning runs
+            more += 1
+            continue
         doc = _read_json(path)
         if doc is not None:
             parts.append(_details(str(path.relative_to(run)), doc))
+            shown += 1
+    if more:
+        parts.append(f"<p>... and {more} more <code>config.json</code> files under {_e(run)}.</p>")
     return "".join(parts)
 
 
@@ -475,8 +489,9 @@ def build_paper_report(run: str | Path, out: str | Path, gifs: int = 3) -> Path:
         overview,
     ]
     if stages:
+        total = sum(float(s.get("elapsed_s") or 0.0) for s in stages)
         head.append(
-            "<h3>Stages</h3>"
+            f"<details><summary>Stages: {len(stages)} finished, {total:.0f} s in all</summary>"
             + _table(
                 ["stage", "elapsed (s)", "finished"],
                 [
@@ -484,6 +499,7 @@ def build_paper_report(run: str | Path, out: str | Path, gifs: int = 3) -> Path:
                     for s in stages
                 ],
             )
+            + "</details>"
         )
     head.append(contra)
     sections = []
