@@ -104,3 +104,12 @@ def test_fig3_isolated_solid_joint_dashed(tmp_path):
     plt.close(fig)
     out = plot_td3_curves([*iso, *joint], tmp_path / "fig3.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The command line: the same figure; a folder that is not a TD3 run exits 2.
+    from morphdistill.cli import main
+
+    png = tmp_path / "cli.png"
+    assert main(["plot-td3", *map(str, [*iso, *joint]), "--out", str(png)]) == 0
+    assert png.stat().st_size > 0
+    assert main(["plot-td3", str(tmp_path), "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["plot-td3", str(iso[0]), "--out", str(tmp_path / "x.txt")]) == 2
+    assert not (tmp_path / "x.png").exists()

@@ -142,3 +142,22 @@ def test_bad_resume_exits_2(joint_run, tmp_path, capsys):
     assert main(["train-td3", "--body", "worm", "--out", str(joint_run)]) == 2
     assert "already holds a run" in capsys.readouterr().err
     assert main(["train-td3", "--body", "worm", "--out", "a", "--resume", "b"]) == 2
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    assert main(["train-td3", "--body", "worm", "--out", str(tmp_path / "busy")]) == 2
+    assert "holds other files" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "busy").iterdir()) == ["notes.txt"]
+
+
+@pytest.mark.evogym
+def test_resume_on_evogym_continues_the_curve(tmp_path):
+    # evogym's C++ episodes in progress cannot be checkpointed: the resumed run starts new
+    # episodes, and the curve continues (no duplicated or missing rows, the step counter right).
+    run = tmp_path / "evo"
+    args = ["--body", "worm", "--preset", "smoke", "--max-decisions", "3", "--eval-every", "20"]
+    args += ["--learning-starts", "10", "--backend", "evogym", "--no-progress"]
+    assert main(["train-td3", *args, "--steps", "20", "--out", str(run)]) == 0
+    res = resume_td3(run, steps=40)
+    assert res.step == 40
+    assert [r["step"] for r in _rows(run)] == [0, 20, 40]
+    assert "episodes in progress restarted" in (run / "log.txt").read_text()

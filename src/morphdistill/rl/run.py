@@ -288,7 +288,10 @@ def _rng_untouched():
             random.setstate(py_state)
 
 
-def _eval_rows(doc, cfg, model, env, bodies, step, n_updates, wall) -> list[dict]:
+def _eval_rows(
+    doc, cfg, model, env, bodies, step, n_updates, wall
+) -> tuple[list[dict], np.ndarray]:
+    """The rows of one evaluation (one per body) and the actor's Global FC parameters."""
     from morphdistill.evaluation import evaluate
     from morphdistill.rl.agent import actor_to_global_fc
 
@@ -503,6 +506,8 @@ def run_td3(
         raise TD3RunError(f"--out {out}: expected a folder; it is a file")
     if (out / CONFIG_FILE).exists():
         raise TD3RunError(f"{out} already holds a run; continue it with --resume {out}")
+    if out.is_dir() and any(p.name != ".lock" for p in out.iterdir()):
+        raise TD3RunError(f"--out {out}: expected a new or empty folder; it holds other files")
     out.mkdir(parents=True, exist_ok=True)
     with run_lock(out):
         if (out / CONFIG_FILE).exists():
