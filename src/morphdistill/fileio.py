@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from collections.abc import Callable
@@ -12,9 +13,15 @@ from typing import Any
 def atomic_write_bytes(path: str | Path, write: Callable[[Any], None]) -> Path:
     """Call `write(fileobj)` on a temp file next to `path`, fsync, then rename it to `path`.
 
-    A crash leaves either the old file or the new one, never half a file.
+    A crash or a failed write (disk full, read-only folder) leaves either the old file or the new
+    one, never half a file, and no temp file; the OSError goes to the caller (`cli.main` prints
+    it as one line).
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    if path.exists() and not path.is_file():  # a device or FIFO: never replace it with a file
+        raise OSError(errno.EINVAL, "not a regular file; refusing to replace it", str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:

@@ -69,12 +69,35 @@ class ArgumentParser(argparse.ArgumentParser):
     Subparsers inherit the class (argparse uses `type(parent)` for them).
     """
 
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        ns, rest = super().parse_known_args(args, namespace)
+        problem = _executor_conflict(ns)
+        if problem:
+            self.error(problem)
+        return ns, rest
+
     def error(self, message: str):  # type: ignore[override]
         # "argument --fps: must be >= 1; got '-5'" reads better as "--fps must be >= 1; got '-5'"
         if message.startswith("argument ") and ": must be " in message:
             opt, rest = message[len("argument ") :].split(": ", 1)
             message = f"{opt.split('/')[-1]} {rest}"
         raise UsageError(f"{self.prog}: {message}")
+
+
+def _executor_conflict(ns: argparse.Namespace) -> str | None:
+    """Executor options that the chosen executor would silently ignore."""
+    ex = getattr(ns, "executor", None)
+    if ex is None:
+        return None
+    if getattr(ns, "address", None) is not None and ex != "dask":
+        return f"--address is for --executor dask; got --executor {ex}"
+    if getattr(ns, "connect_timeout", None) is not None and ex != "dask":
+        return f"--connect-timeout is for --executor dask; got --executor {ex}"
+    if ex == "serial":
+        for opt in ("workers", "timeout"):
+            if getattr(ns, opt, None) is not None:
+                return f"--{opt} is for --executor process or dask; got --executor serial"
+    return None
 
 
 def _int(text: str) -> int:
@@ -192,7 +215,7 @@ def add_executor_options(p: argparse.ArgumentParser, timeout: bool = False) -> N
     p.add_argument(
         "--connect-timeout",
         type=positive_float,
-        default=DEFAULT_CONNECT_TIMEOUT,
+        default=None,
         metavar="SECONDS",
         help=f"give up reaching the Dask scheduler after this long (default "
         f"{DEFAULT_CONNECT_TIMEOUT:g})",
@@ -316,6 +339,8 @@ def check_choice(error: type[Exception], name: str, value: Any, known: Sequence[
 
 def check_new_folder(path: str | Path, option: str) -> Path:
     """A folder a command will create or fill: not an existing file, its parent not a file."""
+    if not str(path).strip():
+        raise UsageError(f"{option} must name a path; got {str(path)!r}")
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {path}: expected a folder; it is a file")
@@ -329,6 +354,8 @@ def check_new_folder(path: str | Path, option: str) -> Path:
 
 def check_new_file(path: str | Path, option: str, suffixes: Sequence[str] = ()) -> Path:
     """A file a command will write: not an existing folder, its parent not a file."""
+    if not str(path).strip():
+        raise UsageError(f"{option} must name a path; got {str(path)!r}")
     path = Path(path)
     if path.is_dir():
         raise UsageError(f"{option} {path}: expected a file; it is a folder")
@@ -347,6 +374,8 @@ def check_new_file(path: str | Path, option: str, suffixes: Sequence[str] = ()) 
 
 def check_run_folder(path: str | Path, option: str = "RUN") -> Path:
     """An existing run folder (holds config.json)."""
+    if not str(path).strip():
+        raise UsageError(f"{option} must name a path; got {str(path)!r}")
     path = Path(path)
     if not path.exists():
         raise UsageError(f"{option} {path}: no such run folder")

@@ -26,7 +26,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--kind",
-        default="global_fc",
+        default=None,
         type=V.controller_kind,
         help="controller kind for --controller random: global_fc (default), modular_fc or "
         "global_tx",
@@ -83,10 +83,15 @@ def resolve_common(args: argparse.Namespace, bodies: list[str]):
         raise UsageError(f"invalid body: {exc}") from None
     try:
         if args.controller == "random":
-            kind = args.kind
+            kind = args.kind or "global_fc"
             params = init_params(kind, np.random.default_rng(args.seed))
         else:
             kind, params, _ = load_controller(args.controller)
+            if args.kind is not None and args.kind != kind:
+                raise UsageError(
+                    f"--kind {args.kind} conflicts with {args.controller}, which holds a {kind} "
+                    "controller (--kind is for --controller random)"
+                )
     except (ControllerFileError, UnknownControllerError) as exc:
         raise UsageError(str(exc)) from None
     return task, backend, body_list, kind, params

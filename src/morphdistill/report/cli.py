@@ -29,7 +29,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", default="random", help="'random' or a controller .npz file")
     p.add_argument(
         "--kind",
-        default="global_fc",
+        default=None,
         type=V.controller_kind,
         help="kind for --controller random: global_fc (default), modular_fc or global_tx",
     )

@@ -37,8 +37,17 @@ def read_run_config(run: Path) -> tuple[str, ExploreConfig | EvolveConfig]:
         raise RunError(f"{run} is not a run folder (no {CONFIG_FILE})")
     try:
         doc = json.loads(path.read_text())
-        kind = doc["kind"]
+        kind = doc["kind"] if isinstance(doc, dict) else None
+        if kind is None:
+            raise RunError(f"{path} names no run kind; {run} is not a morphdistill run folder")
+        if kind not in ("explore", "evolve"):
+            raise RunError(
+                f"{run} is a {kind!r} run, not an explore or evolve run (the search commands "
+                "read those)"
+            )
         cls = {"explore": ExploreConfig, "evolve": EvolveConfig}[kind]
         return kind, config_from_dict(cls, doc["config"], str(path))
-    except (json.JSONDecodeError, KeyError, TypeError, ConfigError) as exc:
-        raise RunError(f"cannot read {path}: {exc}") from None
+    except RunError:
+        raise
+    except (ConfigError, ValueError, KeyError, TypeError, AttributeError, OSError) as exc:
+        raise RunError(f"cannot read {path}: {type(exc).__name__}: {exc}") from None
