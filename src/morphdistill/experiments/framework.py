@@ -329,6 +329,39 @@ def plan(ctx: Context) -> list[Stage]:
     return order
 
 
+def _stage_errors() -> tuple[type[BaseException], ...]:
+    """The libraries' errors about their inputs (a selection larger than the map, an unreachable
+    scheduler, ...): a stage that hits one stops the run with a one-line message."""
+    from morphdistill.controllers import ControllerFileError
+    from morphdistill.distill.config import DistillConfigError
+    from morphdistill.distill.dataset import DatasetError
+    from morphdistill.distill.run import DistillRunError
+    from morphdistill.distill.teachers import TeacherError
+    from morphdistill.distill.train import TrainError
+    from morphdistill.evaluation.executors import ExecutorError
+    from morphdistill.search.config import ConfigError
+    from morphdistill.search.runfolder import RunError
+
+    errors: list[type[BaseException]] = [
+        ControllerFileError,
+        DistillConfigError,
+        DatasetError,
+        DistillRunError,
+        TeacherError,
+        TrainError,
+        ExecutorError,
+        ConfigError,
+        RunError,
+    ]
+    try:
+        from morphdistill.rl import TD3ConfigError, TD3RunError
+
+        errors += [TD3ConfigError, TD3RunError]
+    except ImportError:  # pragma: no cover - rl is part of the package
+        pass
+    return tuple(errors)
+
+
 def _write_stages(root: Path, records: list[dict]) -> None:
     atomic_write_text(root / STAGES_FILE, "".join(json.dumps(r) + "\n" for r in records))
 
@@ -422,7 +455,13 @@ def run_studies(
             if stop_after is not None and len(done) >= stop_after:
                 break
             t0 = time.monotonic()
-            result = stage.run(ctx)
+            try:
+                result = stage.run(ctx)
+            except _stage_errors() as exc:
+                raise StudyError(
+                    f"stage {stage.name}: {exc}; the finished stages are kept: fix the cause and "
+                    f"continue with --resume {root}"
+                ) from None
             elapsed = time.monotonic() - t0
             rec = {
                 "stage": stage.name,
