@@ -213,9 +213,14 @@ class Context:
         folder = Path(folder)
         ex = {k: self.executor_kw.get(k) for k in ("workers", "address")}
         ex["executor"] = self.executor_kw.get("executor", "serial")
-        ov = {k: v for k, v in overrides.items() if k != "assess_runs"}
+        ov = {k: v for k, v in overrides.items() if k not in ("assess_runs", "recipe")}
         if self._fresh(folder):
-            cfg = build_config("paper", None, {**ov, "assess_runs": overrides.get("assess_runs")})
+            cfg = build_config(
+                "paper",
+                None,
+                {**ov, "assess_runs": overrides.get("assess_runs")},
+                recipe=overrides.get("recipe"),  # a named recipe (distill.toml), under the keys
+            )
             if recordings is not None:
                 ex["recordings"] = recordings
             run_distill(folder, map_run, cfg, **ex)

@@ -35,6 +35,7 @@ _DISTILL_FLAGS = {
     "val_every": "--val-every",
     "checkpoint_every": "--checkpoint-every",
     "backend": "--backend",
+    "recipe": "--recipe",
 }
 
 
@@ -101,7 +102,7 @@ def map_stage(ctx: Context) -> Stage:
 def distill_overrides(ctx: Context, spec: str, model: str, **extra: Any) -> dict[str, Any]:
     """A shared student's distill config keys: [<preset>.distill], then [<preset>.distill_<model>]
     (e.g. fewer steps for the slow Global Tx), then teachers, model, seed and `extra`."""
-    return {
+    ov = {
         **ctx.settings("distill"),
         **ctx.settings(f"distill_{model}"),
         "teachers": spec,
@@ -109,6 +110,9 @@ def distill_overrides(ctx: Context, spec: str, model: str, **extra: Any) -> dict
         "seed": ctx.seed,
         **extra,
     }
+    if "recipe" in extra and "model" not in extra:
+        del ov["model"]  # a named recipe brings its own student model
+    return ov
 
 
 def recordings_dir(ctx: Context) -> Path:
@@ -128,8 +132,8 @@ def student_stage(
     folder = ctx.student_dir(name)
     ov = distill_overrides(ctx, spec, model, **extra)
     # relative cost: CPU seconds measured by benchmarks/study_costs.py (docs/studies.md)
-    step_s = {"global_tx": 0.25}.get(ov["model"], 0.001)
-    episode_s = 6.0 if ov["model"] == "global_tx" else 0.12
+    step_s = {"global_tx": 0.25}.get(ov.get("model", model), 0.001)
+    episode_s = 6.0 if ov.get("model", model) == "global_tx" else 0.12
     cost = ov.get("steps", 100_000) * step_s + 20 * ov.get("assess_runs", 10) * episode_s
     store = recordings_dir(ctx)
 
