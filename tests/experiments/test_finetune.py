@@ -102,3 +102,15 @@ def test_finetune_study_at_smoke(unseen_finetune_run):
         }
         assert len(seeds) == 1
     assert np.isfinite([float(r["start_fitness"]) for r in rows]).all()
+
+
+def test_speed_verdict():
+    from morphdistill.experiments.finetune import speed_verdict
+
+    assert speed_verdict([], []) == ("agrees", "")  # faster everywhere
+    v, notes = speed_verdict(["walker 95%"], [])
+    assert v == "differs" and "significantly slower on walker 95%" in notes
+    v, notes = speed_verdict([], [("bridgewalker 99%", 4)])
+    assert v == "inconclusive" and "only 4 runs per start" in notes
+    v, notes = speed_verdict([], [("walker 90%", 30), ("walker 95%", 3)])
+    assert v == "differs" and "not faster on walker 90%" in notes and "95%" not in notes

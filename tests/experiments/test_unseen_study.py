@@ -120,3 +120,18 @@ def test_report_of_a_real_run_names_every_figure_and_renders(unseen_finetune_run
         pytest.skip(str(exc))
     assert seen.errors == []
     assert len(seen.images) == page.count('src="data:image/') and seen.ok, seen.images
+
+
+def test_fig11_verdict_needs_both_tests_and_enough_bodies():
+    from morphdistill.experiments.unseen_study import _verdict_11
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(-3.0, 0.5, size=40)
+    better = model_comparison(base + 0.5 + rng.normal(0, 0.1, 40), base, "Global FC")
+    same = model_comparison(base + rng.normal(0, 0.1, 40), base, "Modular FC")
+    few = model_comparison(base[:5] + rng.normal(0, 0.1, 5), base[:5], "Global Tx")
+    assert _verdict_11({"global_fc": better}) == ("agrees", "")
+    v, notes = _verdict_11({"global_fc": better, "modular_fc": same})
+    assert v == "differs" and notes.startswith("Modular FC beats the closest map controller on")
+    v, notes = _verdict_11({"global_fc": better, "global_tx": few})
+    assert v == "inconclusive" and "only 5 unseen bodies" in notes

@@ -297,6 +297,29 @@ def _median(x: list[float]) -> float:
     return float(np.median(v)) if v else math.nan
 
 
+def speed_verdict(slower: list[str], unsure: list[tuple[str, int]]) -> tuple[str, str]:
+    """Fig. 12's verdict from the (task, q) cells where the student start was significantly slower
+    (`slower`) or not significantly different (`unsure`, with the runs per start); every other cell
+    was significantly faster, as the paper found."""
+    big = [u for u, n in unsure if n >= MIN_RUNS_FOR_VERDICT]
+    if slower or big:
+        notes = (
+            "the distilled start is not faster on "
+            + ", ".join([*slower, *big])
+            + " (paper: faster everywhere, all p < .01)"
+            + (f"; it is significantly slower on {', '.join(slower)}" if slower else "")
+            + "."
+        )
+        return "differs", notes
+    if unsure:
+        return "inconclusive", (
+            f"only {min(n for _, n in unsure)} runs per start: no significant difference on "
+            + ", ".join(u for u, _ in unsure)
+            + "; too few runs to contradict the paper."
+        )
+    return "agrees", ""
+
+
 def summarize(ctx: Context) -> dict[str, Any]:
     from morphdistill import stats as S
     from morphdistill.experiments.paper import figure_entry, paper_compare
@@ -344,24 +367,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         ["task", "quantity", "n_per_start", "median_student", "median_closest", "z", "p"],
         table,
     )
-    if slower or any(n >= MIN_RUNS_FOR_VERDICT for _, n in unsure):
-        verdict = "differs"
-        notes = (
-            "the distilled start is not faster on "
-            + ", ".join([*slower, *(u for u, n in unsure if n >= MIN_RUNS_FOR_VERDICT)])
-            + " (paper: faster everywhere, all p < .01)"
-            + (f"; significantly slower on {', '.join(slower)}" if slower else "")
-            + "."
-        )
-    elif unsure:
-        verdict = "inconclusive"
-        notes = (
-            f"only {min(n for _, n in unsure)} runs per start: no significant difference on "
-            + ", ".join(u for u, _ in unsure)
-            + "; too few runs to contradict the paper."
-        )
-    else:
-        verdict, notes = "agrees", ""
+    verdict, notes = speed_verdict(slower, unsure)
     images = [_box_plot(rows, s, root / "figures"), _curve_plot(rows, s, root / "figures")]
     n_bodies = len(read_chosen(ctx))
     ours = {
