@@ -24,6 +24,7 @@ import datetime as _dt
 import importlib
 import json
 import shutil
+import statistics
 import sys
 import time
 import tomllib
@@ -42,6 +43,7 @@ STUDY_FILE = "study.json"
 STATS_FILE = "stats.json"
 COMMANDS_FILE = "commands.txt"
 PRESETS = ("smoke", "demo", "laptop", "paper")
+STAGE_OVERHEAD = 2.0  # cost units (about CPU seconds) every stage pays: imports, files, pools
 
 
 class StudyError(ValueError):
@@ -447,9 +449,14 @@ def run_studies(
         records = [r for r in read_jsonl(root / STAGES_FILE) if "stage" in r]
         done = {r["stage"]: r for r in records}
         ctx.results.update({k: r.get("result") for k, r in done.items()})
-        total_cost = sum(s.cost for s in stages)
-        done_cost = sum(s.cost for s in stages if s.name in done)
+        cost = {s.name: s.cost + STAGE_OVERHEAD for s in stages}
+        left_cost = sum(c for name, c in cost.items() if name not in done)
         spent = sum(float(r.get("elapsed_s", 0.0)) for r in records)
+        # seconds per unit of cost, one per finished stage; the median ignores a stage that paid a
+        # one-time price (numba compiling the engine, the first imports)
+        rates = [
+            float(r.get("elapsed_s", 0.0)) / cost[r["stage"]] for r in records if r["stage"] in cost
+        ]
         t_start = time.monotonic()
         n = len(stages)
         if done:
@@ -479,9 +486,9 @@ def run_studies(
             ctx.results[stage.name] = json.loads(json.dumps(result))
             _write_stages(root, records)
             spent += elapsed
-            done_cost += stage.cost
-            rate = spent / done_cost if done_cost > 0 else 0.0
-            left = rate * (total_cost - done_cost)
+            left_cost -= cost[stage.name]
+            rates.append(elapsed / cost[stage.name])
+            left = statistics.median(rates) * left_cost
             say(
                 f"[{k}/{n}] {stage.name}: {_fmt_s(elapsed)} (elapsed {_fmt_s(spent)}, "
                 f"about {_fmt_s(left)} left)"
