@@ -134,6 +134,8 @@ def student_stage(
     # relative cost: CPU seconds measured by benchmarks/study_costs.py (docs/studies.md)
     step_s = {"global_tx": 0.25}.get(ov.get("model", model), 0.001)
     episode_s = 6.0 if ov.get("model", model) == "global_tx" else 0.12
+    episode_s *= (ov.get("max_decisions") or 100) / 100
+    # about 20 teachers' assessment (the map's size is not known before it exists)
     cost = ov.get("steps", 100_000) * step_s + 20 * ov.get("assess_runs", 10) * episode_s
     store = recordings_dir(ctx)
 
