@@ -22,14 +22,18 @@ def atomic_write_bytes(path: str | Path, write: Callable[[Any], None]) -> Path:
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
     if path.exists() and not path.is_file():  # a device or FIFO: never replace it with a file
         raise OSError(errno.EINVAL, "not a regular file; refusing to replace it", str(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:  # name the file the user asked for, not our temp file
+        if exc.filename is not None and str(exc.filename) != str(tmp):
+            raise
+        raise OSError(exc.errno, f"cannot write: {exc.strerror or exc}", str(path)) from None
     finally:
         if tmp.exists():
             tmp.unlink()

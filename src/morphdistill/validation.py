@@ -44,6 +44,7 @@ __all__ = [
     "check_new_file",
     "check_new_folder",
     "check_run_folder",
+    "check_writable",
     "coerce_fields",
     "controller_kind",
     "float_range",
@@ -369,6 +370,29 @@ def check_new_file(path: str | Path, option: str, suffixes: Sequence[str] = ()) 
             if not parent.is_dir():
                 raise UsageError(f"{option} {path}: {parent} is a file, not a folder")
             break
+    return path
+
+
+def check_writable(path: str | Path, option: str, folder: bool = False) -> Path:
+    """Probe that a file can be created where `path` (a file, or a `folder` to fill) will go.
+
+    The nearest existing folder at or above `path` (its parent for a file) gets a temp file,
+    removed at once, so a read-only folder (EROFS, EACCES) or a full disk fails before any work
+    is done.
+    """
+    import tempfile
+
+    path = Path(path)
+    where = path if folder else path.parent
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    try:
+        with tempfile.NamedTemporaryFile(dir=where, prefix=".morphdistill-probe-"):
+            pass
+    except OSError as exc:
+        raise UsageError(
+            f"{option} {path}: cannot write into {where} ({exc.strerror or exc})"
+        ) from None
     return path
 
 

@@ -154,10 +154,11 @@ def _distill(args: argparse.Namespace) -> int:
 
     if (args.out is None) == (args.resume is None):
         raise UsageError("distill: give exactly one of --out RUN (new run) or --resume RUN")
+
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import resume_distill, run_distill
     from morphdistill.evaluation.executors import connect_timeout_default
-    from morphdistill.validation import check_new_folder, run_lock
+    from morphdistill.validation import check_new_folder, check_writable, run_lock
 
     ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
     try:
@@ -190,6 +191,7 @@ def _distill(args: argparse.Namespace) -> int:
             cfg = build_config(args.preset or "paper", args.config, overrides, recipe=args.recipe)
             maps = args.map[0] if len(args.map) == 1 else args.map
             check_new_folder(args.out, "--out")
+            check_writable(args.out, "--out", folder=True)
             with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out):
                 result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
     except _errors() as exc:

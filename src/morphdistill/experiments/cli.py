@@ -53,7 +53,12 @@ def _unseen(args: argparse.Namespace) -> int:
     from morphdistill.evaluation import make_executor
     from morphdistill.evaluation.executors import ExecutorError
     from morphdistill.experiments.unseen import run_unseen
-    from morphdistill.validation import check_new_folder, max_decisions_arg, run_lock
+    from morphdistill.validation import (
+        check_new_folder,
+        check_writable,
+        max_decisions_arg,
+        run_lock,
+    )
 
     out = check_new_folder(args.out, "--out")
     for opt, path in (("--map", args.map), ("--student", args.student)):
@@ -61,6 +66,20 @@ def _unseen(args: argparse.Namespace) -> int:
             raise UsageError(f"{opt} {path}: no such run folder or file")
     if not Path(args.map).is_dir():
         raise UsageError(f"--map {args.map}: expected an explore run folder; it is a file")
+    student_cfg = Path(args.student) / "config.json"
+    if Path(args.student).is_dir() and student_cfg.is_file():
+        import json
+
+        try:
+            kind = json.loads(student_cfg.read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            kind = None
+        if kind != "distill":
+            raise UsageError(
+                f"--student {args.student} is a {kind!r} run; expected a distill run folder or a "
+                "controller .npz"
+            )
+    check_writable(out, "--out", folder=True)
     try:
         with (
             make_executor(

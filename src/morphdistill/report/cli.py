@@ -63,15 +63,18 @@ def _report(args: argparse.Namespace) -> int:
 
     if args.gifs < 0:
         raise UsageError(f"--gifs must be an integer >= 0; got {args.gifs}")
-    from morphdistill.validation import check_new_file
+    from morphdistill.validation import check_new_file, check_writable
 
     for run in args.runs:
         if not Path(run).is_dir():
             if not Path(run).exists():
                 raise UsageError(f"report: run folder not found: {run}")
             raise UsageError(f"report: RUN {run} must be a run folder; it is a file")
+        if not (Path(run) / "config.json").is_file() and not is_study_run(run):
+            raise UsageError(f"report: {run} is not a run folder (no config.json)")
     out = args.out or str(Path(args.runs[0]) / "report.html")
     check_new_file(out, "--out", (".html", ".htm"))
+    check_writable(out, "--out")
     studies = [r for r in args.runs if is_study_run(r)]
     if studies and len(args.runs) > 1:
         raise UsageError(
@@ -97,9 +100,10 @@ def _render(args: argparse.Namespace) -> int:
     from morphdistill.evaluation.policies import make_policy
     from morphdistill.report.gif import save_gif
     from morphdistill.sim import rollout
-    from morphdistill.validation import check_new_file, max_decisions_arg
+    from morphdistill.validation import check_new_file, check_writable, max_decisions_arg
 
     check_new_file(args.out, "--out", (".gif",))
+    check_writable(args.out, "--out")
     task, backend, (body,), kind, params = resolve_common(args, [args.body])
     # The same noise stream as `evaluate --seed S` uses for its first repeat of the first body.
     rng = np.random.default_rng(item_seed(np.random.SeedSequence(args.seed), 0, 0))

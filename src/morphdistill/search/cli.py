@@ -155,12 +155,13 @@ def _run(args: argparse.Namespace, kind: str) -> int:
     from morphdistill.evaluation.executors import ExecutorError
     from morphdistill.search.config import ConfigError, EvolveConfig, ExploreConfig, build_config
     from morphdistill.search.runner import RunError, run_search
-    from morphdistill.validation import check_new_folder
+    from morphdistill.validation import check_new_folder, check_writable
 
     if (args.out is None) == (args.resume is None):
         raise UsageError(f"{kind}: give exactly one of --out RUN (new run) or --resume RUN")
     if args.out is not None:
         check_new_folder(args.out, "--out")
+        check_writable(args.out, "--out", folder=True)
     cfg = None
     try:
         if args.resume:
