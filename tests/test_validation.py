@@ -452,3 +452,22 @@ def test_a_run_of_another_kind_says_so(tmp_path, small_params, capsys):
         code, err = run_cli(capsys, argv)
         assert_one_line(code, err, message)
     assert sorted(p.name for p in run.iterdir()) == listing
+
+
+def test_progress_bars_follow_no_progress(capsys):
+    from morphdistill.progress import progress, progress_bar
+
+    with progress(False):
+        bar = progress_bar(10, 2, "distill")
+        bar.update(3)
+        assert bar.n == 5 and type(bar).__name__ == "_NoBar"
+    with progress(True):
+        bar = progress_bar(10, 0, "distill")
+        bar.update(10)
+        bar.close()
+    assert "distill" in capsys.readouterr().err  # a real tqdm bar on stderr
+    from morphdistill.cli import build_parser
+
+    sub = build_parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    for cmd in ("explore", "evolve", "distill"):
+        assert "--no-progress" in sub[cmd].format_help(), cmd

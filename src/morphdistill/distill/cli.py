@@ -105,6 +105,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
     )
     _executor_options(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
     p.add_argument(
         "--resume", default=None, metavar="RUN", help="continue the run in RUN from its own config"
@@ -158,16 +159,18 @@ def _distill(args: argparse.Namespace) -> int:
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import resume_distill, run_distill
     from morphdistill.evaluation.executors import connect_timeout_default
+    from morphdistill.progress import progress
     from morphdistill.validation import check_new_folder, check_writable, run_lock
 
     ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
+    bars = progress(False if args.no_progress else None)
     try:
         if args.resume:
             reject_options_with_resume(
                 args, _RUN_OPTIONS, "--steps and --executor/--workers/--address"
             )
             _check_distill_run(args.resume, "--resume")
-            with connect_timeout_default(args.connect_timeout), run_lock(args.resume):
+            with connect_timeout_default(args.connect_timeout), run_lock(args.resume), bars:
                 result = resume_distill(args.resume, steps=args.steps, **ex)
         else:
             if args.map is None:
@@ -192,7 +195,7 @@ def _distill(args: argparse.Namespace) -> int:
             maps = args.map[0] if len(args.map) == 1 else args.map
             check_new_folder(args.out, "--out")
             check_writable(args.out, "--out", folder=True)
-            with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out):
+            with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out), bars:
                 result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
     except _errors() as exc:
         raise UsageError(str(exc)) from None

@@ -354,6 +354,9 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
 
     start, val_loss = step, float("nan")
     t0 = time.perf_counter() - wall
+    from morphdistill.progress import progress_bar
+
+    bar = progress_bar(cfg.steps, step, "distill")  # off with `distill --no-progress`
     while step < cfg.steps:
         idx = batches.indices(rng)
         loss = batches.loss(model, idx)
@@ -378,6 +381,8 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
             _append_metrics(metrics, row)
             log.info("step %d: train %.6g, val %.6g", step, row["train_loss"], val_loss)
             loss_sum, loss_count = 0.0, 0
+            bar.update(step - bar.n)
+            bar.set_postfix(val=f"{val_loss:.4g}", refresh=False)
         if step % cfg.checkpoint_every == 0 or last:
             save_checkpoint(
                 run,
@@ -394,6 +399,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
                 cfg.keep_checkpoints,
             )
 
+    bar.close()
     if step == start:  # resumed a finished run: measure the final model again
         model.eval()
         val_loss = mse_over(model, val_set, **vkw)
