@@ -156,6 +156,8 @@ def _distill(args: argparse.Namespace) -> int:
     if (args.out is None) == (args.resume is None):
         raise UsageError("distill: give exactly one of --out RUN (new run) or --resume RUN")
 
+    from pathlib import Path
+
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import resume_distill, run_distill
     from morphdistill.evaluation.executors import connect_timeout_default
@@ -198,6 +200,11 @@ def _distill(args: argparse.Namespace) -> int:
             with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out), bars:
                 result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
     except _errors() as exc:
+        from morphdistill.evaluation.executors import ExecutorError
+
+        run = args.resume or args.out
+        if isinstance(exc, ExecutorError) and (Path(run) / "config.json").is_file():
+            raise UsageError(f"{exc}; {run} is kept: continue it with --resume {run}") from None
         raise UsageError(str(exc)) from None
     print(f"{result.student}: step {result.step}, validation MSE {result.val_loss:.6g}")
     return 0
