@@ -218,3 +218,44 @@ def test_recipes_resolve_over_the_preset(tmp_path):
     argv = ["distill", "--map", str(tmp_path), "--recipe", "nope", "--out", str(tmp_path / "x")]
     assert main(argv) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_students_trained_together_equal_students_trained_alone(tmp_path):
+    """Three students (float32, one with the actuator-slot loss, one balanced) on one synthetic
+    dataset, trained together, end where each trained alone ends (up to float rounding of the
+    batched products), and each run folder is complete."""
+    from distill_synthetic import synthetic_dataset
+
+    from morphdistill.distill.config import build_config
+    from morphdistill.distill.run import CONFIG_FILE, KIND, fork_run
+    from morphdistill.distill.together import train_together
+    from morphdistill.distill.train import TrainError, train
+
+    base = tmp_path / "base"
+    base.mkdir()
+    synthetic_dataset(base / "dataset.h5", n_teachers=4, pairs_each=200)
+    cfg = build_config("smoke", overrides={"dtype": "float32", "steps": 60, "batch_size": 32})
+    doc = {
+        "kind": KIND,
+        "map": "synthetic",
+        "task": "walker",
+        "n_teachers": 4,
+        "config": dataclasses.asdict(cfg),
+        "versions": {},
+    }
+    (base / CONFIG_FILE).write_text(json.dumps(doc))
+    cfgs = [
+        cfg,
+        dataclasses.replace(cfg, loss="actuators"),
+        dataclasses.replace(cfg, sampling="per_teacher"),
+    ]
+    runs = [fork_run(base, tmp_path / f"t{i}", c) for i, c in enumerate(cfgs)]
+    together = train_together(runs, cfgs)
+    for i, c in enumerate(cfgs):
+        alone = train(fork_run(base, tmp_path / f"a{i}", c), c)
+        np.testing.assert_allclose(together[i].params, alone.params, rtol=0, atol=1e-5)
+        assert load_controller(runs[i] / "student.npz")[2]["trained_together"] == 3
+        assert (runs[i] / "metrics.jsonl").read_text().count("\n") == 3  # val_every 20
+    assert not np.allclose(together[0].params, together[1].params)
+    with pytest.raises(TrainError, match="share steps"):
+        train_together(runs[:2], [cfg, dataclasses.replace(cfg, steps=61)])

@@ -48,7 +48,7 @@ REMEDIES: dict[str, dict] = {
         "model": "global_fc_w256_d2",
         "loss": "actuators",
         "dagger_iters": 2,
-        "dagger_episodes": 5,
+        "dagger_episodes": 1,
         "dagger_steps": "0.5x",
     },
 }
@@ -279,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--diagnose", action="store_true")
     p.add_argument("--single", default="", help="teacher ranks for single-teacher controls")
     p.add_argument("--unseen", default="", help="remedies to run unseen (10 pairs) for")
+    p.add_argument("--unseen-runs", type=int, default=10, help="runs per unseen body")
     p.add_argument("--max-decisions", type=int, default=0)
     p.add_argument("--steps", type=int, default=100_000, help="base Adam steps (paper 100,000)")
     args = p.parse_args(argv)
@@ -311,6 +312,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.assess_bodies and args.assess_bodies < n_teachers:
         rng = np.random.default_rng(np.random.SeedSequence(args.seed, spawn_key=(9,)))
         bodies = np.sort(rng.choice(n_teachers, size=args.assess_bodies, replace=False))
+    if args.diagnose and not (out / "diagnosis.json").exists():
+        diagnose(base, out, workers=args.workers)
+    if args.single and not (out / "single_teacher.json").exists():
+        ranks = [int(x) for x in args.single.split(",")]
+        single_teacher(base, out, ranks, steps=20_000, runs=args.runs, workers=args.workers)
     teacher_returns = None
     rows = []
     for name in names:
@@ -362,11 +368,6 @@ def main(argv: list[str] | None = None) -> int:
         )
         log.info("%s: %s", name, rows[-1])
         _write_summary(out, rows, timing, args)
-    if args.diagnose:
-        diagnose(base, out, workers=args.workers)
-    if args.single:
-        ranks = [int(x) for x in args.single.split(",")]
-        single_teacher(base, out, ranks, steps=20_000, runs=args.runs, workers=args.workers)
     for name in [n for n in args.unseen.split(",") if n]:
         from morphdistill.experiments.unseen import run_unseen
 
@@ -380,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
                 out / name,
                 target,
                 pairs=10,
-                runs=args.runs,
+                runs=args.unseen_runs,
                 seed=args.seed,
                 max_decisions=args.max_decisions or None,
                 executor=ex,

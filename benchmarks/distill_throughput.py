@@ -1,0 +1,235 @@
+"""Distillation training speed: steps/s of the three students against a plain torch loop, side by
+side in one run (issue 10, item 3).
+
+    python benchmarks/distill_throughput.py [--quick] [--json PATH] [--device cpu|cuda|auto]
+
+For each student (Global FC, Modular FC, Global Tx) on one synthetic dataset of real shape
+(201-value global views, 25-slot targets; batch 128):
+
+* `plain torch`: the loop a new user writes: a float64 module, `torch.optim.Adam()` defaults,
+  numpy batches converted per step (the paper's code does this);
+* `distill float64`: `morphdistill.distill.train.train` with the paper's config (bit for bit the
+  results of earlier versions);
+* `distill float32`: the same with `dtype = "float32"` (device tensors, fused Adam);
+* `together x12`: 12 Global FC students trained at once (`distill.together.train_together`),
+  reported per student-step.
+
+Every variant runs the same number of steps in the same process, one after the other, with one
+torch thread (the config default), so the ratios are measured side by side. 100k-step times are
+projected from the measured rate. Rows for `make bench` go to `--json` (see /tmp/team/bench_api.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "distill"))
+
+
+def _dataset(folder: Path) -> Path:
+    from distill_synthetic import synthetic_dataset
+
+    from morphdistill.distill.config import build_config
+    from morphdistill.distill.run import CONFIG_FILE, KIND
+
+    run = folder / "base"
+    run.mkdir()
+    synthetic_dataset(run / "dataset.h5", n_teachers=20, pairs_each=1000, seed=0)
+    cfg = build_config("paper")
+    doc = {
+        "kind": KIND,
+        "map": "synthetic",
+        "task": "walker",
+        "n_teachers": 20,
+        "config": dataclasses.asdict(cfg),
+        "versions": {},
+    }
+    (run / CONFIG_FILE).write_text(json.dumps(doc))
+    return run
+
+
+def plain_loop(kind: str, obs: np.ndarray, act: np.ndarray, steps: int) -> float:
+    """steps/s of the naive loop (float64, numpy batches, default Adam)."""
+    import torch
+
+    from morphdistill.controllers import make_model
+    from morphdistill.distill.dataset import StudentData
+
+    data = StudentData(kind, obs, act)
+    model = make_model(kind)
+    model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        x, y = data.batch(rng.integers(0, len(data), size=128))
+        loss = torch.mean((model(torch.from_numpy(x)) - torch.from_numpy(y)) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        loss.item()
+    return steps / (time.perf_counter() - t0)
+
+
+def distill_rate(base: Path, folder: Path, kind: str, steps: int, **changes) -> float:
+    """steps/s of `train` (validation every 100 steps on 4096 pairs and one final checkpoint
+    included, as in a real run)."""
+    from morphdistill.distill.run import fork_run, read_run
+    from morphdistill.distill.train import read_metrics, train
+
+    _, cfg = read_run(base)
+    cfg = dataclasses.replace(
+        cfg, model=kind, steps=steps, checkpoint_every=steps, val_every=100, **changes
+    )
+    out = folder / f"{kind}-{changes.get('dtype', 'float64')}-{changes.get('device', 'cpu')}"
+    fork_run(base, out, cfg)
+    train(out, cfg)
+    return steps / read_metrics(out / "metrics.jsonl")[-1]["wall_time"]
+
+
+def together_rate(base: Path, folder: Path, n: int, steps: int, dtype: str) -> float:
+    """student-steps/s of `n` Global FC students trained together."""
+    from morphdistill.distill.run import fork_run, read_run
+    from morphdistill.distill.together import train_together
+
+    _, cfg = read_run(base)
+    runs, cfgs = [], []
+    for i in range(n):
+        c = dataclasses.replace(
+            cfg, steps=steps, checkpoint_every=steps, dtype=dtype, val_every=100
+        )
+        runs.append(fork_run(base, folder / f"tog-{dtype}-{i}", c))
+        cfgs.append(c)
+    t0 = time.perf_counter()
+    train_together(runs, cfgs)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="fewer steps (a few minutes)")
+    p.add_argument("--json", default=None, metavar="PATH", help="write make-bench rows")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    args = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from morphdistill.distill.dataset import load_dataset
+    from morphdistill.distill.train import resolve_device
+
+    device = resolve_device(args.device)
+    steps = {"global_fc": 3000, "modular_fc": 1000, "global_tx": 20}
+    if not args.quick:
+        steps = {k: v * 4 for k, v in steps.items()}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        base = _dataset(folder)
+        data = load_dataset(base / "dataset.h5")
+        rates: dict[str, dict[str, float]] = {}
+        for kind, n in steps.items():
+            r = {
+                "plain torch": plain_loop(kind, data.obs_train, data.act_train, n),
+                "distill float64": distill_rate(base, folder, kind, n),
+                "distill float32": distill_rate(base, folder, kind, n, dtype="float32"),
+            }
+            if device != "cpu":
+                r[f"distill float32 {device}"] = distill_rate(
+                    base, folder, kind, n, dtype="float32", device=device
+                )
+            rates[kind] = r
+        rates["global_fc"]["together x12 float32 (per student)"] = together_rate(
+            base, folder, 12, steps["global_fc"], "float32"
+        )
+    print(f"torch {torch.__version__}, 1 thread, batch 128, device {device}; steps/s")
+    for kind, r in rates.items():
+        plain = r["plain torch"]
+        for name, v in r.items():
+            print(
+                f"  {kind:<10} {name:<36} {v:9.1f} steps/s  {v / plain:5.2f}x plain  "
+                f"100k steps: {1e5 / v:8.1f} s"
+            )
+    fc32 = 1e5 / rates["global_fc"]["distill float32"]
+    fc_tog = 1e5 / rates["global_fc"]["together x12 float32 (per student)"]
+    tx_key = f"distill float32 {device}" if device != "cpu" else "distill float32"
+    tx = 1e5 / rates["global_tx"][tx_key] / 3600
+    cores = os.cpu_count()
+    rows.append(
+        _row(
+            "Global FC 100k steps, float32",
+            fc32,
+            "s",
+            "<= 30 s",
+            fc32 <= 30,
+            f"batch 128, 1 thread, {cores} cores; plain torch loop "
+            f"{1e5 / rates['global_fc']['plain torch']:.0f} s",
+        )
+    )
+    rows.append(
+        _row(
+            "Global FC 100k steps, 12 together (per student)",
+            fc_tog,
+            "s",
+            "<= 30 s",
+            fc_tog <= 30,
+            "train_together, float32",
+        )
+    )
+    rows.append(
+        _row(
+            f"Global Tx 100k steps, float32 ({device})",
+            tx,
+            "h",
+            "<= 1.5 h",
+            tx <= 1.5,
+            f"projected from {steps['global_tx']} steps; plain torch loop "
+            f"{1e5 / rates['global_tx']['plain torch'] / 3600:.1f} h",
+        )
+    )
+    md = 1e5 / rates["modular_fc"]["distill float32"]
+    rows.append(
+        _row(
+            "Modular FC 100k steps, float32",
+            md,
+            "s",
+            "",
+            None,
+            f"plain torch loop {1e5 / rates['modular_fc']['plain torch']:.0f} s",
+        )
+    )
+    for r in rows:
+        print(
+            f"{r['figure']}: {r['value']:.1f} {r['unit']} (goal {r['goal'] or '-'}) "
+            f"{'' if r['met'] is None else ('met' if r['met'] else 'NOT met')}"
+        )
+    if args.json:
+        tmp = args.json + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(rows, f, indent=1)
+        os.replace(tmp, args.json)
+    return 0
+
+
+def _row(figure, value, unit, goal, met, note):
+    return {
+        "figure": figure,
+        "value": float(value),
+        "unit": unit,
+        "goal": goal,
+        "met": met,
+        "note": note,
+    }
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
