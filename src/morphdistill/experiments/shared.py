@@ -254,6 +254,12 @@ def save(fig: Any, path: Path) -> str:
     from morphdistill.fileio import save_figure
 
     path.parent.mkdir(parents=True, exist_ok=True)
+    for ax in fig.axes:  # plain tick labels: no "+1" offset above the axis
+        try:
+            ax.ticklabel_format(axis="y", useOffset=False)
+        except AttributeError:  # an axis without a scalar formatter (e.g. a colour bar's)
+            pass
+    fig.tight_layout()
     save_figure(fig, path)
     plt().close(fig)
     return f"{path.parent.name}/{path.name}"
