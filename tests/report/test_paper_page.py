@@ -35,7 +35,7 @@ def test_page_names_every_figure_in_order_and_marks_what_was_not_run(fake_reprod
     assert "data:image/gif;base64," in sec10
     sec11 = page[page.index('id="fig-11"') :].split("</section>")[0]
     assert "2.0e-05" in sec11 and "greater" in sec11
-    assert "finetune" in page[page.index('id="fig-12"') :]
+    assert "the <code>finetune</code> study started but has not finished" in page
     assert "Configs" in page and "study teachers: resolved configs" in page
 
 
@@ -61,9 +61,12 @@ def test_report_cli_dispatches_reproduce_runs(fake_reproduce_run, tmp_path):
     assert r.returncode == 0, r.stderr
     page = (tmp_path / "u.html").read_text()
     assert page.count("not run</b>") == len(FIGURES) - 2
-    r = subprocess.run([*CMD, "report", str(single), str(tmp_path)], capture_output=True, text=True)
+    other = tmp_path / "other"  # any other run folder
+    other.mkdir()
+    (other / "config.json").write_text('{"kind": "explore"}')
+    r = subprocess.run([*CMD, "report", str(single), str(other)], capture_output=True, text=True)
     assert r.returncode == 2 and "reported on its own" in r.stderr
-    assert not (tmp_path / "report.html").exists()
+    assert not (single / "report.html").exists()
 
 
 def test_page_in_a_real_browser(fake_reproduce_run, tmp_path, browser_check):

@@ -215,9 +215,14 @@ def _figure_section(
     parts = [f'<section id="fig-{n}"><h2>Figure {n}. {_e(title)}</h2>']
     if fig is None or folder is None:
         cmd = not_run_command(study, run, preset, task, reproduce)
+        started = (run / study).is_dir() and not (run / study / STUDY_JSON).is_file()
+        why = (
+            f"the <code>{study}</code> study started but has not finished (no study.json)"
+            if started
+            else f"no <code>{study}</code> study in this run has figure {n}"
+        )
         parts.append(
-            f'<div class="notrun"><b>not run</b>: no <code>{study}</code> study in this run has '
-            f"figure {n}. Make it with <code>{_e(cmd)}</code>.</div>"
+            f'<div class="notrun"><b>not run</b>: {why}. Make it with <code>{_e(cmd)}</code>.</div>'
         )
         if paper.get("caption"):
             parts.append(f'<p class="paper"><b>Paper:</b> {_e(paper["caption"])}</p>')
