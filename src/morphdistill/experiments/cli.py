@@ -135,6 +135,12 @@ def _study_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default=None, choices=_PRESETS, help="budget (default smoke)")
     p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
     V.add_executor_options(p)
+    p.add_argument(
+        "--map",
+        default=None,
+        metavar="MAP",
+        help="use this finished explore run (read-only) instead of growing RUN/map",
+    )
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
     p.add_argument("--resume", default=None, metavar="RUN", help="continue the run in RUN")
 
@@ -169,7 +175,7 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
     try:
         if args.resume:
             reject_options_with_resume(
-                args, ("task", "preset", "seed"), "--executor/--workers/--address"
+                args, ("task", "preset", "seed", "map"), "--executor/--workers/--address"
             )
             if kind == "study" and args.name is not None:
                 raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
@@ -181,9 +187,10 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
                 names,
                 kind=kind,
                 preset=args.preset or "smoke",
-                task=args.task or "walker",
+                task=args.task or (None if args.map else "walker"),
                 seed=0 if args.seed is None else args.seed,
                 executor=ex,
+                map_run=args.map,
             )
             root = args.out
     except StudyError as exc:

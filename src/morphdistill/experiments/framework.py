@@ -116,6 +116,7 @@ class Context:
     all_settings: dict[str, dict[str, Any]]
     executor_kw: dict[str, Any] = field(default_factory=dict)
     results: dict[str, Any] = field(default_factory=dict)
+    external_map: Path | None = None  # an existing explore run used read-only instead of RUN/map
 
     # -- places ---------------------------------------------------------------------------------
     def study_dir(self, name: str) -> Path:
@@ -124,13 +125,15 @@ class Context:
 
     @property
     def map_dir(self) -> Path:
-        return self.root / "map"
+        return self.external_map if self.external_map is not None else self.root / "map"
 
     def student_dir(self, name: str) -> Path:
         return self.root / "students" / name
 
     def rel(self, path: Path) -> str:
         """`path` as `RUN/...` (for commands.txt and study.json: independent of where RUN is)."""
+        if self.external_map is not None and Path(path) == self.external_map:
+            return str(path)
         try:
             return str(Path("RUN") / Path(path).relative_to(self.root))
         except ValueError:
@@ -336,6 +339,29 @@ def plan(ctx: Context) -> list[Stage]:
     return order
 
 
+def _map_generation(run: Path) -> int:
+    from morphdistill.search.archive_view import load_run_state
+
+    return int(load_run_state(run)[2]["generation"])
+
+
+def _check_map(run: Path, task: str | None) -> tuple[Path, str]:
+    """(absolute path, task) of an explore run with a checkpoint; the task must match."""
+    from morphdistill.search.runfolder import RunError, read_run_config
+    from morphdistill.sim import get_task
+
+    try:
+        kind, cfg = read_run_config(run)
+        if kind != "explore":
+            raise StudyError(f"--map {run}: an {kind!r} run; give an explore (map) run")
+        _map_generation(run)
+    except RunError as exc:
+        raise StudyError(f"--map {run}: {exc}") from None
+    if task is not None and get_task(task).env_id != get_task(cfg.task).env_id:
+        raise StudyError(f"--map {run} explored {cfg.task!r}; --task was {task!r}")
+    return run.resolve(), cfg.task
+
+
 def _stage_errors() -> tuple[type[BaseException], ...]:
     """The libraries' errors about their inputs (a selection larger than the map, an unreachable
     scheduler, ...): a stage that hits one stops the run with a one-line message."""
@@ -379,12 +405,13 @@ def run_studies(
     *,
     kind: str = "study",
     preset: str = "smoke",
-    task: str = "walker",
+    task: str | None = "walker",
     seed: int = 0,
     resume: bool = False,
     executor: dict[str, Any] | None = None,
     echo: Callable[[str], None] | None = None,
     stop_after: int | None = None,
+    map_run: str | Path | None = None,
 ) -> Context:
     """Run (or continue) studies in the folder `root`.
 
@@ -397,6 +424,8 @@ def run_studies(
         executor: {"executor", "workers", "address"}; may differ on resume (results do not).
         echo: where the stage lines go (default: stderr).
         stop_after: stop after this many stages are finished in total (tests).
+        map_run: an existing, finished explore run to use (read-only) instead of growing RUN/map;
+            its task is the run's task (ignored with `resume`).
 
     Raises:
         StudyError: a bad name or preset, a folder that holds a run, or one that holds none.
@@ -413,6 +442,7 @@ def run_studies(
         kind, studies = doc["kind"], list(doc["studies"])
         preset, task, seed = doc["preset"], doc["task"], int(doc["seed"])
         settings = doc["settings"]
+        map_run = doc.get("map")
     else:
         settings = load_settings(preset)
         studies = list(studies or [])
@@ -421,9 +451,13 @@ def run_studies(
         from morphdistill.sim import UnknownTaskError, get_task
 
         try:
-            get_task(task)
+            if task is not None:
+                get_task(task)
         except UnknownTaskError as exc:
             raise StudyError(f"--task: {exc}") from None
+        if map_run is not None:
+            map_run, task = _check_map(Path(map_run), task)
+        task = task or "walker"
         if (root / CONFIG_FILE).exists():
             raise StudyError(f"{root} already holds a run; continue it with --resume {root}")
         if root.exists() and any(root.iterdir()):
@@ -438,7 +472,11 @@ def run_studies(
             "executor": executor,
             "versions": versions(),
         }
+        if map_run is not None:
+            doc["map"] = str(map_run)
     ctx = Context(root, kind, tuple(studies), preset, task, seed, settings, executor)
+    if map_run is not None:
+        ctx.external_map = Path(map_run)
     stages = plan(ctx)  # before anything is written: a study's stages() may check its inputs
     from morphdistill.validation import run_lock
 
@@ -449,6 +487,14 @@ def run_studies(
         records = [r for r in read_jsonl(root / STAGES_FILE) if "stage" in r]
         done = {r["stage"]: r for r in records}
         ctx.results.update({k: r.get("result") for k, r in done.items()})
+        if ctx.external_map is not None and "map" in done:
+            now = _map_generation(ctx.external_map)
+            if now != done["map"]["result"].get("generation"):
+                used = done["map"]["result"].get("generation")
+                raise StudyError(
+                    f"the map {ctx.external_map} is at generation {now}, but this run's finished "
+                    f"stages used generation {used}: give studies a finished map (or a copy of it)"
+                )
         cost = {s.name: s.cost + STAGE_OVERHEAD for s in stages}
         left_cost = sum(c for name, c in cost.items() if name not in done)
         spent = sum(float(r.get("elapsed_s", 0.0)) for r in records)

@@ -89,13 +89,18 @@ def map_stage(ctx: Context) -> Stage:
     cost = ov.get("generations", 1) * 16 * ov.get("repeats", 5) * md / 100 * 0.12  # CPU s
 
     def run(c: Context) -> dict[str, Any]:
-        from morphdistill.search.archive_view import read_metrics
+        from morphdistill.search.archive_view import load_run_state, read_metrics
 
-        c.explore(c.map_dir, ov)
-        rows = read_metrics(c.map_dir)
+        if c.external_map is None:
+            c.explore(c.map_dir, ov)
+        gen = int(load_run_state(c.map_dir)[2]["generation"])
+        rows = [r for r in read_metrics(c.map_dir) if r.get("generation", 0) <= gen]
         last = rows[-1] if rows else {}
-        return {k: last.get(k) for k in ("generation", "filled", "max_fitness", "mean_fitness")}
+        keys = ("filled", "max_fitness", "mean_fitness")
+        return {"generation": gen, **{k: last.get(k) for k in keys}}
 
+    if ctx.external_map is not None:
+        return Stage("map", run, cost=1.0, commands=(f"# map: the existing run {ctx.map_dir}",))
     return Stage("map", run, cost=cost, commands=(search_command(ctx, "explore", ctx.map_dir, ov),))
 
 
