@@ -134,3 +134,17 @@ def test_single_study_and_usage_errors(tmp_path):
     assert r.returncode == 2 and "--studies" in r.stderr and not (tmp_path / "Y").exists()
     r = _run("reproduce", "--resume", str(s), "--preset", "demo")
     assert r.returncode == 2 and "--preset" in r.stderr
+    # --map must be an explore run: a study folder is refused before anything is written
+    r = _run("study", "teachers", "--map", str(s), "--out", str(tmp_path / "Z"))
+    assert r.returncode == 2 and "--map" in r.stderr and not (tmp_path / "Z").exists()
+    r = _run(
+        "study",
+        "teachers",
+        "--map",
+        str(s / "map"),
+        "--task",
+        "bridgewalker",
+        "--out",
+        str(tmp_path / "Z"),
+    )
+    assert r.returncode == 2 and "explored" in r.stderr and not (tmp_path / "Z").exists()
