@@ -406,3 +406,41 @@ def test_fuzzed_controller_files_are_one_line_errors(ws, how, data, frac, byte):
     if not usable:
         code, err = _check(ws, ["evaluate", "--body", "worm", "--controller", str(path)])
         assert code == 2 and "fuzz.npz" in err
+
+
+DISTILL_KEYS = [
+    "teachers", "model", "episodes", "max_decisions", "train_fraction", "collect_block", "steps",
+    "batch_size", "lr", "val_every", "val_samples", "checkpoint_every", "keep_checkpoints",
+    "torch_threads", "seed", "backend", "assess_runs", "ratio_offset", "dtype", "device", "loss",
+    "sampling", "dagger_iters", "recipe", "nope",
+]  # fmt: skip
+DISTILL_SCALARS = st.one_of(
+    SCALARS,
+    st.sampled_from(["all", "top:10%", "best:3", "spread:0", "global_tx", "float32", "cuda"]),
+    st.floats(-1.0, 2.0),
+)
+
+
+@settings(max_examples=100, **SETTINGS)
+@given(table=st.dictionaries(st.sampled_from(DISTILL_KEYS), DISTILL_SCALARS, max_size=5))
+def test_generated_distill_configs_are_rejected_or_round_trip(ws, table):
+    """The same property for `distill --config`: DistillConfigError, or a config the run folder's
+    JSON gives back unchanged (so `--resume` reads it)."""
+    from morphdistill.distill.config import (
+        DistillConfigError,
+        build_config,
+        config_from_dict,
+        config_to_dict,
+    )
+
+    path = Path(ws) / "gen-distill.toml"
+    path.write_text("".join(f"{k} = {_toml_value(v)}\n" for k, v in table.items()))
+    try:
+        cfg = build_config("smoke", path)
+    except DistillConfigError as exc:
+        assert "\n" not in str(exc)
+        argv = ["distill", "--map", str(ws / "map"), "--config", str(path), "--out", str(ws / "n")]
+        code, _ = _check(ws, argv)
+        assert code == 2
+        return
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
