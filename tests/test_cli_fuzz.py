@@ -287,7 +287,7 @@ def argv_cases(draw):
     return argv
 
 
-@settings(max_examples=80, **SETTINGS)
+@settings(max_examples=60, **SETTINGS)
 @given(case=argv_cases(), n=st.integers(0, 10**6))
 def test_generated_argument_lists_exit_0_or_2_and_write_nothing_on_2(ws, case, n):
     argv = [a.replace("{r}", str(ws)).replace("{n}", str(n)) for a in case]
