@@ -61,6 +61,7 @@ def test_report_cli_dispatches_reproduce_runs(fake_reproduce_run, tmp_path):
     assert r.returncode == 0, r.stderr
     page = (tmp_path / "u.html").read_text()
     assert page.count("not run</b>") == len(FIGURES) - 2
+    assert f"morphdistill study map --task walker --preset smoke --out {single}-map" in page
     other = tmp_path / "other"  # any other run folder
     other.mkdir()
     (other / "config.json").write_text('{"kind": "explore"}')

@@ -196,8 +196,14 @@ def _details(summary: str, doc: Any) -> str:
 # -- sections ------------------------------------------------------------------------------------
 def not_run_command(study: str, run: Path, preset: str, task: str, reproduce: bool) -> str:
     """The command that makes a study's figures (shown for a figure that was not run)."""
-    one = f"morphdistill study {study} --task {task} --preset {preset} --out {run / study}"
-    return f"morphdistill reproduce --resume {run}  (or: {one})" if reproduce else one
+    if reproduce:
+        one = f"morphdistill study {study} --task {task} --preset {preset} --out {run / study}"
+        return f"morphdistill reproduce --resume {run}  (or: {one})"
+    # a single study's folder holds one study: the other goes into a folder of its own
+    return (
+        f"morphdistill study {study} --task {task} --preset {preset} "
+        f"--out {run.parent / (run.name + '-' + study)}"
+    )
 
 
 def _figure_section(
