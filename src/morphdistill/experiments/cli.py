@@ -171,7 +171,12 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
 
     if (args.out is None) == (args.resume is None):
         raise UsageError(f"{kind}: give exactly one of --out RUN (new run) or --resume RUN")
-    ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
+    ex = {
+        "executor": args.executor,
+        "workers": args.workers,
+        "address": args.address,
+        "connect_timeout": getattr(args, "connect_timeout", None),
+    }
     try:
         if args.resume:
             reject_options_with_resume(

@@ -155,10 +155,14 @@ class Context:
         """An evaluation executor for `evaluate(..., executor=...)`, closed afterwards."""
         from morphdistill.evaluation import make_executor
 
+        extra = {}
+        if self.executor_kw.get("connect_timeout") is not None:
+            extra["connect_timeout"] = self.executor_kw["connect_timeout"]
         ex = make_executor(
             self.executor_kw.get("executor", "serial"),
             workers=self.executor_kw.get("workers"),
             address=self.executor_kw.get("address"),
+            **extra,
         )
         try:
             yield ex
@@ -188,7 +192,7 @@ class Context:
         from morphdistill.search.runner import run_search
 
         folder = Path(folder)
-        ex = {k: self.executor_kw.get(k) for k in ("workers", "address")}
+        ex = {k: self.executor_kw.get(k) for k in ("workers", "address", "connect_timeout")}
         ex["executor"] = self.executor_kw.get("executor", "serial")
         if self._fresh(folder):
             cls = ExploreConfig if kind == "explore" else EvolveConfig
