@@ -323,10 +323,16 @@ def test_dask_scheduler_lost_mid_run_is_an_executor_error():
     cluster = LocalCluster(
         n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
     )
-    ex = make_executor("dask", address=cluster.scheduler_address, connect_timeout=5)
+    ex = make_executor("dask", address=cluster.scheduler_address, connect_timeout=1)
     try:
         out = ex.run(abs, [-1, -2])
         assert [o.value for o in out] == [1, 2]
+        cluster.scale(0)  # the scheduler stays, its only worker leaves (an ended cluster job)
+        with pytest.raises(ExecutorError, match="has had no workers for 1 s"):
+            ex.run(abs, [-3])
+        cluster.scale(1)
+        cluster.wait_for_workers(1, timeout=30)
+        assert ex.run(abs, [-5])[0].value == 5
         cluster.close()
         with pytest.raises(ExecutorError, match="lost the Dask scheduler"):
             ex.run(abs, [-3, -4])

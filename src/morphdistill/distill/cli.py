@@ -94,7 +94,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--max-decisions",
         type=V.nonneg_int,
         default=None,
-        help="decisions per episode (default, or 0: the task's 100)",
+        help="decisions per episode; 0: the task's 100 (default: the preset's; paper 0)",
     )
     p.add_argument("--val-every", type=V.positive_int, default=None, metavar="N")
     p.add_argument("--checkpoint-every", type=V.positive_int, default=None, metavar="N")

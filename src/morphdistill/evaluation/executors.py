@@ -236,7 +236,9 @@ class DaskExecutor:
                 env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
             )
             self.client = Client(self._cluster)
-        self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or workers)
+        n_up = len(self.client.scheduler_info().get("workers", {}))
+        self._had_workers = n_up > 0
+        self.workers = max(1, n_up or workers)
 
     def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Outcome]:
         self._check_connected()
@@ -257,6 +259,7 @@ class DaskExecutor:
 
     def _result(self, fut: Any) -> Outcome:
         t0 = time.monotonic()
+        no_workers_since: float | None = None
         while True:
             wait_s = self._POLL
             if self.timeout is not None:
@@ -270,6 +273,26 @@ class DaskExecutor:
                     return Outcome(False, error=f"{type(exc).__name__}: {exc}")
                 if self.timeout is not None and time.monotonic() - t0 >= self.timeout:
                     return Outcome(False, error=f"timed out after {self.timeout:g} s")
+                # a scheduler whose workers are all gone (ended cluster jobs) would wait forever;
+                # one whose workers have not come up yet (a queued SLURM job) is waited for
+                now = time.monotonic()
+                n = self._n_workers()
+                self._had_workers = self._had_workers or n > 0
+                if n == 0 and self._had_workers:
+                    no_workers_since = no_workers_since or now
+                    if now - no_workers_since >= self.connect_timeout:
+                        raise ExecutorError(
+                            f"the Dask scheduler at {self.address or 'the local cluster'} has had "
+                            f"no workers for {self.connect_timeout:g} s (--connect-timeout)"
+                        ) from None
+                else:
+                    no_workers_since = None
+
+    def _n_workers(self) -> int:
+        try:
+            return len(self.client.scheduler_info().get("workers", {}))
+        except Exception:  # the client noticing a lost scheduler: judged by _connected
+            return -1
 
     def _connected(self) -> bool:
         return getattr(self.client, "status", "running") == "running"

@@ -85,19 +85,31 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="TOML file of config keys, applied over the preset",
     )
     p.add_argument(
-        "--generations", type=V.positive_int, default=None, help="generations in total (>= 1)"
+        "--generations",
+        type=V.positive_int,
+        default=None,
+        help="generations in total (default: the preset's)",
     )
     p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
     p.add_argument(
-        "--repeats", type=V.positive_int, default=None, help="episodes per evaluation (>= 1)"
+        "--repeats",
+        type=V.positive_int,
+        default=None,
+        help="episodes per evaluation (default: the preset's; paper 5)",
     )
     p.add_argument(
         "--max-decisions",
         type=V.nonneg_int,
         default=None,
-        help="decisions per episode (default, or 0: the task's 100)",
+        help="decisions per episode; 0: the task's 100 (default: the preset's; paper 0)",
     )
-    p.add_argument("--checkpoint-every", type=V.positive_int, default=None, metavar="N")
+    p.add_argument(
+        "--checkpoint-every",
+        type=V.positive_int,
+        default=None,
+        metavar="N",
+        help="generations between checkpoints (default: the preset's)",
+    )
     p.add_argument(
         "--backend",
         default=None,
