@@ -169,7 +169,7 @@ def _distill(args: argparse.Namespace) -> int:
     try:
         if args.resume:
             reject_options_with_resume(
-                args, _RUN_OPTIONS, "--steps and --executor/--workers/--address"
+                args, _RUN_OPTIONS, "--steps, the executor options and --no-progress"
             )
             _check_distill_run(args.resume, "--resume")
             with connect_timeout_default(args.connect_timeout), run_lock(args.resume), bars:

@@ -178,7 +178,7 @@ def _run(args: argparse.Namespace, kind: str) -> int:
     try:
         if args.resume:
             reject_options_with_resume(
-                args, _RUN_OPTIONS, "--generations and --executor/--workers/--address"
+                args, _RUN_OPTIONS, "--generations, the executor options and --no-progress"
             )
         else:
             from morphdistill.sim import UnknownTaskError, get_task
