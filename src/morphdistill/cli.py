@@ -90,6 +90,11 @@ _EXTRA_COMMANDS.append(_add_rl)
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
+    import logging
+
+    # a log line that cannot be written (disk full) must not print a traceback; the write that
+    # fails next reports it as one line
+    logging.raiseExceptions = False
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
