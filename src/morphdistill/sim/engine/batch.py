@@ -8,12 +8,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from morphdistill.bodies import validate
-from morphdistill.sim.physics import StepResult
 from morphdistill.sim.engine import kernels
 from morphdistill.sim.engine.layout import Packed, pack_from_rows, pack_rows
 from morphdistill.sim.engine.observe import cell_tables, global_views
 from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
 from morphdistill.sim.observation import GLOBAL_SIZE, active_cells
+from morphdistill.sim.physics import StepResult
 
 VOXEL_SIZE = 0.1
 UNSTABLE_PENALTY = 3.0
@@ -56,6 +56,7 @@ class EngineBatch:
             cells = active_cells(body)
             self._act_cells[b, : cells.size] = cells
         self._corners, self._mats = cell_tables(self.bodies)
+        self._verlet_arrays()
         self.reset()
 
     # ------------------------------------------------------------------ PhysicsBatch
@@ -70,6 +71,7 @@ class EngineBatch:
         self.snap_vel = np.zeros_like(self.snap_pos)
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
+        self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
         self.colb = np.zeros((self.n, 5, max(2, p.col_start.shape[1])))
         kernels.init_static(
@@ -156,6 +158,26 @@ class EngineBatch:
         (x0.1 units, stale after instability), unstable (B,), steps (B,) completed steps.
         """
         return self._advance(np.asarray(active, dtype=np.int64), n_steps)
+
+    def _verlet_arrays(self) -> None:
+        """Storage of the terrain self-contact candidate lists (kernels.VL_MARGIN): the corner
+        points of moving terrain voxels, their positions at the last build, the lists."""
+        p = self.packed
+        pts = []
+        for b in range(self.n):
+            q = np.flatnonzero(p.t_moving[b, : p.n_ts[b]])
+            pts.append(np.unique(p.vox[b, p.ts[b, q], :4]) if q.size else np.zeros(0, np.int64))
+        width = max(1, max(x.size for x in pts))
+        self.vl_pts = np.zeros((self.n, width), dtype=np.int64)
+        self.vl_meta = np.zeros((self.n, 2), dtype=np.int64)  # [valid, number of points]
+        for b, x in enumerate(pts):
+            self.vl_pts[b, : x.size] = x
+            self.vl_meta[b, 1] = x.size
+        self.vl_ref = np.zeros((self.n, width, 2))
+        nts = max(1, int(p.n_ts.max()))
+        self.vl_start = np.zeros((self.n, nts + 1), dtype=np.int64)
+        busy = p.any_moving.any()
+        self.vl_idx = np.zeros((self.n, 24 * nts if busy else 1), dtype=np.int64)
 
     # ------------------------------------------------------------------ rollout fast path
     def observe(self, rows: np.ndarray, t: float, noise: np.ndarray) -> np.ndarray:
@@ -287,6 +309,11 @@ class EngineBatch:
                 self.boxes,
                 self.colb,
                 float(goal_x),
+                self.vl_ref,
+                self.vl_meta,
+                self.vl_pts,
+                self.vl_start,
+                self.vl_idx,
             )
             short = active[steps[active] < n_steps]
             for b in short:  # stopped (instability, goal): stale COM from then on, as evogym's

@@ -359,6 +359,90 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
         smin[c] = run
 
 
+# Verlet list of the terrain's (soft bridge's) self-contact pairs: rebuilt from the current AABBs
+# when a terrain point has moved more than VL_MARGIN (per axis) since the last build. Two AABBs
+# that overlap now were at most 2 * VL_MARGIN apart at the build, so the list (pairs at most that
+# far apart, in the column scan's visiting order) holds every pair the scan would find, in the
+# same order: exactly the same contacts, without the per-update scan.
+VL_MARGIN = 0.004
+
+
+@njit(cache=True, inline="always")
+def _gap_ok(box, i, j, m):
+    if box[i, 0] - box[j, 2] > m or box[j, 0] - box[i, 2] > m:
+        return False
+    if box[i, 1] - box[j, 3] > m or box[j, 1] - box[i, 3] > m:
+        return False
+    return True
+
+
+@njit(cache=True)
+def _verlet_build(
+    b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+    vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+):  # fmt: skip
+    """Candidates of every relevant terrain voxel q in `_scan_columns` order (columns from q's
+    own leftward, then rightward; voxel order within a column; the same skip rule). False if
+    the list does not fit (the caller then scans)."""
+    m = 2.0 * VL_MARGIN + 1e-9
+    cap = vl_idx.shape[1]
+    n = 0
+    for q in range(nts):
+        vl_start[b, q] = n
+        if not t_relevant[b, q]:
+            continue
+        vi = ts[b, q]
+        s0 = t_col[b, q]
+        if s0 < 0:
+            s0 = 0
+        if s0 > ncols - 1:
+            s0 = ncols - 1
+        for side in range(2):
+            c = s0 if side == 0 else s0 + 1
+            while 0 <= c < ncols:
+                for w in range(col_start[b, c], col_start[b, c] + col_len[b, c]):
+                    r = col_vox[b, w]
+                    if r == q or (t_relevant[b, r] and r < q):
+                        continue
+                    if _gap_ok(box, vi, ts[b, r], m):
+                        if n == cap:
+                            vl_meta[b, 0] = 0
+                            return False
+                        vl_idx[b, n] = r
+                        n += 1
+                c = c - 1 if side == 0 else c + 1
+    vl_start[b, nts] = n
+    for i in range(vl_meta[b, 1]):
+        p = vl_pts[b, i]
+        vl_ref[b, i, 0] = X[p, 0]
+        vl_ref[b, i, 1] = X[p, 1]
+    vl_meta[b, 0] = 1
+    return True
+
+
+@njit(cache=True, inline="always")
+def _verlet_ready(
+    b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+    vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+):  # fmt: skip
+    """True when the candidate list is valid for this update (rebuilt if a point moved too far)."""
+    if vl_meta[b, 0] == 1:
+        for i in range(vl_meta[b, 1]):
+            p = vl_pts[b, i]
+            if (
+                abs(X[p, 0] - vl_ref[b, i, 0]) > VL_MARGIN
+                or abs(X[p, 1] - vl_ref[b, i, 1]) > VL_MARGIN
+            ):
+                vl_meta[b, 0] = 0
+                break
+    if vl_meta[b, 0] == 1:
+        return True
+    return _verlet_build(
+        b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+        vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+    )  # fmt: skip
+
+
 @njit(cache=True)
 def _robot_env(
     b,
@@ -413,6 +497,11 @@ def _robot_env(
     boxes,
     colb,
     goal_x,
+    vl_ref,
+    vl_meta,
+    vl_pts,
+    vl_start,
+    vl_idx,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability, and after the
     step whose centre of mass passes goal_x; np.inf never stops).
@@ -544,35 +633,53 @@ def _robot_env(
                     )
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
-                for q in range(nts):
-                    if t_relevant[b, q]:
-                        nh = _scan_columns(
-                            ts[b, q],
-                            q,
-                            t_col[b, q],
-                            b,
-                            box,
-                            vox,
-                            ts,
-                            t_relevant,
-                            col_start,
-                            col_len,
-                            col_vox,
-                            ncols,
-                            cmin,
-                            cmax,
-                            pmax,
-                            smin,
-                            X,
-                            VT,
-                            sa,
-                            sb,
-                            surf,
-                            cf,
-                            2,
-                            hits,
-                            nh,
-                        )
+                if _verlet_ready(
+                    b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+                    vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+                ):  # fmt: skip
+                    # the candidate list holds every pair the column scan can find, in its order
+                    for q in range(nts):
+                        if t_relevant[b, q]:
+                            vi = ts[b, q]
+                            for w in range(vl_start[b, q], vl_start[b, q + 1]):
+                                vj = ts[b, vl_idx[b, w]]
+                                if _overlap(box, vi, vj):
+                                    nh = _resolve_boxels(
+                                        vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh
+                                    )
+                                    nh = _resolve_boxels(
+                                        vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh
+                                    )
+                else:
+                    for q in range(nts):
+                        if t_relevant[b, q]:
+                            nh = _scan_columns(
+                                ts[b, q],
+                                q,
+                                t_col[b, q],
+                                b,
+                                box,
+                                vox,
+                                ts,
+                                t_relevant,
+                                col_start,
+                                col_len,
+                                col_vox,
+                                ncols,
+                                cmin,
+                                cmax,
+                                pmax,
+                                smin,
+                                X,
+                                VT,
+                                sa,
+                                sb,
+                                surf,
+                                cf,
+                                2,
+                                hits,
+                                nh,
+                            )
 
             if nh > 0:
                 _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
@@ -1003,6 +1110,11 @@ def step_batch(
     boxes,
     colb,
     goal_x,
+    vl_ref,
+    vl_meta,
+    vl_pts,
+    vl_start,
+    vl_idx,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel
     (a robot stops at instability and after the step that takes its COM past goal_x)."""
@@ -1061,6 +1173,11 @@ def step_batch(
             boxes,
             colb,
             goal_x,
+            vl_ref,
+            vl_meta,
+            vl_pts,
+            vl_start,
+            vl_idx,
         )
 
 

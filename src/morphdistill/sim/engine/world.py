@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from morphdistill.sim.physics import BackendUnavailableError
 from morphdistill.sim.engine.builder import (
     CELL_ACT_H,
     CELL_ACT_V,
@@ -23,6 +22,7 @@ from morphdistill.sim.engine.builder import (
     build_mesh,
     full_connectivity,
 )
+from morphdistill.sim.physics import BackendUnavailableError
 
 
 @dataclass(frozen=True)
