@@ -271,14 +271,20 @@ def test_save_gif_is_atomic(tmp_path, monkeypatch):
 def test_dask_address_that_refuses_is_one_line(tmp_path, capsys):
     pytest.importorskip("distributed")
     argv = ["evaluate", "--body", "worm", "--executor", "dask", "--address", "tcp://127.0.0.1:1"]
-    code, err = run_cli(capsys, [*argv, "--connect-timeout", "3", "--max-decisions", "1"])
+    code, err = run_cli(capsys, [*argv, "--connect-timeout", "1", "--max-decisions", "1"])
     assert_one_line(
-        code, err, r"cannot reach the Dask scheduler at --address tcp://127.0.0.1:1 within 3 s"
+        code,
+        err,
+        r"cannot reach the Dask scheduler at --address tcp://127.0.0.1:1 within 1 s "
+        r"\(--connect-timeout\): Connection refused",
     )
     argv = ["explore", "--preset", "smoke", "--executor", "dask", "--address", "tcp://127.0.0.1:1"]
-    code, err = run_cli(capsys, [*argv, "--out", tmp_path / "r"])
-    assert_one_line(code, err, r"cannot reach the Dask scheduler .* within 10 s")
+    code, err = run_cli(capsys, [*argv, "--connect-timeout", "0.5", "--out", tmp_path / "r"])
+    assert_one_line(code, err, r"cannot reach the Dask scheduler .* within 0.5 s")
     assert not (tmp_path / "r").exists()  # nothing written: the connection is tried first
+    from morphdistill.evaluation.executors import DEFAULT_CONNECT_TIMEOUT
+
+    assert DEFAULT_CONNECT_TIMEOUT == 10.0  # the CLI default, named in --help
 
 
 def test_executor_failure_mid_run_keeps_the_run_resumable(tmp_path, small_params):

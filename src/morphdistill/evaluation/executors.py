@@ -213,7 +213,7 @@ class DaskExecutor:
         address: str | None = None,
         retries: int = 1,
         timeout: float | None = None,
-        connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+        connect_timeout: float = 30.0,  # as before; the CLI's default (make_executor) is 10 s
     ) -> None:
         try:
             from dask.distributed import Client, LocalCluster
@@ -344,11 +344,17 @@ def _connect(client_cls: Any, address: str, timeout: float) -> Any:
         host_port = parse_host_port(loc) if scheme in ("tcp", "tls") else None
     except Exception as exc:  # a malformed address
         raise fail(_first_line(exc)) from None
-    if host_port is not None:
-        try:
-            socket.create_connection(host_port, timeout=timeout).close()
-        except OSError as exc:
-            raise fail(exc.strerror or _first_line(exc)) from None
+    if host_port is not None:  # retried until the deadline: a scheduler may still be starting
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                socket.create_connection(host_port, timeout=max(left, 0.1)).close()
+                break
+            except OSError as exc:
+                if time.monotonic() + 0.25 >= deadline:
+                    raise fail(exc.strerror or _first_line(exc)) from None
+                time.sleep(0.25)
 
     class _Client(client_cls):  # a failed start leaves nothing that complains when collected
         def start(self, **kwargs: Any) -> Any:
