@@ -145,7 +145,7 @@ def _raw(calls: list[dict], threads: int) -> tuple[float, int, bool]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="2 generations per round, 2 rounds")
+    ap.add_argument("--quick", action="store_true", help="1 timed generation per round, 2 rounds")
     ap.add_argument("--task", default="walker")
     ap.add_argument("--map", help="a grown explore run folder to continue from (not modified)")
     ap.add_argument("--generations", type=int, help="timed generations per round (default 4)")
@@ -155,7 +155,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the table rows here (benchmarks/table.py)")
     args = ap.parse_args()
-    args.generations = args.generations or (2 if args.quick else 4)
+    args.generations = args.generations or (1 if args.quick else 4)
     args.rounds = args.rounds or (2 if args.quick else 3)
     executors = [e.strip() for e in args.executor.split(",") if e.strip()]
 
