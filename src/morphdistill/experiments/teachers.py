@@ -76,6 +76,20 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 f"{S.fmt(t['p'], 3)}, signed-rank p = {S.fmt(w['p'], 3)}; {S.counts_text(cmp)} "
                 "match/worse/better): this contradicts the paper, which finds teacher level."
             )
+        if number == 7:
+            # the paper's per-body count: 28 of 35 match, 5 worse, 2 better
+            frac = cmp["match"] / max(cmp["n"], 1)
+            if frac < 0.5 or cmp["worse"] > 2 * 5 / 35 * cmp["n"]:
+                verdict = "differs"
+                notes += (
+                    " Per body (rank-sum, p < .05) the student is worse than its teacher on "
+                    f"{cmp['worse']} of {cmp['n']} bodies and matches on {cmp['match']}; the "
+                    "paper: worse on 5 of 35, matching on 28. So here the spread student is not at "
+                    "teacher level on many bodies, even where the tests over all bodies (t-test "
+                    f"p = {S.fmt(t['p'], 3)}, signed-rank p = {S.fmt(w['p'], 3)}) do not reject it."
+                )
+            elif verdict == "agrees" and frac < 0.7:
+                verdict = "inconclusive"
         mean_t = float(np.nanmean(a["teacher"]))
         if mean_t <= still + 0.5:
             notes += (
