@@ -118,7 +118,11 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
         return {"step": int(res.step), "fitness": {k: float(v) for k, v in res.fitness.items()}}
 
     flags = " ".join(f"--body {b}" for b in bodies)
-    extra = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in ov.items())
+    known = ("steps", "seed", "eval_every", "learning_starts", "max_decisions", "backend")
+    extra = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in ov.items() if k in known)
+    rest = {k: v for k, v in ov.items() if k not in known}
+    if rest:  # TD3Config keys without a flag
+        extra += f" --config <{', '.join(f'{k} = {v!r}' for k, v in rest.items())}>"
     return Stage(
         f"{NAME}/{folder.name}",
         run,
