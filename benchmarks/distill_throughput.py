@@ -82,14 +82,21 @@ def plain_loop(kind: str, obs: np.ndarray, act: np.ndarray, steps: int) -> float
 
 
 def distill_rate(base: Path, folder: Path, kind: str, steps: int, **changes) -> float:
-    """steps/s of `train` (validation every 100 steps on 4096 pairs and one final checkpoint
-    included, as in a real run)."""
+    """steps/s of `train`, its validation (every 100 steps and at the end, on 512 pairs, so a
+    short Global Tx measurement is not dominated by one validation) and one final checkpoint
+    included."""
     from morphdistill.distill.run import fork_run, read_run
     from morphdistill.distill.train import read_metrics, train
 
     _, cfg = read_run(base)
     cfg = dataclasses.replace(
-        cfg, model=kind, steps=steps, checkpoint_every=steps, val_every=100, **changes
+        cfg,
+        model=kind,
+        steps=steps,
+        checkpoint_every=steps,
+        val_every=100,
+        val_samples=512,
+        **changes,
     )
     out = folder / f"{kind}-{changes.get('dtype', 'float64')}-{changes.get('device', 'cpu')}"
     fork_run(base, out, cfg)
@@ -106,7 +113,7 @@ def together_rate(base: Path, folder: Path, n: int, steps: int, dtype: str) -> f
     runs, cfgs = [], []
     for i in range(n):
         c = dataclasses.replace(
-            cfg, steps=steps, checkpoint_every=steps, dtype=dtype, val_every=100
+            cfg, steps=steps, checkpoint_every=steps, dtype=dtype, val_every=100, val_samples=512
         )
         runs.append(fork_run(base, folder / f"tog-{dtype}-{i}", c))
         cfgs.append(c)
@@ -151,7 +158,10 @@ def main(argv: list[str] | None = None) -> int:
         rates["global_fc"]["together x12 float32 (per student)"] = together_rate(
             base, folder, 12, steps["global_fc"], "float32"
         )
-    print(f"torch {torch.__version__}, 1 thread, batch 128, device {device}; steps/s")
+    print(
+        f"torch {torch.__version__}, 1 thread, batch 128, device {device}, load average "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; steps/s"
+    )
     for kind, r in rates.items():
         plain = r["plain torch"]
         for name, v in r.items():
@@ -163,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     fc_tog = 1e5 / rates["global_fc"]["together x12 float32 (per student)"]
     tx_key = f"distill float32 {device}" if device != "cpu" else "distill float32"
     tx = 1e5 / rates["global_tx"][tx_key] / 3600
-    cores = os.cpu_count()
+    cores = f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
     rows.append(
         _row(
             "Global FC 100k steps, float32",
@@ -171,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             "s",
             "<= 30 s",
             fc32 <= 30,
-            f"batch 128, 1 thread, {cores} cores; plain torch loop "
+            f"batch 128, 1 thread, {cores}; plain torch loop "
             f"{1e5 / rates['global_fc']['plain torch']:.0f} s",
         )
     )

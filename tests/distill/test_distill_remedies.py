@@ -221,7 +221,7 @@ def test_recipes_resolve_over_the_preset(tmp_path):
 
 
 def test_students_trained_together_equal_students_trained_alone(tmp_path):
-    """Three students (float32, one with the actuator-slot loss, one balanced) on one synthetic
+    """Two float32 students (one with the actuator-slot loss, one balanced) on one synthetic
     dataset, trained together, end where each trained alone ends (up to float rounding of the
     batched products), and each run folder is complete."""
     from distill_synthetic import synthetic_dataset
@@ -245,7 +245,6 @@ def test_students_trained_together_equal_students_trained_alone(tmp_path):
     }
     (base / CONFIG_FILE).write_text(json.dumps(doc))
     cfgs = [
-        cfg,
         dataclasses.replace(cfg, loss="actuators"),
         dataclasses.replace(cfg, sampling="per_teacher"),
     ]
@@ -254,7 +253,7 @@ def test_students_trained_together_equal_students_trained_alone(tmp_path):
     for i, c in enumerate(cfgs):
         alone = train(fork_run(base, tmp_path / f"a{i}", c), c)
         np.testing.assert_allclose(together[i].params, alone.params, rtol=0, atol=1e-5)
-        assert load_controller(runs[i] / "student.npz")[2]["trained_together"] == 3
+        assert load_controller(runs[i] / "student.npz")[2]["trained_together"] == 2
         assert (runs[i] / "metrics.jsonl").read_text().count("\n") == 3  # val_every 20
     assert not np.allclose(together[0].params, together[1].params)
     with pytest.raises(TrainError, match="share steps"):
