@@ -49,7 +49,7 @@ REMEDIES: dict[str, dict] = {
         "loss": "actuators",
         "dagger_iters": 2,
         "dagger_episodes": 1,
-        "dagger_steps": "0.5x",
+        "dagger_steps": "0.2x",
     },
 }
 
