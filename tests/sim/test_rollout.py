@@ -116,6 +116,7 @@ def test_no_internal_action_offset_on_evogym_2():
 @pytest.mark.evogym
 def test_reward_matches_evogym_env_step():
     """Our backend's reward equals evogym's own Walker-v0 env.step reward."""
+    import evogym.envs  # noqa: F401  (registers Walker-v0 with gymnasium; not order-dependent)
     import gymnasium as gym
     from evogym import get_full_connectivity
 
