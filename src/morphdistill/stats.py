@@ -124,9 +124,7 @@ def ttest_1samp(
     if len(x) < 2:
         return TestResult(name, "ttest_1samp", len(x), math.nan, math.nan, alternative)
     r = stats.ttest_1samp(x, popmean, alternative=alternative)
-    return TestResult(
-        name, "ttest_1samp", len(x), float(r.statistic), float(r.pvalue), alternative
-    )
+    return TestResult(name, "ttest_1samp", len(x), float(r.statistic), float(r.pvalue), alternative)
 
 
 def signed_rank(
