@@ -41,6 +41,16 @@ class TorchPolicy:
     def __call__(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         import torch
 
+        # One tiny forward per robot: intra-op threads only add hand-off cost (measured ~60x
+        # slower with 2 threads on a loaded 2-core machine); these sizes never split a matmul.
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return self._forward(torch, rows, obs)
+        finally:
+            torch.set_num_threads(before)
+
+    def _forward(self, torch, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
         out = np.zeros((len(rows), N_CELLS))
         if self._global:  # wider / deeper Global FC students: one forward per distinct model
             which = self._which[rows]
