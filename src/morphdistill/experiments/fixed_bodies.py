@@ -115,7 +115,9 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
             res = run_td3(folder, task=cx.task, bodies=list(bodies), cfg=cfg, progress=False)
         else:
             res = resume_td3(folder, progress=False)
-        return {"step": int(res.step), "fitness": {k: float(v) for k, v in res.fitness.items()}}
+        # None where the last evaluation of a body failed (TD3Result); kept as null, not a crash
+        fit = {k: None if v is None else float(v) for k, v in res.fitness.items()}
+        return {"step": int(res.step), "fitness": fit}
 
     flags = " ".join(f"--body {b}" for b in bodies)
     known = ("steps", "seed", "eval_every", "learning_starts", "max_decisions", "backend")
