@@ -101,12 +101,6 @@ def save_round(path: Path, arrays: dict[str, np.ndarray]) -> Path:
     return atomic_write_bytes(path, lambda fh: np.savez(fh, **arrays))
 
 
-def load_round(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(obs, labels, teacher) of a round file."""
-    with np.load(path, allow_pickle=False) as f:
-        return f["obs"], f["act"], f["teacher"]
-
-
 def run_dagger(
     run: str | Path, task: str, cfg: DistillConfig, *, resume: bool, executor: Any = None
 ):

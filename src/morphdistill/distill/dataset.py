@@ -355,3 +355,13 @@ def load_teachers(path: str | Path) -> Teachers:
             return _read_teachers(f)
     except (OSError, KeyError) as exc:
         raise DatasetError(f"cannot read dataset {path}: {exc}") from None
+
+
+def load_round(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(obs, labels, teacher) of a DAgger round file (written by `distill.dagger`).
+
+    Here, not in `dagger`, so that `train` reads the aggregated pairs without importing the loop
+    that calls it (no import circle).
+    """
+    with np.load(path, allow_pickle=False) as f:
+        return f["obs"], f["act"], f["teacher"]

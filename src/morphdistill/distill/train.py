@@ -289,7 +289,7 @@ def training_pairs(run: Path, extra: list | None = None):
     data = load_dataset(run / DATASET_FILE)
     obs, act, who = data.obs_train, data.act_train, data.teacher_train
     if extra:
-        from morphdistill.distill.dagger import load_round
+        from morphdistill.distill.dataset import load_round
 
         parts = [load_round(p) for p in extra]
         obs = np.concatenate([obs, *[p[0] for p in parts]])
