@@ -249,13 +249,6 @@ def to_json(cfg: DistillConfig) -> str:
 
 def versions() -> dict[str, str]:
     """Python and package versions, written into every run folder and dataset."""
-    import sys
-    from importlib import metadata
+    from morphdistill.fileio import package_versions
 
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("morphdistill", "numpy", "torch", "h5py", "scipy", "evogym"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+    return package_versions("morphdistill", "numpy", "torch", "h5py", "scipy", "evogym")

@@ -79,15 +79,11 @@ def load_settings(preset: str) -> dict[str, dict[str, Any]]:
 
 def versions() -> dict[str, str]:
     """Python and the versions of the packages a study's numbers depend on."""
-    from importlib import metadata
+    from morphdistill.fileio import package_versions
 
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("morphdistill", "numpy", "scipy", "ribs", "torch", "h5py", "matplotlib", "evogym"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+    return package_versions(
+        "morphdistill", "numpy", "scipy", "ribs", "torch", "h5py", "matplotlib", "evogym"
+    )
 
 
 def _now() -> str:

@@ -191,13 +191,8 @@ def to_json(cfg: TD3Config) -> str:
 
 def versions() -> dict[str, str]:
     """Python and package versions, written into every run folder."""
-    import sys
-    from importlib import metadata
+    from morphdistill.fileio import package_versions
 
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("morphdistill", "numpy", "torch", "stable-baselines3", "gymnasium", "evogym"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+    return package_versions(
+        "morphdistill", "numpy", "torch", "stable-baselines3", "gymnasium", "evogym"
+    )

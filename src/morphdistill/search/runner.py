@@ -84,15 +84,9 @@ def eval_seed(seed: int, generation: int) -> np.random.SeedSequence:
 
 
 def _versions() -> dict[str, str]:
-    from importlib import metadata
+    from morphdistill.fileio import package_versions
 
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("morphdistill", "numpy", "ribs", "torch", "evogym"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+    return package_versions("morphdistill", "numpy", "ribs", "torch", "evogym")
 
 
 def _validate(kind: str, cfg: Any) -> None:
