@@ -87,6 +87,12 @@ def test_unseen_cli_on_a_real_map_and_student(tmp_path):
         isinstance(b["student"], float) and isinstance(b["baseline"], float) for b in d["bodies"]
     )
     assert (tmp_path / "u" / "unseen.png").stat().st_size > 1000
+    # `make demo`'s last step: one page over the map, the student and the unseen results
+    page = tmp_path / "report.html"
+    folders = [str(tmp_path / n) for n in ("map", "student", "u")]
+    r = run("report", *folders, "--gifs", "0", "--out", str(page))
+    assert r.returncode == 0, r.stderr
+    assert "unseen.json" in page.read_text() or "unseen.png" in page.read_text()
     r = run(
         "unseen",
         "--map",

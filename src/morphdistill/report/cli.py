@@ -70,8 +70,12 @@ def _report(args: argparse.Namespace) -> int:
             if not Path(run).exists():
                 raise UsageError(f"report: run folder not found: {run}")
             raise UsageError(f"report: RUN {run} must be a run folder; it is a file")
-        if not (Path(run) / "config.json").is_file() and not is_study_run(run):
-            raise UsageError(f"report: {run} is not a run folder (no config.json)")
+        # `unseen --out` folders hold unseen.json (no config.json); they are results too
+        results = any((Path(run) / name).is_file() for name in ("config.json", "unseen.json"))
+        if not results and not is_study_run(run):
+            raise UsageError(
+                f"report: {run} is not a run folder (no config.json, unseen.json or study.json)"
+            )
     out = args.out or str(Path(args.runs[0]) / "report.html")
     check_new_file(out, "--out", (".html", ".htm"))
     check_writable(out, "--out")
