@@ -86,3 +86,29 @@ def package_versions(*packages: str) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
     return out
+
+
+def read_run_doc(
+    run: str | Path, kind: str, what: str, command: str, error: type[Exception]
+) -> tuple[dict[str, Any], Path]:
+    """(config.json document, its path) of a run folder of `kind`; `error` says why not.
+
+    Args:
+        what: the run named in the message, e.g. "a distillation run".
+        command: the command that makes one, e.g. "morphdistill distill --out".
+    """
+    run = Path(run)
+    path = run / "config.json"
+    if not run.is_dir():
+        raise error(f"run folder {run} does not exist")
+    if not path.is_file():
+        raise error(f"{run} is not a run folder (no config.json)")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise error(f"cannot read {path}: {exc}") from None
+    if not isinstance(doc, dict):
+        raise error(f"cannot read {path}: expected a JSON object; got {type(doc).__name__}")
+    if doc.get("kind") != kind:
+        raise error(f"{run} is a {doc.get('kind')!r} run, not {what} (`{command}`)")
+    return doc, path

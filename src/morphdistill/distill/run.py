@@ -53,21 +53,14 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], DistillConfig]:
     Raises:
         DistillRunError: not a distillation run folder, or its config is unreadable.
     """
-    run = Path(run)
-    path = run / CONFIG_FILE
-    if not run.is_dir():
-        raise DistillRunError(f"run folder {run} does not exist")
-    if not path.is_file():
-        raise DistillRunError(f"{run} is not a run folder (no {CONFIG_FILE})")
+    from morphdistill.fileio import read_run_doc
+
+    doc, path = read_run_doc(
+        run, KIND, "a distillation run", "morphdistill distill --out", DistillRunError
+    )
     try:
-        doc = json.loads(path.read_text())
-        if doc.get("kind") != KIND:
-            raise DistillRunError(
-                f"{run} is a {doc.get('kind')!r} run, not a distillation run (`morphdistill "
-                "distill --out`)"
-            )
         return doc, config_from_dict(doc["config"], str(path))
-    except (json.JSONDecodeError, KeyError, TypeError, DistillConfigError) as exc:
+    except (KeyError, TypeError, DistillConfigError) as exc:
         raise DistillRunError(f"cannot read {path}: {exc}") from None
 
 

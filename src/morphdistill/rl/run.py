@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl
+from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl, read_run_doc
 from morphdistill.rl.config import (
     TD3Config,
     TD3ConfigError,
@@ -116,21 +116,10 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], TD3Config]:
     Raises:
         TD3RunError: not a TD3 run folder, or its config is unreadable.
     """
-    run = Path(run)
-    path = run / CONFIG_FILE
-    if not run.is_dir():
-        raise TD3RunError(f"run folder {run} does not exist")
-    if not path.is_file():
-        raise TD3RunError(f"{run} is not a run folder (no {CONFIG_FILE})")
+    doc, path = read_run_doc(run, KIND, "a TD3 run", "morphdistill train-td3 --out", TD3RunError)
     try:
-        doc = json.loads(path.read_text())
-        if doc.get("kind") != KIND:
-            raise TD3RunError(
-                f"{run} is a {doc.get('kind')!r} run, not a TD3 run (`morphdistill train-td3 "
-                "--out`)"
-            )
         return doc, config_from_dict(doc["config"], str(path))
-    except (json.JSONDecodeError, KeyError, TypeError, TD3ConfigError) as exc:
+    except (KeyError, TypeError, TD3ConfigError) as exc:
         raise TD3RunError(f"cannot read {path}: {exc}") from None
 
 
