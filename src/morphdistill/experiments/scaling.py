@@ -83,10 +83,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 worst.append(
                     f"{_LABEL[m]} at {cmp['n']} teachers ({S.counts_text(cmp)} match/worse/better)"
                 )
-            ours[f"{_LABEL[m]}, {cmp['n']} teachers (top {p}%)"] = (
-                f"mean ratio {S.fmt(float(mean), 4)} +/- {S.fmt(float(se), 2)}; "
-                f"{S.counts_text(cmp)} match/worse/better"
-            )
+            ours[f"{_LABEL[m]}, {cmp['n']} teachers (top {p}%)"] = _ours_text(mean, se, cmp)
         ax.errorbar(xs, ms, yerr=ses, marker="o", capsize=3, label=_LABEL[m])
     remedy_rows = []
     for rname in _remedies(ctx):
@@ -108,10 +105,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 cmp["better"],
             ]
         )
-        ours[f"remedy {rname} (Global FC, full map)"] = (
-            f"mean ratio {S.fmt(float(mean), 4)} +/- {S.fmt(float(se), 2)}; "
-            f"{S.counts_text(cmp)} match/worse/better"
-        )
+        ours[f"remedy {rname} (Global FC, full map)"] = _ours_text(mean, se, cmp)
         ax.errorbar(
             [cmp["n"]],
             [float(mean)],
@@ -186,3 +180,11 @@ def summarize(ctx: Context) -> dict[str, Any]:
         "runs": runs,
         "configs": {"distill": ctx.settings("distill"), "remedies": _remedies(ctx)},
     }
+
+
+def _ours_text(mean: float, se: float, cmp: dict) -> str:
+    """The "here" cell of a scaling row: mean ratio +/- SE and the rank-sum counts."""
+    return (
+        f"mean ratio {S.fmt(float(mean), 4)} +/- {S.fmt(float(se), 2)}; "
+        f"{S.counts_text(cmp)} match/worse/better"
+    )
