@@ -235,9 +235,19 @@ def add_executor_options(p: argparse.ArgumentParser, timeout: bool = False) -> N
 # ---- configs -------------------------------------------------------------------------------------
 
 
+def _element_type(default: tuple) -> type:
+    """The element type of a tuple-valued field, read from its default (strings if empty)."""
+    return type(default[0]) if default else str
+
+
+def _is_a(value: Any, kind: type) -> bool:
+    """isinstance, except that a bool is not an int (TOML `true` is no layer size)."""
+    return isinstance(value, kind) and not (kind is int and isinstance(value, bool))
+
+
 def _type_name(default: Any) -> str:
     if isinstance(default, tuple):
-        return "a list of strings"
+        return "a list of integers" if _element_type(default) is int else "a list of strings"
     return type(default).__name__  # int, float, str, bool: as TOML users read them
 
 
@@ -247,7 +257,8 @@ def coerce_fields(
     """Check the keys and value types of `values` against the dataclass `cls`'s defaults.
 
     A bool is not an int (`repeats = true` is an error), ints are accepted for float keys, floats
-    must be finite, a string for a tuple-of-strings key becomes a 1-tuple. Keys whose default is
+    must be finite, a tuple key takes a list of its default's element type (strings or integers; a
+    string for a tuple-of-strings key becomes a 1-tuple). Keys whose default is
     None are passed through (their `__post_init__` checks them).
 
     Raises:
@@ -285,9 +296,10 @@ def coerce_fields(
         elif isinstance(default, str):
             bad = not isinstance(v, str)
         elif isinstance(default, tuple):
-            if isinstance(v, str):
+            elem = _element_type(default)
+            if isinstance(v, str) and elem is str:
                 v = (v,)
-            bad = not isinstance(v, list | tuple) or not all(isinstance(x, str) for x in v)
+            bad = not isinstance(v, list | tuple) or not all(_is_a(x, elem) for x in v)
             if not bad:
                 v = tuple(v)
         elif not isinstance(v, type(default)):

@@ -36,6 +36,9 @@ def test_presets_and_overrides():
         ({"gamma": 1.5}, "gamma must be in"),
         ({"gradient_steps": 0}, "gradient_steps"),
         ({"critic_hidden": [64, 0]}, "critic_hidden"),
+        ({"critic_hidden": [64, True]}, "critic_hidden must be a list of integers"),
+        ({"critic_hidden": "64"}, "critic_hidden must be a list of integers"),
+        ({"lr": float("nan")}, "lr must be a finite number"),
         ({"backend": "bullet"}, "unknown backend"),
         ({"stepz": 3}, "unknown key"),
     ],
@@ -43,6 +46,12 @@ def test_presets_and_overrides():
 def test_bad_config_values(values, message):
     with pytest.raises(TD3ConfigError, match=message):
         build_td3_config("smoke", overrides=values)
+
+
+def test_layer_sizes_from_toml_become_a_tuple(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[td3]\ncritic_hidden = [64, 32]\n")
+    assert build_td3_config("smoke", path).critic_hidden == (64, 32)
 
 
 def test_import_is_light():

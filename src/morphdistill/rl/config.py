@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -119,26 +119,9 @@ class TD3Config:
 
 
 def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
-    known = {f.name for f in fields(TD3Config)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise TD3ConfigError(
-            f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
-        )
-    defaults = TD3Config()
-    out = {}
-    for k, v in values.items():
-        default = getattr(defaults, k)
-        if isinstance(default, tuple):
-            if not isinstance(v, list | tuple):
-                raise TD3ConfigError(f"{source}: {k} must be a list of integers; got {v!r}")
-            v = tuple(v)
-        elif isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        elif isinstance(v, bool) or not isinstance(v, type(default)):
-            raise TD3ConfigError(f"{source}: {k} must be {type(default).__name__}; got {v!r}")
-        out[k] = v
-    return out
+    from morphdistill.validation import coerce_fields
+
+    return coerce_fields(TD3Config, values, source, TD3ConfigError)
 
 
 def preset_values(preset: str) -> dict[str, Any]:
