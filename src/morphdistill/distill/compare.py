@@ -41,6 +41,14 @@ REMEDIES: dict[str, dict] = {
     "wide": {"dtype": "float32", "model": "global_fc_w256_d2"},
     "wide_act": {"dtype": "float32", "model": "global_fc_w256_d2", "loss": "actuators"},
     "longer": {"dtype": "float32", "steps": "3x"},
+    "wide_act_long": {
+        "dtype": "float32",
+        "model": "global_fc_w256_d2",
+        "loss": "actuators",
+        "steps": "3x",
+    },
+    "wider_act": {"dtype": "float32", "model": "global_fc_w512_d2", "loss": "actuators"},
+    "deeper_act": {"dtype": "float32", "model": "global_fc_w256_d3", "loss": "actuators"},
     "modular": {"dtype": "float32", "model": "modular_fc"},
     "tx_short": {"dtype": "float32", "model": "global_tx", "steps": "0.05x"},
     "dagger": {
