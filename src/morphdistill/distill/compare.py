@@ -63,7 +63,17 @@ REMEDIES: dict[str, dict] = {
 
 
 def remedy_values(name: str, base_steps: int) -> dict:
-    """The config values of remedy `name`; "Kx" step counts are K times the base steps."""
+    """The config values of remedy `name`; "Kx" step counts are K times the base steps.
+
+    `recipe:NAME` is the named recipe of `presets/distill.toml` (`distill --recipe NAME`), so the
+    recipe a user runs is measured as such; its run folder is `recipe-NAME`.
+    """
+    if name.startswith("recipe:"):
+        from morphdistill.distill.config import recipe_values
+
+        return recipe_values(name.removeprefix("recipe:"))
+    if name not in REMEDIES:
+        raise SystemExit(f"unknown remedy {name!r}; known: {', '.join(REMEDIES)}, recipe:NAME")
     out = {}
     for k, v in REMEDIES[name].items():
         out[k] = (
@@ -328,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     teacher_returns = None
     rows = []
     for name in names:
-        folder = out / name
+        folder = out / name.replace(":", "-")
         if name != "paper":
             cfg = dataclasses.replace(base_cfg, **remedy_values(name, base_cfg.steps))
             if not (folder / "config.json").exists():
@@ -379,14 +389,14 @@ def main(argv: list[str] | None = None) -> int:
     for name in [n for n in args.unseen.split(",") if n]:
         from morphdistill.experiments.unseen import run_unseen
 
-        target = out / name / "unseen"
+        target = out / name.replace(":", "-") / "unseen"
         if (target / "unseen.json").exists():
             continue
         ex = _ex(args.workers)
         try:
             u = run_unseen(
                 args.map,
-                out / name,
+                out / name.replace(":", "-"),
                 target,
                 pairs=10,
                 runs=args.unseen_runs,
