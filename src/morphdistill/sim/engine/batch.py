@@ -57,6 +57,7 @@ class EngineBatch:
             self._act_cells[b, : cells.size] = cells
         self._corners, self._mats = cell_tables(self.bodies)
         self._verlet_arrays()
+        self._self_pair_arrays()
         self.reset()
 
     # ------------------------------------------------------------------ PhysicsBatch
@@ -72,6 +73,7 @@ class EngineBatch:
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
         self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
+        self.sl_valid[:] = 0  # and so are the robots' self-pair lists
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
         self.colb = np.zeros((self.n, 5, max(2, p.col_start.shape[1])))
         kernels.init_static(
@@ -178,6 +180,22 @@ class EngineBatch:
         self.vl_start = np.zeros((self.n, nts + 1), dtype=np.int64)
         busy = p.any_moving.any()
         self.vl_idx = np.zeros((self.n, 24 * nts if busy else 1), dtype=np.int64)
+
+    def _self_pair_arrays(self) -> None:
+        """The robots' self-contact pair tables and their Verlet lists (kernels.SELF_MARGIN)."""
+        p = self.packed
+        n_rs = p.n_rs.astype(np.int64)
+        width = max(1, int((n_rs * (n_rs - 1) // 2).max()))
+        self.sp_v = np.zeros((self.n, width, 2), dtype=np.int64)
+        self.sp_mask = np.zeros((self.n, width), dtype=np.int64)
+        self.n_sp = np.zeros(self.n, dtype=np.int64)
+        kernels.init_self_pairs(
+            p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, self.sp_v, self.sp_mask, self.n_sp
+        )
+        self.sl_idx = np.zeros((self.n, width), dtype=np.int64)
+        self.sl_n = np.zeros(self.n, dtype=np.int64)
+        self.sl_ref = np.zeros((self.n, self._nr_max, 2))
+        self.sl_valid = np.zeros(self.n, dtype=np.int64)
 
     # ------------------------------------------------------------------ rollout fast path
     def observe(self, rows: np.ndarray, t: float, noise: np.ndarray) -> np.ndarray:
@@ -314,6 +332,13 @@ class EngineBatch:
                 self.vl_pts,
                 self.vl_start,
                 self.vl_idx,
+                self.sp_v,
+                self.sp_mask,
+                self.n_sp,
+                self.sl_idx,
+                self.sl_n,
+                self.sl_ref,
+                self.sl_valid,
             )
             short = active[steps[active] < n_steps]
             for b in short:  # stopped (instability, goal): stale COM from then on, as evogym's

@@ -36,7 +36,7 @@ FLOOR_FRICTION = -10 * DYN_FRICTION
 VOXEL = 0.1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _normalized(x, y):
     z = x * x + y * y
     if z > 0.0:
@@ -45,7 +45,7 @@ def _normalized(x, y):
     return x, y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _point_in_boxel(px, py, pos, vox, b, v):
     """Boxel::point_in_boxel: union of triangles TL-TR-BR and TL-BR-BL, zero tolerance."""
     i0 = vox[b, v, 0]
@@ -70,7 +70,7 @@ def _point_in_boxel(px, py, pos, vox, b, v):
     return c * d >= 0.0 and c * e >= 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _intersecting(pos, e_a, e_b, e1, e2):
     """PhysicsEngine::get_intersecting (zero tolerance, |det| < 1e-4 rejected)."""
     a1 = e_a[e1]
@@ -89,7 +89,7 @@ def _intersecting(pos, e_a, e_b, e1, e2):
     return 0.0 <= t and t <= 1.0 and 0.0 <= s and s <= 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _dist_point_edge(pos, e_a, e_b, p, e):
     a = e_a[e]
     bx = pos[e_b[e], 0] - pos[a, 0]
@@ -102,7 +102,7 @@ def _dist_point_edge(pos, e_a, e_b, p, e):
     return abs(bx * sy - sx * by) / base
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
     """resolve_point_boxel_collisions for corner k (0 TL, 1 TR, 2 BR, 3 BL) of main voxel mv.
 
@@ -177,7 +177,7 @@ def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
         cf[q, 1] -= fry / 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf):
     """Resolve the recorded (point, corner, main, ref, times) contacts, in the order found."""
     for h in range(nh):
@@ -198,7 +198,7 @@ def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf):
         )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, hits, nh):
     """resolve_boxel_collisions(main, ref): main's corners (not shared with ref) inside ref.
 
@@ -238,7 +238,7 @@ def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, h
     return nh
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _aabb(pos, vox, b, i, box):
     """Boxel::get_bounding_box of voxel i into box[i] = (xmin, ymin, xmax, ymax)."""
     p = vox[b, i, 0]
@@ -264,7 +264,7 @@ def _aabb(pos, vox, b, i, box):
     box[i, 3] = y1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _overlap(box, i, j):
     if box[i, 0] > box[j, 2] or box[i, 2] < box[j, 0]:
         return False
@@ -273,7 +273,7 @@ def _overlap(box, i, j):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, pb_idx, dd, first):
     """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
 
@@ -324,7 +324,7 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, p
         F[p, 1] = fy / 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax, smin, ty):
     """Per terrain column: x-bounds of its voxels' AABBs, their running prefix max / suffix min;
     ty = (min, max) y over all terrain surface voxels."""
@@ -367,7 +367,7 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
 VL_MARGIN = 0.004
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _gap_ok(box, i, j, m):
     if box[i, 0] - box[j, 2] > m or box[j, 0] - box[i, 2] > m:
         return False
@@ -376,7 +376,7 @@ def _gap_ok(box, i, j, m):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _verlet_build(
     b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
     vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
@@ -420,7 +420,7 @@ def _verlet_build(
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _verlet_ready(
     b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
     vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
@@ -443,7 +443,111 @@ def _verlet_ready(
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
+def _resolve_masked(vox, b, mv, rv, mask, box, pos, vt, e_a, e_b, e_surf, cf, times, hits, nh):
+    """`_resolve_boxels` for a robot pair whose shared corners are known: bit k of `mask` is
+    set when main's corner k is not a corner of ref (the same corners, in the same order)."""
+    r0 = vox[b, rv, 0]
+    r2 = vox[b, rv, 2]
+    for k in range(4):
+        if not (mask >> k) & 1:
+            continue
+        p = vox[b, mv, k]
+        px = pos[p, 0]
+        py = pos[p, 1]
+        c = (pos[r2, 0] - px) * (pos[r0, 1] - py) - (pos[r2, 1] - py) * (pos[r0, 0] - px)
+        if c != 0.0:
+            if px < box[rv, 0] - 1e-9 or px > box[rv, 2] + 1e-9:
+                continue
+            if py < box[rv, 1] - 1e-9 or py > box[rv, 3] + 1e-9:
+                continue
+            if not _point_in_boxel(px, py, pos, vox, b, rv):
+                continue
+        if nh == hits.shape[0]:
+            _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf)
+            nh = 0
+        hits[nh, 0] = p
+        hits[nh, 1] = k
+        hits[nh, 2] = mv
+        hits[nh, 3] = rv
+        hits[nh, 4] = times
+        nh += 1
+    return nh
+
+
+# Robot self-contact pairs: the table of every unordered pair of robot surface voxels (in the
+# order of the old double loop q < r over `rs`), with the corners each side tests and whether an
+# overlap counts for instability, is built once (`init_self_pairs`). A Verlet list of the pairs
+# whose AABBs were at most 2 * SELF_MARGIN apart at its build is reused until some robot point
+# has moved more than SELF_MARGIN (per axis) relative to robot point 0 (AABB overlap does not
+# change under a common translation). Two AABBs that overlap now were at most 2 * SELF_MARGIN
+# (+ rounding, far below the 1e-9 slack) apart at the build, so the list holds every pair the full
+# loop finds, in the same order. NaN or inf positions fail the movement test: rebuilt each update.
+SELF_MARGIN = 0.01
+
+
+@njit(cache=True, error_model="numpy")
+def init_self_pairs(vox, v_gx, v_gy, rs, n_rs, sp_v, sp_mask, n_sp):
+    """Per robot: sp_v[b, m] = (rs[q], rs[r]) for q < r in loop order; sp_mask[b, m] bits 0-3:
+    corners of the first not shared with the second, bits 4-7 the converse, bit 8: an overlap is
+    evogym's non-adjacent self-collision (|dgx| >= 1.001 or |dgy| >= 1.001)."""
+    for b in range(rs.shape[0]):
+        m = 0
+        nrs = n_rs[b]
+        for q in range(nrs):
+            vi = rs[b, q]
+            for r in range(q + 1, nrs):
+                vj = rs[b, r]
+                mask = 0
+                for k in range(4):
+                    p = vox[b, vi, k]
+                    if not (p == vox[b, vj, 0] or p == vox[b, vj, 1] or p == vox[b, vj, 2]
+                            or p == vox[b, vj, 3]):  # fmt: skip
+                        mask |= 1 << k
+                    p = vox[b, vj, k]
+                    if not (p == vox[b, vi, 0] or p == vox[b, vi, 1] or p == vox[b, vi, 2]
+                            or p == vox[b, vi, 3]):  # fmt: skip
+                        mask |= 1 << (4 + k)
+                if (
+                    abs(v_gx[b, vi] - v_gx[b, vj]) >= 1.001
+                    or abs(v_gy[b, vi] - v_gy[b, vj]) >= 1.001
+                ):
+                    mask |= 1 << 8
+                sp_v[b, m, 0] = vi
+                sp_v[b, m, 1] = vj
+                sp_mask[b, m] = mask
+                m += 1
+        n_sp[b] = m
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _self_list_ready(b, X, nr, box, sp_v, n_sp, sl_idx, sl_n, sl_ref, sl_valid):
+    """Rebuild robot b's self-pair Verlet list if a robot point moved too far (see above)."""
+    if sl_valid[b] == 1:
+        tx = X[0, 0] - sl_ref[b, 0, 0]
+        ty = X[0, 1] - sl_ref[b, 0, 1]
+        for i in range(nr):
+            dx = (X[i, 0] - sl_ref[b, i, 0]) - tx
+            dy = (X[i, 1] - sl_ref[b, i, 1]) - ty
+            if not (abs(dx) <= SELF_MARGIN and abs(dy) <= SELF_MARGIN):
+                sl_valid[b] = 0
+                break
+    if sl_valid[b] == 1:
+        return
+    g = 2.0 * SELF_MARGIN + 1e-9
+    n = 0
+    for m in range(n_sp[b]):
+        if _gap_ok(box, sp_v[b, m, 0], sp_v[b, m, 1], g):
+            sl_idx[b, n] = m
+            n += 1
+    sl_n[b] = n
+    for i in range(nr):
+        sl_ref[b, i, 0] = X[i, 0]
+        sl_ref[b, i, 1] = X[i, 1]
+    sl_valid[b] = 1
+
+
+@njit(cache=True, error_model="numpy")
 def _robot_env(
     b,
     n_updates,
@@ -502,6 +606,13 @@ def _robot_env(
     vl_pts,
     vl_start,
     vl_idx,
+    sp_v,
+    sp_mask,
+    n_sp,
+    sl_idx,
+    sl_n,
+    sl_ref,
+    sl_valid,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability, and after the
     step whose centre of mass passes goal_x; np.inf never stops).
@@ -580,23 +691,23 @@ def _robot_env(
             # tree traversal, each visit testing both directions -> every force counted twice.
             # The same pass counts evogym's instability test (is_any_robot_self_colliding):
             # ordered pairs of overlapping surface voxels that are not grid neighbours.
+            # Pairs from the Verlet list (every pair the full q < r loop finds, in its order).
             count = 0
-            for q in range(nrs):
-                vi = rs[b, q]
-                for r in range(q + 1, nrs):
-                    vj = rs[b, r]
-                    if _overlap(box, vi, vj):
-                        nh = _resolve_boxels(
-                            vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh
-                        )
-                        nh = _resolve_boxels(
-                            vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh
-                        )
-                        if (
-                            abs(v_gx[b, vi] - v_gx[b, vj]) >= 1.001
-                            or abs(v_gy[b, vi] - v_gy[b, vj]) >= 1.001
-                        ):
-                            count += 2
+            _self_list_ready(b, X, nr, box, sp_v, n_sp, sl_idx, sl_n, sl_ref, sl_valid)
+            for w in range(sl_n[b]):
+                m = sl_idx[b, w]
+                vi = sp_v[b, m, 0]
+                vj = sp_v[b, m, 1]
+                if _overlap(box, vi, vj):
+                    mk = sp_mask[b, m]
+                    nh = _resolve_masked(
+                        vox, b, vi, vj, mk & 15, box, X, VT, sa, sb, surf, cf, 2, hits, nh
+                    )
+                    nh = _resolve_masked(
+                        vox, b, vj, vi, (mk >> 4) & 15, box, X, VT, sa, sb, surf, cf, 2, hits, nh
+                    )
+                    if mk >> 8:
+                        count += 2
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
                 for q in range(nrs):
@@ -925,7 +1036,7 @@ def _robot_env(
     return n_steps
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _scan_columns(
     vi,
     q,
@@ -1021,7 +1132,7 @@ def _scan_columns(
     return nh
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _column_pairs(
     c,
     vi,
@@ -1055,7 +1166,7 @@ def _column_pairs(
     return nh
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def step_batch(
     active,
     n_updates,
@@ -1115,6 +1226,13 @@ def step_batch(
     vl_pts,
     vl_start,
     vl_idx,
+    sp_v,
+    sp_mask,
+    n_sp,
+    sl_idx,
+    sl_n,
+    sl_ref,
+    sl_valid,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel
     (a robot stops at instability and after the step that takes its COM past goal_x)."""
@@ -1178,10 +1296,17 @@ def step_batch(
             vl_pts,
             vl_start,
             vl_idx,
+            sp_v,
+            sp_mask,
+            n_sp,
+            sl_idx,
+            sl_n,
+            sl_ref,
+            sl_valid,
         )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, colb):
     """Terrain voxel AABBs and column bounds from the current positions (after reset)."""
     for b in range(pos.shape[0]):
@@ -1202,7 +1327,7 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
         )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def set_goals(active, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal):
     """evogym's set_action + update_actuator_goals for the active robots.
 
