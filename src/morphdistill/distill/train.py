@@ -121,6 +121,7 @@ class _Batches:
                 torch.from_numpy(data.act).to(self.device, self.dtype),
             )
         self.mask = None
+        self.layers = None  # the Linear layers when `backward` uses `mlp_backward`
         if cfg.loss == "actuators" and data.kind != "modular_fc":
             from morphdistill.distill.dataset import active_mask
 
@@ -154,6 +155,131 @@ class _Batches:
             return torch.mean(err2)  # every element, no mask (the paper)
         m = self.mask.index_select(0, torch.from_numpy(idx).to(self.device))
         return (err2 * m).sum() / m.sum().clamp_min(1.0)
+
+    def backward(self, model, idx: np.ndarray):
+        """The loss of batch `idx` (detached), its gradient left in each parameter's `.grad`.
+
+        float64 on the CPU (the paper's path, bit for bit as before) and the transformer use
+        autograd. float32 / GPU MLP students (Global FC, its wider / deeper variants, Modular FC;
+        `self.layers` set by `closed_form`) use `mlp_backward`, the same gradient written out:
+        autograd's per-node overhead is most of such a small step (tested against autograd)."""
+        if self.layers is None:
+            loss = self.loss(model, idx)
+            model.zero_grad()
+            loss.backward()
+            return loss.detach()
+        import torch
+
+        if self.tensors is not None:
+            it = torch.from_numpy(idx).to(self.device)
+            x, y = self.tensors[0].index_select(0, it), self.tensors[1].index_select(0, it)
+        else:
+            xn, yn = self.data.batch(idx)
+            x = torch.from_numpy(xn).to(self.device, self.dtype)
+            y = torch.from_numpy(yn).to(self.device, self.dtype)
+        m = None
+        if self.mask is not None:
+            m = self.mask.index_select(0, torch.from_numpy(idx).to(self.device))
+        return mlp_backward(self.layers, x, y, m)
+
+    def closed_form(self, model) -> None:
+        """Use `mlp_backward` for `model` where it applies (float32 / GPU, an MLP student)."""
+        self.layers = None if self.legacy else mlp_layers(model)
+
+
+def mlp_layers(model) -> list | None:
+    """The Linear layers of a `sigmoid(MLP) + 0.6` student (`controllers.models`: Global FC, its
+    wider / deeper variants, Modular FC: `net` = Linear, ReLU, ..., Linear), else None."""
+    from torch import nn
+
+    from morphdistill.controllers.models import GlobalFC, GlobalMLP, ModularFC
+
+    if type(model) not in (GlobalFC, GlobalMLP, ModularFC):
+        return None
+    layers = list(model.net)
+    linear = layers[0::2]
+    if not all(isinstance(m, nn.Linear) for m in linear) or not all(
+        isinstance(m, nn.ReLU) for m in layers[1::2]
+    ):
+        return None
+    return linear
+
+
+def mlp_backward(layers: list, x, y, mask=None):
+    """Loss of `sigmoid(MLP(x)) + 0.6` (the MLP of `mlp_layers`) against `y`: the mean over every
+    element, or with `mask` the masked sum over the mask's sum, as `_Batches.loss`. Its gradient
+    is written to each parameter's `.grad` by the chain rule written out (one matrix product per
+    weight and per hidden input gradient, autograd's roundings) instead of an autograd graph."""
+    import torch
+
+    from morphdistill.controllers.models import ACTION_OFFSET
+
+    with torch.no_grad():
+        acts = [x]  # each layer's input; the last entry becomes the squashed output
+        for k, lin in enumerate(layers):
+            z = torch.addmm(lin.bias, acts[-1], lin.weight.t())
+            acts.append(z.relu_() if k < len(layers) - 1 else z.sigmoid_())
+        out = acts.pop()
+        err = out.add(ACTION_OFFSET).sub_(y)
+        # the loss, and its gradient w.r.t. the output with autograd's roundings
+        if mask is None:
+            loss = err.square().mean()
+            g = err.mul(2.0 / err.numel())
+        else:
+            scale = mask.sum().clamp_min(1.0)
+            err.mul_(mask)  # mask is 0 / 1: (err * mask)^2 is err^2 * mask
+            loss = err.square().sum().div_(scale)
+            g = err.mul_(2.0).mul_(scale.reciprocal())
+        g = torch.ops.aten.sigmoid_backward(g, out)
+        for k in range(len(layers) - 1, -1, -1):
+            lin, a = layers[k], acts[k]
+            lin.weight.grad = torch.mm(g.t(), a)
+            lin.bias.grad = g.sum(0)
+            if k:
+                g = torch.ops.aten.threshold_backward(torch.mm(g, lin.weight), a, 0.0)
+    return loss
+
+
+class FusedAdamStep:
+    """`optimizer.step()` of a fused `torch.optim.Adam` (one parameter group), calling the kernel
+    it calls (`torch._fused_adam_`, after the same step-count increment) on its own state tensors:
+    the same update, bit for bit (tested), without `Optimizer.step`'s per-call bookkeeping (hooks,
+    profiler ranges, grouping by device and dtype), which costs more than updating a
+    7,289-parameter student. The first call is a plain `optimizer.step()` (it creates the state,
+    or uses the loaded one); the checkpoint's `optimizer.state_dict()` is unchanged."""
+
+    def __init__(self, optimizer) -> None:
+        group = optimizer.param_groups
+        if len(group) != 1 or not group[0]["fused"] or group[0]["amsgrad"]:
+            raise ValueError("FusedAdamStep needs a fused Adam with one group, no amsgrad")
+        self.optimizer, self.params, self.state = optimizer, group[0]["params"], None
+
+    def __call__(self) -> None:
+        import torch
+
+        if self.state is None:
+            self.optimizer.step()
+            st = [self.optimizer.state[p] for p in self.params]
+            self.state = [[s[k] for s in st] for k in ("exp_avg", "exp_avg_sq", "step")]
+            return
+        g = self.optimizer.param_groups[0]
+        exp_avg, exp_avg_sq, steps = self.state
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(
+            self.params,
+            [p.grad for p in self.params],
+            exp_avg,
+            exp_avg_sq,
+            [],
+            steps,
+            lr=g["lr"],
+            beta1=g["betas"][0],
+            beta2=g["betas"][1],
+            weight_decay=g["weight_decay"],
+            eps=g["eps"],
+            amsgrad=False,
+            maximize=g["maximize"],
+        )
 
 
 def checkpoint_path(run: Path, step: int) -> Path:
@@ -325,10 +451,12 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
     if not batches.legacy:  # initialized in float64 (the same draws), then cast
         model = model.to(batches.device, batches.dtype)
     model.train()
+    batches.closed_form(model)
     if batches.legacy:
         optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     else:  # one fused kernel per step: the same update rule, fewer Python calls
         optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)
+    adam_step = optimizer.step if batches.legacy else FusedAdamStep(optimizer)
     vkw = {} if batches.legacy else {"dtype": batches.dtype, "device": batches.device}
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(BATCH_KEY,)))
     step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
@@ -352,6 +480,8 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
     else:
         metrics.unlink(missing_ok=True)
 
+    # the interval's loss sum stays on the device (no host sync per step), in float64 as before
+    loss_sum = torch.tensor(loss_sum, dtype=torch.float64, device=batches.device)
     start, val_loss = step, float("nan")
     t0 = time.perf_counter() - wall
     from morphdistill.progress import progress_bar
@@ -359,12 +489,10 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
     bar = progress_bar(cfg.steps, step, "distill")  # off with `distill --no-progress`
     while step < cfg.steps:
         idx = batches.indices(rng)
-        loss = batches.loss(model, idx)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+        loss = batches.backward(model, idx)
+        adam_step()
         step += 1
-        loss_sum += loss.item()
+        loss_sum += loss
         loss_count += 1
 
         last = step == cfg.steps
@@ -374,13 +502,14 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
             model.train()
             row = {
                 "step": step,
-                "train_loss": loss_sum / loss_count,
+                "train_loss": loss_sum.item() / loss_count,
                 "val_loss": val_loss,
                 "wall_time": time.perf_counter() - t0,
             }
             _append_metrics(metrics, row)
             log.info("step %d: train %.6g, val %.6g", step, row["train_loss"], val_loss)
-            loss_sum, loss_count = 0.0, 0
+            loss_sum.zero_()
+            loss_count = 0
             bar.update(step - bar.n)
             bar.set_postfix(val=f"{val_loss:.4g}", refresh=False)
         if step % cfg.checkpoint_every == 0 or last:
@@ -392,7 +521,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
                     "model": model.state_dict(),
                     "optimizer": optimizer.state_dict(),
                     "rng": json.dumps(rng.bit_generator.state),
-                    "loss_sum": loss_sum,
+                    "loss_sum": loss_sum.item(),
                     "loss_count": loss_count,
                     "wall_time": time.perf_counter() - t0,
                 },

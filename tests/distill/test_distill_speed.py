@@ -1,0 +1,151 @@
+"""The fast float32 training step (issue 10, item 3): the closed-form MLP gradient equals
+autograd's, the direct fused-Adam call equals `optimizer.step()` bit for bit, and a float32 run
+resumes bit-exactly."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from distill_synthetic import synthetic_dataset
+
+from morphdistill.controllers import load_controller, make_model
+from morphdistill.distill.config import DistillConfig
+from morphdistill.distill.dataset import StudentData, load_dataset
+from morphdistill.distill.train import (
+    FusedAdamStep,
+    _Batches,
+    checkpoint_path,
+    mlp_layers,
+    read_metrics,
+    train,
+)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    path = tmp_path_factory.mktemp("speed") / "dataset.h5"
+    synthetic_dataset(path, seed=0)
+    return load_dataset(path)
+
+
+def _model(kind, dtype):
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(5)
+        return make_model(kind).to(dtype)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize(
+    ("kind", "loss", "sampling"),
+    [
+        ("global_fc", "all", "pooled"),
+        ("global_fc", "actuators", "per_teacher"),
+        ("global_fc_w16_d3", "actuators", "pooled"),
+        ("modular_fc", "all", "pooled"),
+    ],
+)
+def test_closed_form_gradient_equals_autograd(dataset, dtype, kind, loss, sampling):
+    cfg = DistillConfig(model=kind, batch_size=64, loss=loss, sampling=sampling, dtype=dtype)
+    data = StudentData(kind, dataset.obs_train, dataset.act_train)
+    batches = _Batches(cfg, data, dataset.teacher_train)
+    batches.legacy = False  # float64 too: the closed form is exact algebra, so it agrees to ~1e-15
+    model = _model(kind, getattr(torch, dtype))
+    layers = mlp_layers(model)
+    assert layers is not None and len(layers) == len(list(model.parameters())) // 2
+    idx = batches.indices(np.random.default_rng(1))
+
+    batches.layers = None  # autograd
+    ref_loss = batches.backward(model, idx)
+    ref = [p.grad.clone() for p in model.parameters()]
+    batches.layers = layers  # closed form
+    got_loss = batches.backward(model, idx)
+    got = [p.grad for p in model.parameters()]
+
+    tol = 1e-5 if dtype == "float32" else 1e-12
+    assert float(got_loss) == pytest.approx(float(ref_loss), rel=tol)
+    for g, r in zip(got, ref, strict=True):
+        assert g.shape == r.shape and g.dtype == r.dtype
+        scale = float(r.abs().max())
+        assert scale > 0
+        assert float((g - r).abs().max()) <= tol * scale
+
+
+def test_only_the_mlp_students_get_the_closed_form():
+    assert mlp_layers(make_model("global_tx")) is None
+    cfg = DistillConfig()  # float64 on the CPU: the paper's path stays autograd
+    batches = _Batches(cfg, StudentData("global_fc", np.zeros((2, 201)), np.ones((2, 25))), [0, 0])
+    batches.closed_form(make_model("global_fc"))
+    assert batches.layers is None
+
+
+def test_fused_adam_step_equals_optimizer_step():
+    a = _model("global_fc", torch.float32)
+    b = copy.deepcopy(a)
+    opt_a = torch.optim.Adam(a.parameters(), lr=1e-3, fused=True)
+    opt_b = torch.optim.Adam(b.parameters(), lr=1e-3, fused=True)
+    step_b = FusedAdamStep(opt_b)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+            pa.grad = torch.randn(pa.shape, generator=gen)
+            pb.grad = pa.grad.clone()
+        opt_a.step()
+        step_b()
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    sa, sb = opt_a.state_dict()["state"], opt_b.state_dict()["state"]
+    for i in sa:
+        for k in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(sa[i][k], sb[i][k]), (i, k)
+    with pytest.raises(ValueError, match="fused Adam"):
+        FusedAdamStep(torch.optim.Adam(a.parameters()))
+
+
+@pytest.mark.parametrize(
+    ("kind", "loss", "sampling"),
+    [("global_fc", "actuators", "per_teacher"), ("modular_fc", "all", "pooled")],
+)
+def test_float32_resume_after_a_crash_is_bit_exact(tmp_path, kind, loss, sampling):
+    def cfg(steps):
+        return DistillConfig(
+            model=kind,
+            steps=steps,
+            batch_size=32,
+            val_every=4,
+            checkpoint_every=10,
+            keep_checkpoints=5,
+            val_samples=64,
+            seed=2,
+            dtype="float32",
+            loss=loss,
+            sampling=sampling,
+        )
+
+    runs = {}
+    for name in ("full", "part"):
+        runs[name] = tmp_path / name
+        runs[name].mkdir()
+        synthetic_dataset(runs[name] / "dataset.h5", seed=0)
+    ref = train(runs["full"], cfg(30))
+    train(runs["part"], cfg(17))
+    checkpoint_path(runs["part"], 17).unlink()  # killed after step 17: resumes from step 10
+    res = train(runs["part"], cfg(30), resume=True)
+
+    assert res.step == 30 and np.array_equal(res.params, ref.params)
+    sa = torch.load(checkpoint_path(runs["full"], 30), weights_only=True)
+    sb = torch.load(checkpoint_path(runs["part"], 30), weights_only=True)
+    for i, st in sa["optimizer"]["state"].items():
+        for k, v in st.items():
+            assert torch.equal(v, sb["optimizer"]["state"][i][k]), (i, k)
+    assert sa["rng"] == sb["rng"]
+    rows = [read_metrics(runs[n] / "metrics.jsonl") for n in ("full", "part")]
+    for r in rows[0] + rows[1]:
+        r.pop("wall_time")
+    assert rows[0] == rows[1] and [r["step"] for r in rows[0]] == [*range(4, 30, 4), 30]
+    assert np.array_equal(
+        load_controller(runs["full"] / "student.npz")[1],
+        load_controller(runs["part"] / "student.npz")[1],
+    )
