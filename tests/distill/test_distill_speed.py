@@ -149,3 +149,16 @@ def test_float32_resume_after_a_crash_is_bit_exact(tmp_path, kind, loss, samplin
         load_controller(runs["full"] / "student.npz")[1],
         load_controller(runs["part"] / "student.npz")[1],
     )
+
+
+@pytest.mark.parametrize("sampling", ["pooled", "per_teacher"])
+def test_batches_drawn_ahead_are_the_batches_drawn_one_by_one(dataset, sampling):
+    cfg = DistillConfig(batch_size=12, sampling=sampling)
+    data = StudentData("global_fc", dataset.obs_train, dataset.act_train)
+    batches = _Batches(cfg, data, dataset.teacher_train)
+    one, ahead = np.random.default_rng(7), np.random.default_rng(7)
+    expect = np.stack([batches.indices(one) for _ in range(9)])
+    got = batches.indices(ahead, 9)
+    assert got.shape == expect.shape and np.array_equal(got, expect)
+    assert one.bit_generator.state == ahead.bit_generator.state  # what a checkpoint records
+    assert len(np.unique(expect)) > 12  # not one batch repeated

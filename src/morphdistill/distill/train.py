@@ -114,18 +114,22 @@ class _Batches:
         self.device = resolve_device(cfg.device)
         self.dtype = torch_dtype(cfg.dtype)
         self.legacy = cfg.dtype == "float64" and self.device == "cpu"
-        self.tensors = None
-        if not self.legacy and data.kind != "modular_fc":
-            self.tensors = (
-                torch.from_numpy(data.obs).to(self.device, self.dtype),
-                torch.from_numpy(data.act).to(self.device, self.dtype),
-            )
-        self.mask = None
-        self.layers = None  # the Linear layers when `backward` uses `mlp_backward`
-        if cfg.loss == "actuators" and data.kind != "modular_fc":
+        self.tensors, self.rows, self.mask = None, None, None
+        self.layers = None  # (weight, bias) of each layer when `backward` uses `mlp_backward`
+        masked = cfg.loss == "actuators" and data.kind != "modular_fc"
+        if masked:
             from morphdistill.distill.dataset import active_mask
 
-            self.mask = torch.from_numpy(active_mask(data.obs)).to(self.device, self.dtype)
+            mask = active_mask(data.obs)
+        if not self.legacy and data.kind != "modular_fc":
+            # inputs, targets (and the mask) side by side in one tensor: one gather per batch
+            parts = [data.obs, data.act, *([mask] if masked else [])]
+            self.rows = torch.from_numpy(np.concatenate(parts, axis=1)).to(self.device, self.dtype)
+            a, b = data.obs.shape[1], data.obs.shape[1] + data.act.shape[1]
+            self.tensors = (self.rows[:, :a], self.rows[:, a:b])
+            self.mask = self.rows[:, b:] if masked else None
+        elif masked:
+            self.mask = torch.from_numpy(mask).to(self.device, self.dtype)
         if cfg.sampling == "per_teacher":
             teacher = np.asarray(teacher, np.int64)
             self.order = np.argsort(teacher, kind="stable")
@@ -133,11 +137,17 @@ class _Batches:
             self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
             self.each = max(1, cfg.batch_size // len(who))
 
-    def indices(self, rng: np.random.Generator) -> np.ndarray:
+    def indices(self, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
+        """One batch's sample indices, or with `count` the next `count` batches' (count, batch)
+        in one generator call: the same numbers as `count` calls, and the same generator state
+        after them (numpy draws element by element from one stream)."""
+        shape = (1 if count is None else count, 1)
         if self.cfg.sampling == "per_teacher":
-            highs = np.repeat(self.counts, self.each)
-            return self.order[np.repeat(self.starts, self.each) + rng.integers(0, highs)]
-        return rng.integers(0, len(self.data), size=self.cfg.batch_size)
+            highs = np.tile(np.repeat(self.counts, self.each), shape)
+            idx = self.order[np.repeat(self.starts, self.each) + rng.integers(0, highs)]
+        else:
+            idx = rng.integers(0, len(self.data), size=(shape[0], self.cfg.batch_size))
+        return idx[0] if count is None else idx
 
     def loss(self, model, idx: np.ndarray):
         import torch
@@ -170,16 +180,16 @@ class _Batches:
             return loss.detach()
         import torch
 
-        if self.tensors is not None:
-            it = torch.from_numpy(idx).to(self.device)
-            x, y = self.tensors[0].index_select(0, it), self.tensors[1].index_select(0, it)
-        else:
+        it = torch.from_numpy(idx).to(self.device)
+        if self.rows is not None:
+            rows = self.rows.index_select(0, it)
+            a, b = self.tensors[0].shape[1], self.tensors[0].shape[1] + self.tensors[1].shape[1]
+            x, y, m = rows[:, :a], rows[:, a:b], (None if self.mask is None else rows[:, b:])
+        else:  # modular: local views assembled in numpy
             xn, yn = self.data.batch(idx)
             x = torch.from_numpy(xn).to(self.device, self.dtype)
             y = torch.from_numpy(yn).to(self.device, self.dtype)
-        m = None
-        if self.mask is not None:
-            m = self.mask.index_select(0, torch.from_numpy(idx).to(self.device))
+            m = None if self.mask is None else self.mask.index_select(0, it)
         return mlp_backward(self.layers, x, y, m)
 
     def closed_form(self, model) -> None:
@@ -188,8 +198,9 @@ class _Batches:
 
 
 def mlp_layers(model) -> list | None:
-    """The Linear layers of a `sigmoid(MLP) + 0.6` student (`controllers.models`: Global FC, its
-    wider / deeper variants, Modular FC: `net` = Linear, ReLU, ..., Linear), else None."""
+    """(weight, bias) of each Linear layer of a `sigmoid(MLP) + 0.6` student
+    (`controllers.models`: Global FC, its wider / deeper variants, Modular FC: `net` = Linear,
+    ReLU, ..., Linear), else None."""
     from torch import nn
 
     from morphdistill.controllers.models import GlobalFC, GlobalMLP, ModularFC
@@ -202,7 +213,7 @@ def mlp_layers(model) -> list | None:
         isinstance(m, nn.ReLU) for m in layers[1::2]
     ):
         return None
-    return linear
+    return [(m.weight, m.bias) for m in linear]
 
 
 def mlp_backward(layers: list, x, y, mask=None):
@@ -216,8 +227,8 @@ def mlp_backward(layers: list, x, y, mask=None):
 
     with torch.no_grad():
         acts = [x]  # each layer's input; the last entry becomes the squashed output
-        for k, lin in enumerate(layers):
-            z = torch.addmm(lin.bias, acts[-1], lin.weight.t())
+        for k, (weight, bias) in enumerate(layers):
+            z = torch.addmm(bias, acts[-1], weight.t())
             acts.append(z.relu_() if k < len(layers) - 1 else z.sigmoid_())
         out = acts.pop()
         err = out.add(ACTION_OFFSET).sub_(y)
@@ -232,11 +243,11 @@ def mlp_backward(layers: list, x, y, mask=None):
             g = err.mul_(2.0).mul_(scale.reciprocal())
         g = torch.ops.aten.sigmoid_backward(g, out)
         for k in range(len(layers) - 1, -1, -1):
-            lin, a = layers[k], acts[k]
-            lin.weight.grad = torch.mm(g.t(), a)
-            lin.bias.grad = g.sum(0)
+            (weight, bias), a = layers[k], acts[k]
+            weight.grad = torch.mm(g.t(), a)
+            bias.grad = g.sum(0)
             if k:
-                g = torch.ops.aten.threshold_backward(torch.mm(g, lin.weight), a, 0.0)
+                g = torch.ops.aten.threshold_backward(torch.mm(g, weight), a, 0.0)
     return loss
 
 
@@ -487,8 +498,12 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
     from morphdistill.progress import progress_bar
 
     bar = progress_bar(cfg.steps, step, "distill")  # off with `distill --no-progress`
+    block = np.empty((0, cfg.batch_size), np.int64)  # batches drawn ahead
     while step < cfg.steps:
-        idx = batches.indices(rng)
+        if len(block) == 0:  # the batches up to the next checkpoint at once (the same stream)
+            ahead = min(cfg.steps, (step // cfg.checkpoint_every + 1) * cfg.checkpoint_every)
+            block = batches.indices(rng, ahead - step)
+        idx, block = block[0], block[1:]
         loss = batches.backward(model, idx)
         adam_step()
         step += 1
