@@ -274,20 +274,30 @@ def _overlap(box, i, j):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, pb_idx, dd, first):
+def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, first):
     """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
 
-    Writes the force (= acceleration) of the integrated points into F. Each point sums its spring
-    forces as evogym's scatter does: 0, minus f of its springs as endpoint a in spring order,
-    plus f of its springs as endpoint b in spring order (same operations, same order).
+    Writes the force (= acceleration) of the integrated points into F. The springs are scattered
+    in Eigen's order: F = 0, then F[a] -= f over all springs in order, then F[b] += f over all
+    springs in order (each point gets the same operations in the same order as evogym's). F rows
+    of points that are not integrated are scratch (never read).
     `first`: stage 1, whose vec (in fs) and d (in dd) the actuator update already computed.
     """
+    for i in range(nd):
+        p = dyn[i]
+        F[p, 0] = 0.0
+        F[p, 1] = 0.0
     if first:
         for s in range(ns):
             d = dd[s]
             m = (d - L[s]) * K[s] / d
-            fs[s, 0] = fs[s, 0] * m
-            fs[s, 1] = fs[s, 1] * m
+            fx = fs[s, 0] * m
+            fy = fs[s, 1] * m
+            fs[s, 0] = fx
+            fs[s, 1] = fy
+            a = sa[s]
+            F[a, 0] -= fx
+            F[a, 1] -= fy
     else:
         for s in range(ns):
             a = sa[s]
@@ -296,22 +306,20 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, pa_ptr, pa_idx, pb_ptr, p
             vy = X[a, 1] - X[b, 1]
             d = math.sqrt(vx * vx + vy * vy)
             m = (d - L[s]) * K[s] / d
-            fs[s, 0] = vx * m
-            fs[s, 1] = vy * m
+            fx = vx * m
+            fy = vy * m
+            fs[s, 0] = fx
+            fs[s, 1] = fy
+            F[a, 0] -= fx
+            F[a, 1] -= fy
+    for s in range(ns):
+        b = sb[s]
+        F[b, 0] += fs[s, 0]
+        F[b, 1] += fs[s, 1]
     for i in range(nd):
         p = dyn[i]
-        fx = 0.0
-        fy = 0.0
-        for k in range(pa_ptr[i], pa_ptr[i + 1]):
-            s = pa_idx[k]
-            fx -= fs[s, 0]
-            fy -= fs[s, 1]
-        for k in range(pb_ptr[i], pb_ptr[i + 1]):
-            s = pb_idx[k]
-            fx += fs[s, 0]
-            fy += fs[s, 1]
-        fx = fx + V[p, 0] * (-VISCOUS_DRAG)
-        fy = fy + V[p, 1] * (-VISCOUS_DRAG)
+        fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
+        fy = F[p, 1] + V[p, 1] * (-VISCOUS_DRAG)
         fy = fy + 1.0 * (-GRAVITY)
         fx = fx + cf[p, 0]
         fy = fy + cf[p, 1]
@@ -826,10 +834,6 @@ def _robot_env(
                 L,
                 K,
                 ns,
-                pa_ptr[b],
-                pa_idx[b],
-                pb_ptr[b],
-                pb_idx[b],
                 dd,
                 True,
             )
@@ -856,10 +860,6 @@ def _robot_env(
                 L,
                 K,
                 ns,
-                pa_ptr[b],
-                pa_idx[b],
-                pb_ptr[b],
-                pb_idx[b],
                 dd,
                 False,
             )
@@ -886,10 +886,6 @@ def _robot_env(
                 L,
                 K,
                 ns,
-                pa_ptr[b],
-                pa_idx[b],
-                pb_ptr[b],
-                pb_idx[b],
                 dd,
                 False,
             )
@@ -916,10 +912,6 @@ def _robot_env(
                 L,
                 K,
                 ns,
-                pa_ptr[b],
-                pa_idx[b],
-                pb_ptr[b],
-                pb_idx[b],
                 dd,
                 False,
             )
