@@ -173,12 +173,14 @@ class _Batches:
         autograd. float32 / GPU MLP students (Global FC, its wider / deeper variants, Modular FC;
         `self.layers` set by `closed_form`) use `mlp_backward`, the same gradient written out:
         autograd's per-node overhead is most of such a small step (tested against autograd)."""
+        import torch
+
         if self.layers is None:
-            loss = self.loss(model, idx)
+            with self.attention():
+                loss = self.loss(model, idx)
             model.zero_grad()
             loss.backward()
             return loss.detach()
-        import torch
 
         it = torch.from_numpy(idx).to(self.device)
         if self.rows is not None:
@@ -191,6 +193,18 @@ class _Batches:
             y = torch.from_numpy(yn).to(self.device, self.dtype)
             m = None if self.mask is None else self.mask.index_select(0, it)
         return mlp_backward(self.layers, x, y, m)
+
+    def attention(self):
+        """The attention kernel of a step: the paper's path keeps torch's choice; a float32
+        transformer on the CPU uses the plain (`MATH`) kernel, about 6% faster per step than the
+        flash kernel for 25 tokens of 8 heads of width 8 (measured on one core)."""
+        from contextlib import nullcontext
+
+        if self.legacy or self.device != "cpu" or self.data.kind != "global_tx":
+            return nullcontext()
+        from torch.nn.attention import SDPBackend, sdpa_kernel
+
+        return sdpa_kernel(SDPBackend.MATH)
 
     def closed_form(self, model) -> None:
         """Use `mlp_backward` for `model` where it applies (float32 / GPU, an MLP student)."""
