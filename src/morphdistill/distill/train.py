@@ -10,7 +10,12 @@ Randomness: torch's initialization is seeded with `torch.manual_seed(cfg.seed)` 
 `fork_rng`, so the caller's global state is untouched); batches come from
 `default_rng(SeedSequence(seed, (3,)))`; the validation subset from `SeedSequence(seed, (4,))`.
 A checkpoint holds the model, the Adam state, the batch generator's state and the step, so a
-resumed run ends on exactly the parameters of an uninterrupted one.
+resumed run ends on exactly the parameters of an uninterrupted one. The batches up to the next
+checkpoint are drawn in one generator call (the same numbers as one call per batch).
+
+`dtype = "float32"` (or a GPU) is the fast path (docs/distill.md, "3b. Speed"): the pairs live in
+one device tensor, MLP students get their gradient in closed form (`mlp_backward`) instead of
+from autograd, and Adam's fused kernel is called directly (`FusedAdamStep`).
 """
 
 from __future__ import annotations
