@@ -12,11 +12,15 @@ For each student (Global FC, Modular FC, Global Tx) on one synthetic dataset of 
   results of earlier versions);
 * `distill float32`: the same with `dtype = "float32"` (device tensors, fused Adam);
 * `together x12`: 12 Global FC students trained at once (`distill.together.train_together`),
-  reported per student-step.
+  reported per student-step;
+* Global Tx only, `distill float32, 2 threads`: the same with `torch_threads = 2`.
 
 Every variant runs the same number of steps in the same process, one after the other, with one
-torch thread (the config default), so the ratios are measured side by side. 100k-step times are
-projected from the measured rate. Rows for `make bench` go to `--json` (see /tmp/team/bench_api.md).
+torch thread (the config default) unless named, so the ratios are measured side by side. 100k-step
+times are projected from the measured rate. Each variant's `cpu` column is the process's CPU time
+over its wall time: below 1 for a one-thread variant, the machine gave this process only that
+share of a core (other jobs), and `per cpu-s` (steps/s divided by it) is what a core of its own
+would have done. Rows for `make bench` go to `--json` (see /tmp/team/bench_api.md).
 """
 
 from __future__ import annotations
@@ -98,16 +102,20 @@ def distill_rate(base: Path, folder: Path, kind: str, steps: int, **changes) -> 
         val_samples=512,
         **changes,
     )
-    out = folder / f"{kind}-{changes.get('dtype', 'float64')}-{changes.get('device', 'cpu')}"
+    name = "-".join(f"{k}={v}" for k, v in sorted(changes.items()))
+    out = folder / f"{kind}-{name or 'paper'}"
     fork_run(base, out, cfg)
     train(out, cfg)
     return steps / read_metrics(out / "metrics.jsonl")[-1]["wall_time"]
 
 
 def together_rate(base: Path, folder: Path, n: int, steps: int, dtype: str) -> float:
-    """student-steps/s of `n` Global FC students trained together."""
+    """student-steps/s of `n` Global FC students trained together: its loop and validations (the
+    last metrics line's wall time), as `distill_rate` counts; loading the datasets before and
+    the students' files and plots after are left out, as there."""
     from morphdistill.distill.run import fork_run, read_run
     from morphdistill.distill.together import train_together
+    from morphdistill.distill.train import read_metrics
 
     _, cfg = read_run(base)
     runs, cfgs = [], []
@@ -117,9 +125,8 @@ def together_rate(base: Path, folder: Path, n: int, steps: int, dtype: str) -> f
         )
         runs.append(fork_run(base, folder / f"tog-{dtype}-{i}", c))
         cfgs.append(c)
-    t0 = time.perf_counter()
     train_together(runs, cfgs)
-    return n * steps / (time.perf_counter() - t0)
+    return n * steps / read_metrics(runs[-1] / "metrics.jsonl")[-1]["wall_time"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,36 +151,63 @@ def main(argv: list[str] | None = None) -> int:
         base = _dataset(folder)
         data = load_dataset(base / "dataset.h5")
         rates: dict[str, dict[str, float]] = {}
+        share: dict[tuple[str, str], float] = {}  # (kind, variant) -> CPU time / wall time
+
+        def measure(kind, name, fn, *a, **kw):
+            c0, t0 = time.process_time(), time.perf_counter()
+            rates.setdefault(kind, {})[name] = fn(*a, **kw)
+            share[kind, name] = (time.process_time() - c0) / (time.perf_counter() - t0)
+
         for kind, n in steps.items():
-            r = {
-                "plain torch": plain_loop(kind, data.obs_train, data.act_train, n),
-                "distill float64": distill_rate(base, folder, kind, n),
-                "distill float32": distill_rate(base, folder, kind, n, dtype="float32"),
-            }
+            measure(kind, "plain torch", plain_loop, kind, data.obs_train, data.act_train, n)
+            measure(kind, "distill float64", distill_rate, base, folder, kind, n)
+            measure(kind, "distill float32", distill_rate, base, folder, kind, n, dtype="float32")
             if device != "cpu":
-                r[f"distill float32 {device}"] = distill_rate(
-                    base, folder, kind, n, dtype="float32", device=device
+                measure(
+                    kind,
+                    f"distill float32 {device}",
+                    distill_rate,
+                    *(base, folder, kind, n),
+                    dtype="float32",
+                    device=device,
                 )
-            rates[kind] = r
-        rates["global_fc"]["together x12 float32 (per student)"] = together_rate(
-            base, folder, 12, steps["global_fc"], "float32"
+        measure(
+            "global_tx",
+            "distill float32, 2 threads",
+            distill_rate,
+            *(base, folder, "global_tx", steps["global_tx"]),
+            dtype="float32",
+            torch_threads=2,
+        )
+        measure(
+            "global_fc",
+            "together x12 float32 (per student)",
+            together_rate,
+            *(base, folder, 12, steps["global_fc"], "float32"),
         )
     print(
-        f"torch {torch.__version__}, 1 thread, batch 128, device {device}, load average "
-        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; steps/s"
+        f"torch {torch.__version__}, 1 thread unless named, batch 128, device {device}, load "
+        f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; steps/s"
     )
     for kind, r in rates.items():
         plain = r["plain torch"]
         for name, v in r.items():
+            c = share[kind, name]
             print(
                 f"  {kind:<10} {name:<36} {v:9.1f} steps/s  {v / plain:5.2f}x plain  "
-                f"100k steps: {1e5 / v:8.1f} s"
+                f"100k steps: {1e5 / v:8.1f} s  cpu {c:4.2f}  per cpu-s {v / c:9.1f}"
             )
     fc32 = 1e5 / rates["global_fc"]["distill float32"]
     fc_tog = 1e5 / rates["global_fc"]["together x12 float32 (per student)"]
-    tx_key = f"distill float32 {device}" if device != "cpu" else "distill float32"
-    tx = 1e5 / rates["global_tx"][tx_key] / 3600
+    tx_rates = rates["global_tx"]
+    tx_keys = ["distill float32", "distill float32, 2 threads"]
+    if device != "cpu":
+        tx_keys = [f"distill float32 {device}"]
+    tx_key = max(tx_keys, key=lambda k: tx_rates[k])
+    tx = 1e5 / tx_rates[tx_key] / 3600
+    tx_core = 1e5 / (tx_rates["distill float32"] / share["global_tx", "distill float32"]) / 3600
     cores = f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
+    fc_share = share["global_fc", "distill float32"]
     rows.append(
         _row(
             "Global FC 100k steps, float32",
@@ -181,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
             "s",
             "<= 30 s",
             fc32 <= 30,
-            f"batch 128, 1 thread, {cores}; plain torch loop "
+            f"batch 128, 1 thread, {cores}, {fc_share:.2f} of a core; plain torch loop "
             f"{1e5 / rates['global_fc']['plain torch']:.0f} s",
         )
     )
@@ -202,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
             "h",
             "<= 1.5 h",
             tx <= 1.5,
-            f"projected from {steps['global_tx']} steps; plain torch loop "
+            f"{tx_key}, projected from {steps['global_tx']} steps; 1 thread on a core of its "
+            f"own (per cpu-s) {tx_core:.1f} h; plain torch loop "
             f"{1e5 / rates['global_tx']['plain torch'] / 3600:.1f} h",
         )
     )
