@@ -171,15 +171,16 @@ class EngineBatch:
             pts.append(np.unique(p.vox[b, p.ts[b, q], :4]) if q.size else np.zeros(0, np.int64))
         width = max(1, max(x.size for x in pts))
         self.vl_pts = np.zeros((self.n, width), dtype=np.int64)
-        self.vl_meta = np.zeros((self.n, 2), dtype=np.int64)  # [valid, number of points]
+        # [valid, number of points, number of listed pairs]
+        self.vl_meta = np.zeros((self.n, 3), dtype=np.int64)
         for b, x in enumerate(pts):
             self.vl_pts[b, : x.size] = x
             self.vl_meta[b, 1] = x.size
         self.vl_ref = np.zeros((self.n, width, 2))
         nts = max(1, int(p.n_ts.max()))
-        self.vl_start = np.zeros((self.n, nts + 1), dtype=np.int64)
-        busy = p.any_moving.any()
-        self.vl_idx = np.zeros((self.n, 24 * nts if busy else 1), dtype=np.int64)
+        cap = 24 * nts if p.any_moving.any() else 1
+        self.vl_pv = np.zeros((self.n, cap, 2), dtype=np.int64)  # listed pairs (voxel, voxel)
+        self.vl_pm = np.zeros((self.n, cap), dtype=np.int64)  # their corner masks
 
     def _self_pair_arrays(self) -> None:
         """The robots' self-contact pair tables and their Verlet lists (kernels.SELF_MARGIN)."""
@@ -192,7 +193,8 @@ class EngineBatch:
         kernels.init_self_pairs(
             p.vox, p.v_gx, p.v_gy, p.rs, p.n_rs, self.sp_v, self.sp_mask, self.n_sp
         )
-        self.sl_idx = np.zeros((self.n, width), dtype=np.int64)
+        self.sl_pv = np.zeros((self.n, width, 2), dtype=np.int64)
+        self.sl_pm = np.zeros((self.n, width), dtype=np.int64)
         self.sl_n = np.zeros(self.n, dtype=np.int64)
         self.sl_ref = np.zeros((self.n, self._nr_max, 2))
         self.sl_valid = np.zeros(self.n, dtype=np.int64)
@@ -330,12 +332,13 @@ class EngineBatch:
                 self.vl_ref,
                 self.vl_meta,
                 self.vl_pts,
-                self.vl_start,
-                self.vl_idx,
+                self.vl_pv,
+                self.vl_pm,
                 self.sp_v,
                 self.sp_mask,
                 self.n_sp,
-                self.sl_idx,
+                self.sl_pv,
+                self.sl_pm,
                 self.sl_n,
                 self.sl_ref,
                 self.sl_valid,

@@ -384,19 +384,35 @@ def _gap_ok(box, i, j, m):
     return True
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _corner_mask(vox, b, vi, vj):
+    """Bits 0-3: corners of vi that are not corners of vj; bits 4-7: the converse."""
+    mask = 0
+    for k in range(4):
+        p = vox[b, vi, k]
+        if not (p == vox[b, vj, 0] or p == vox[b, vj, 1] or p == vox[b, vj, 2]
+                or p == vox[b, vj, 3]):  # fmt: skip
+            mask |= 1 << k
+        p = vox[b, vj, k]
+        if not (p == vox[b, vi, 0] or p == vox[b, vi, 1] or p == vox[b, vi, 2]
+                or p == vox[b, vi, 3]):  # fmt: skip
+            mask |= 1 << (4 + k)
+    return mask
+
+
 @njit(cache=True, error_model="numpy")
 def _verlet_build(
-    b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
-    vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+    b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+    vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
 ):  # fmt: skip
-    """Candidates of every relevant terrain voxel q in `_scan_columns` order (columns from q's
-    own leftward, then rightward; voxel order within a column; the same skip rule). False if
-    the list does not fit (the caller then scans)."""
+    """Candidate pairs (ts[q], ts[r]) of every relevant terrain voxel q in `_scan_columns` order
+    (columns from q's own leftward, then rightward; voxel order within a column; the same skip
+    rule), with their corner masks; their number in vl_meta[b, 2]. False if the list does not
+    fit (the caller then scans)."""
     m = 2.0 * VL_MARGIN + 1e-9
-    cap = vl_idx.shape[1]
+    cap = vl_pm.shape[1]
     n = 0
     for q in range(nts):
-        vl_start[b, q] = n
         if not t_relevant[b, q]:
             continue
         vi = ts[b, q]
@@ -412,14 +428,17 @@ def _verlet_build(
                     r = col_vox[b, w]
                     if r == q or (t_relevant[b, r] and r < q):
                         continue
-                    if _gap_ok(box, vi, ts[b, r], m):
+                    vj = ts[b, r]
+                    if _gap_ok(box, vi, vj, m):
                         if n == cap:
                             vl_meta[b, 0] = 0
                             return False
-                        vl_idx[b, n] = r
+                        vl_pv[b, n, 0] = vi
+                        vl_pv[b, n, 1] = vj
+                        vl_pm[b, n] = _corner_mask(vox, b, vi, vj)
                         n += 1
                 c = c - 1 if side == 0 else c + 1
-    vl_start[b, nts] = n
+    vl_meta[b, 2] = n
     for i in range(vl_meta[b, 1]):
         p = vl_pts[b, i]
         vl_ref[b, i, 0] = X[p, 0]
@@ -430,8 +449,8 @@ def _verlet_build(
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _verlet_ready(
-    b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
-    vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+    b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+    vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
 ):  # fmt: skip
     """True when the candidate list is valid for this update (rebuilt if a point moved too far)."""
     if vl_meta[b, 0] == 1:
@@ -446,40 +465,117 @@ def _verlet_ready(
     if vl_meta[b, 0] == 1:
         return True
     return _verlet_build(
-        b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
-        vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+        b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
+        vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
     )  # fmt: skip
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _resolve_masked(vox, b, mv, rv, mask, box, pos, vt, e_a, e_b, e_surf, cf, times, hits, nh):
-    """`_resolve_boxels` for a robot pair whose shared corners are known: bit k of `mask` is
-    set when main's corner k is not a corner of ref (the same corners, in the same order)."""
-    r0 = vox[b, rv, 0]
-    r2 = vox[b, rv, 2]
-    for k in range(4):
-        if not (mask >> k) & 1:
+def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
+    """resolve_boxel_collisions both ways for the listed voxel pairs whose AABBs overlap, in
+    list order: main pv[w, 0] / ref pv[w, 1], then the converse (`_resolve_boxels` twice).
+
+    pm[w] bits 0-3 / 4-7: the corners of the first / second voxel that are not corners of the
+    other (the corners `_resolve_boxels` tests, in its order); bit 8 marks a pair whose overlap
+    counts for instability. One call per list: numba's inlined helpers cost ~10 ns per call in
+    reference counting, so the per-pair code is written out here. Returns (nh, number of
+    overlapping pairs with bit 8).
+    """
+    count = 0
+    for w in range(n):
+        vi = pv[w, 0]
+        vj = pv[w, 1]
+        if box[vi, 0] > box[vj, 2] or box[vi, 2] < box[vj, 0]:
             continue
-        p = vox[b, mv, k]
-        px = pos[p, 0]
-        py = pos[p, 1]
-        c = (pos[r2, 0] - px) * (pos[r0, 1] - py) - (pos[r2, 1] - py) * (pos[r0, 0] - px)
-        if c != 0.0:
-            if px < box[rv, 0] - 1e-9 or px > box[rv, 2] + 1e-9:
-                continue
-            if py < box[rv, 1] - 1e-9 or py > box[rv, 3] + 1e-9:
-                continue
-            if not _point_in_boxel(px, py, pos, vox, b, rv):
-                continue
-        if nh == hits.shape[0]:
-            _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf)
-            nh = 0
-        hits[nh, 0] = p
-        hits[nh, 1] = k
-        hits[nh, 2] = mv
-        hits[nh, 3] = rv
-        hits[nh, 4] = times
-        nh += 1
+        if box[vi, 1] > box[vj, 3] or box[vi, 3] < box[vj, 1]:
+            continue
+        mk = pm[w]
+        if mk >> 8:
+            count += 1
+        for side in range(2):
+            if side == 0:
+                mv = vi
+                rv = vj
+                mask = mk & 15
+            else:
+                mv = vj
+                rv = vi
+                mask = (mk >> 4) & 15
+            r0 = vox[b, rv, 0]
+            r2 = vox[b, rv, 2]
+            for k in range(4):
+                if not (mask >> k) & 1:
+                    continue
+                p = vox[b, mv, k]
+                px = pos[p, 0]
+                py = pos[p, 1]
+                c = (pos[r2, 0] - px) * (pos[r0, 1] - py) - (pos[r2, 1] - py) * (pos[r0, 0] - px)
+                if c != 0.0:
+                    if px < box[rv, 0] - 1e-9 or px > box[rv, 2] + 1e-9:
+                        continue
+                    if py < box[rv, 1] - 1e-9 or py > box[rv, 3] + 1e-9:
+                        continue
+                    if not _point_in_boxel(px, py, pos, vox, b, rv):
+                        continue
+                if nh == hits.shape[0]:
+                    _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf)
+                    nh = 0
+                hits[nh, 0] = p
+                hits[nh, 1] = k
+                hits[nh, 2] = mv
+                hits[nh, 3] = rv
+                hits[nh, 4] = times
+                nh += 1
+    return nh, count
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _terrain_pairs(
+    b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols, cmin, cmax, pmax,
+    smin, tp, tm, vox, pos, vt, e_a, e_b, e_surf, cf, hits, nh,
+):  # fmt: skip
+    """Robot-terrain contacts: every (robot surface voxel, terrain surface voxel) pair whose AABBs
+    overlap, found by `_scan_columns`' exact column scan in its order, collected in tp and
+    resolved in that order by `_resolve_pairs` (robot and terrain share no points: all corners
+    tested, tm = 255). Returns nh."""
+    n = 0
+    cap = tp.shape[0]
+    for q in range(nrs):
+        vi = rs[b, q]
+        if box[vi, 1] > ty[1] or box[vi, 3] < ty[0]:
+            continue  # above (or below) every terrain voxel: no AABB can overlap
+        s0 = math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL) - col_origin[b]
+        x0 = box[vi, 0]
+        x1 = box[vi, 2]
+        y0 = box[vi, 1]
+        y1 = box[vi, 3]
+        if s0 < 0:
+            s0 = 0
+        if s0 > ncols - 1:
+            s0 = ncols - 1
+        for side in range(2):
+            c = s0 if side == 0 else s0 + 1
+            while (side == 0 and c >= 0 and pmax[c] >= x0) or (
+                side == 1 and c < ncols and smin[c] <= x1
+            ):
+                if cmax[c] >= x0 and cmin[c] <= x1:
+                    for w in range(col_start[b, c], col_start[b, c] + col_len[b, c]):
+                        vj = ts[b, col_vox[b, w]]
+                        if x0 > box[vj, 2] or x1 < box[vj, 0]:
+                            continue
+                        if y0 > box[vj, 3] or y1 < box[vj, 1]:
+                            continue
+                        if n == cap:
+                            nh, _ = _resolve_pairs(
+                                tp, tm, n, 1, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh
+                            )
+                            n = 0
+                        tp[n, 0] = vi
+                        tp[n, 1] = vj
+                        n += 1
+                c = c - 1 if side == 0 else c + 1
+    if n > 0:
+        nh, _ = _resolve_pairs(tp, tm, n, 1, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh)
     return nh
 
 
@@ -506,16 +602,7 @@ def init_self_pairs(vox, v_gx, v_gy, rs, n_rs, sp_v, sp_mask, n_sp):
             vi = rs[b, q]
             for r in range(q + 1, nrs):
                 vj = rs[b, r]
-                mask = 0
-                for k in range(4):
-                    p = vox[b, vi, k]
-                    if not (p == vox[b, vj, 0] or p == vox[b, vj, 1] or p == vox[b, vj, 2]
-                            or p == vox[b, vj, 3]):  # fmt: skip
-                        mask |= 1 << k
-                    p = vox[b, vj, k]
-                    if not (p == vox[b, vi, 0] or p == vox[b, vi, 1] or p == vox[b, vi, 2]
-                            or p == vox[b, vi, 3]):  # fmt: skip
-                        mask |= 1 << (4 + k)
+                mask = _corner_mask(vox, b, vi, vj)
                 if (
                     abs(v_gx[b, vi] - v_gx[b, vj]) >= 1.001
                     or abs(v_gy[b, vi] - v_gy[b, vj]) >= 1.001
@@ -529,7 +616,7 @@ def init_self_pairs(vox, v_gx, v_gy, rs, n_rs, sp_v, sp_mask, n_sp):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _self_list_ready(b, X, nr, box, sp_v, n_sp, sl_idx, sl_n, sl_ref, sl_valid):
+def _self_list_ready(b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_ref, sl_valid):
     """Rebuild robot b's self-pair Verlet list if a robot point moved too far (see above)."""
     if sl_valid[b] == 1:
         tx = X[0, 0] - sl_ref[b, 0, 0]
@@ -546,7 +633,9 @@ def _self_list_ready(b, X, nr, box, sp_v, n_sp, sl_idx, sl_n, sl_ref, sl_valid):
     n = 0
     for m in range(n_sp[b]):
         if _gap_ok(box, sp_v[b, m, 0], sp_v[b, m, 1], g):
-            sl_idx[b, n] = m
+            sl_pv[b, n, 0] = sp_v[b, m, 0]
+            sl_pv[b, n, 1] = sp_v[b, m, 1]
+            sl_pm[b, n] = sp_mask[b, m]
             n += 1
     sl_n[b] = n
     for i in range(nr):
@@ -612,12 +701,13 @@ def _robot_env(
     vl_ref,
     vl_meta,
     vl_pts,
-    vl_start,
-    vl_idx,
+    vl_pv,
+    vl_pm,
     sp_v,
     sp_mask,
     n_sp,
-    sl_idx,
+    sl_pv,
+    sl_pm,
     sl_n,
     sl_ref,
     sl_valid,
@@ -661,6 +751,8 @@ def _robot_env(
     box = boxes[b]
     corr = np.zeros((max(ns, 1), 2))
     hits = np.empty((1024, 5), dtype=np.int64)
+    tp = np.empty((256, 2), dtype=np.int64)
+    tm = np.full(256, 255, dtype=np.int64)
     cmin = colb[b, 0]
     cmax = colb[b, 1]
     pmax = colb[b, 2]
@@ -671,9 +763,29 @@ def _robot_env(
     for step in range(n_steps):
         for _update in range(UPDATES_PER_STEP):
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
-            for q in range(nrs):
+            for q in range(nrs):  # _aabb, written out (see _resolve_pairs)
                 v = rs[b, q]
-                _aabb(X, vox, b, v, box)
+                p = vox[b, v, 0]
+                x0 = X[p, 0]
+                x1 = x0
+                y0 = X[p, 1]
+                y1 = y0
+                for j in range(1, 4):
+                    p = vox[b, v, j]
+                    x = X[p, 0]
+                    y = X[p, 1]
+                    if x < x0:
+                        x0 = x
+                    if x > x1:
+                        x1 = x
+                    if y < y0:
+                        y0 = y
+                    if y > y1:
+                        y1 = y
+                box[v, 0] = x0
+                box[v, 1] = y0
+                box[v, 2] = x1
+                box[v, 3] = y1
             if any_moving[b]:
                 for q in range(nts):
                     if t_moving[b, q]:
@@ -700,75 +812,30 @@ def _robot_env(
             # The same pass counts evogym's instability test (is_any_robot_self_colliding):
             # ordered pairs of overlapping surface voxels that are not grid neighbours.
             # Pairs from the Verlet list (every pair the full q < r loop finds, in its order).
-            count = 0
-            _self_list_ready(b, X, nr, box, sp_v, n_sp, sl_idx, sl_n, sl_ref, sl_valid)
-            for w in range(sl_n[b]):
-                m = sl_idx[b, w]
-                vi = sp_v[b, m, 0]
-                vj = sp_v[b, m, 1]
-                if _overlap(box, vi, vj):
-                    mk = sp_mask[b, m]
-                    nh = _resolve_masked(
-                        vox, b, vi, vj, mk & 15, box, X, VT, sa, sb, surf, cf, 2, hits, nh
-                    )
-                    nh = _resolve_masked(
-                        vox, b, vj, vi, (mk >> 4) & 15, box, X, VT, sa, sb, surf, cf, 2, hits, nh
-                    )
-                    if mk >> 8:
-                        count += 2
+            _self_list_ready(
+                b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_ref, sl_valid
+            )
+            nh, cnt = _resolve_pairs(
+                sl_pv[b], sl_pm[b], sl_n[b], 2, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh
+            )
+            count = 2 * cnt
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
-                for q in range(nrs):
-                    vi = rs[b, q]
-                    if box[vi, 1] > ty[1] or box[vi, 3] < ty[0]:
-                        continue  # above (or below) every terrain voxel: no AABB can overlap
-                    s0 = math.floor((box[vi, 0] + box[vi, 2]) * 0.5 / VOXEL) - col_origin[b]
-                    nh = _scan_columns(
-                        vi,
-                        -1,
-                        s0,
-                        b,
-                        box,
-                        vox,
-                        ts,
-                        t_relevant,
-                        col_start,
-                        col_len,
-                        col_vox,
-                        ncols,
-                        cmin,
-                        cmax,
-                        pmax,
-                        smin,
-                        X,
-                        VT,
-                        sa,
-                        sb,
-                        surf,
-                        cf,
-                        1,
-                        hits,
-                        nh,
-                    )
+                nh = _terrain_pairs(
+                    b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols,
+                    cmin, cmax, pmax, smin, tp, tm, vox, X, VT, sa, sb, surf, cf, hits, nh,
+                )  # fmt: skip
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
                 if _verlet_ready(
-                    b, X, box, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
-                    vl_ref, vl_meta, vl_pts, vl_start, vl_idx,
+                    b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox,
+                    ncols, vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
                 ):  # fmt: skip
                     # the candidate list holds every pair the column scan can find, in its order
-                    for q in range(nts):
-                        if t_relevant[b, q]:
-                            vi = ts[b, q]
-                            for w in range(vl_start[b, q], vl_start[b, q + 1]):
-                                vj = ts[b, vl_idx[b, w]]
-                                if _overlap(box, vi, vj):
-                                    nh = _resolve_boxels(
-                                        vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, 2, hits, nh
-                                    )
-                                    nh = _resolve_boxels(
-                                        vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, 2, hits, nh
-                                    )
+                    nh, _ = _resolve_pairs(
+                        vl_pv[b], vl_pm[b], vl_meta[b, 2], 2, vox, b, box, X, VT, sa, sb, surf,
+                        cf, hits, nh,
+                    )  # fmt: skip
                 else:
                     for q in range(nts):
                         if t_relevant[b, q]:
@@ -1216,12 +1283,13 @@ def step_batch(
     vl_ref,
     vl_meta,
     vl_pts,
-    vl_start,
-    vl_idx,
+    vl_pv,
+    vl_pm,
     sp_v,
     sp_mask,
     n_sp,
-    sl_idx,
+    sl_pv,
+    sl_pm,
     sl_n,
     sl_ref,
     sl_valid,
@@ -1286,12 +1354,13 @@ def step_batch(
             vl_ref,
             vl_meta,
             vl_pts,
-            vl_start,
-            vl_idx,
+            vl_pv,
+            vl_pm,
             sp_v,
             sp_mask,
             n_sp,
-            sl_idx,
+            sl_pv,
+            sl_pm,
             sl_n,
             sl_ref,
             sl_valid,
