@@ -274,20 +274,24 @@ def _overlap(box, i, j):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, first):
-    """get_pos_vel_slope's forces (mass 1): springs, drag, gravity, contacts, world floor.
+def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, stage, X0, V0, k1, k2, k3, kc, fixed):
+    """One RK4 stage: get_pos_vel_slope's forces (mass 1) at (X, V) = the stage's positions and
+    velocities (springs, drag, gravity, contacts, world floor), then the stage's update, per point.
 
-    Writes the force (= acceleration) of the integrated points into F. The springs are scattered
-    in Eigen's order: F = 0, then F[a] -= f over all springs in order, then F[b] += f over all
-    springs in order (each point gets the same operations in the same order as evogym's). F rows
-    of points that are not integrated are scratch (never read).
-    `first`: stage 1, whose vec (in fs) and d (in dd) the actuator update already computed.
+    The springs are scattered in Eigen's order: F = 0, then F[a] -= f over all springs in order,
+    then F[b] += f over all springs in order (each point gets the same operations in the same
+    order as evogym's). F rows of points that are not integrated are scratch (never read).
+    stage 0: vec (in fs) and d (in dd) come from the actuator update; stages 0-2 write their k
+    (kc, one of k1 / k2 / k3) and the next stage's X, V from (X0, V0) = the update's start;
+    stage 3 combines ((k1 + 2 k2) + 2 k3 + k4) / 6 into (X0, V0), fixed points untouched. A point's
+    update reads only its own stage values, all read before written: the same operations as
+    evogym's separate loops.
     """
     for i in range(nd):
         p = dyn[i]
         F[p, 0] = 0.0
         F[p, 1] = 0.0
-    if first:
+    if stage == 0:
         for s in range(ns):
             d = dd[s]
             m = (d - L[s]) * K[s] / d
@@ -328,8 +332,42 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, first):
             n = y * (-K_GROUND)
             fy = fy + n
             fx = fx + FLOOR_FRICTION * (n * math.tanh(V[p, 0] * n * DYN_FRICTION))
-        F[p, 0] = fx / 1.0
-        F[p, 1] = fy / 1.0
+        fx = fx / 1.0
+        fy = fy / 1.0
+        if stage == 3:
+            if fixed[p]:
+                X[p, 0] = X0[p, 0]
+                X[p, 1] = X0[p, 1]
+                continue
+            u0 = (((k1[p, 0] + 2 * k2[p, 0]) + 2 * k3[p, 0]) + V[p, 0] * DT) / 6
+            u1 = (((k1[p, 1] + 2 * k2[p, 1]) + 2 * k3[p, 1]) + V[p, 1] * DT) / 6
+            u2 = (((k1[p, 2] + 2 * k2[p, 2]) + 2 * k3[p, 2]) + fx * DT) / 6
+            u3 = (((k1[p, 3] + 2 * k2[p, 3]) + 2 * k3[p, 3]) + fy * DT) / 6
+            X0[p, 0] += u0
+            X0[p, 1] += u1
+            V0[p, 0] += u2
+            V0[p, 1] += u3
+            X[p, 0] = X0[p, 0]
+            X[p, 1] = X0[p, 1]
+            continue
+        c0 = V[p, 0] * DT
+        c1 = V[p, 1] * DT
+        c2 = fx * DT
+        c3 = fy * DT
+        kc[p, 0] = c0
+        kc[p, 1] = c1
+        kc[p, 2] = c2
+        kc[p, 3] = c3
+        if stage == 2:
+            X[p, 0] = X0[p, 0] + c0
+            X[p, 1] = X0[p, 1] + c1
+            V[p, 0] = V0[p, 0] + c2
+            V[p, 1] = V0[p, 1] + c3
+        else:
+            X[p, 0] = X0[p, 0] + c0 * 0.5
+            X[p, 1] = X0[p, 1] + c1 * 0.5
+            V[p, 0] = V0[p, 0] + c2 * 0.5
+            V[p, 1] = V0[p, 1] + c3 * 0.5
 
 
 @njit(cache=True, error_model="numpy")
@@ -803,9 +841,10 @@ def _robot_env(
                     smin,
                     ty,
                 )
-            for i in range(P):
-                cf[i, 0] = 0.0
-                cf[i, 1] = 0.0
+            for i in range(nd):  # cf rows of other points are scratch (never read)
+                p = dy[i]
+                cf[p, 0] = 0.0
+                cf[p, 1] = 0.0
             nh = 0
             # robot self-contacts: each unordered overlapping pair is visited twice by evogym's
             # tree traversal, each visit testing both directions -> every force counted twice.
@@ -888,117 +927,13 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1]
                 Vs[p, 0] = Vv[p, 0]
                 Vs[p, 1] = Vv[p, 1]
-            _slope(
-                Xs,
-                Vs,
-                F,
-                fs,
-                cf,
-                dy,
-                nd,
-                sa,
-                sb,
-                L,
-                K,
-                ns,
-                dd,
-                True,
-            )
-            for i in range(nd):
-                p = dy[i]
-                k1[p, 0] = Vs[p, 0] * DT
-                k1[p, 1] = Vs[p, 1] * DT
-                k1[p, 2] = F[p, 0] * DT
-                k1[p, 3] = F[p, 1] * DT
-                Xs[p, 0] = X[p, 0] + k1[p, 0] * 0.5
-                Xs[p, 1] = X[p, 1] + k1[p, 1] * 0.5
-                Vs[p, 0] = Vv[p, 0] + k1[p, 2] * 0.5
-                Vs[p, 1] = Vv[p, 1] + k1[p, 3] * 0.5
-            _slope(
-                Xs,
-                Vs,
-                F,
-                fs,
-                cf,
-                dy,
-                nd,
-                sa,
-                sb,
-                L,
-                K,
-                ns,
-                dd,
-                False,
-            )
-            for i in range(nd):
-                p = dy[i]
-                k2[p, 0] = Vs[p, 0] * DT
-                k2[p, 1] = Vs[p, 1] * DT
-                k2[p, 2] = F[p, 0] * DT
-                k2[p, 3] = F[p, 1] * DT
-                Xs[p, 0] = X[p, 0] + k2[p, 0] * 0.5
-                Xs[p, 1] = X[p, 1] + k2[p, 1] * 0.5
-                Vs[p, 0] = Vv[p, 0] + k2[p, 2] * 0.5
-                Vs[p, 1] = Vv[p, 1] + k2[p, 3] * 0.5
-            _slope(
-                Xs,
-                Vs,
-                F,
-                fs,
-                cf,
-                dy,
-                nd,
-                sa,
-                sb,
-                L,
-                K,
-                ns,
-                dd,
-                False,
-            )
-            for i in range(nd):
-                p = dy[i]
-                k3[p, 0] = Vs[p, 0] * DT
-                k3[p, 1] = Vs[p, 1] * DT
-                k3[p, 2] = F[p, 0] * DT
-                k3[p, 3] = F[p, 1] * DT
-                Xs[p, 0] = X[p, 0] + k3[p, 0]
-                Xs[p, 1] = X[p, 1] + k3[p, 1]
-                Vs[p, 0] = Vv[p, 0] + k3[p, 2]
-                Vs[p, 1] = Vv[p, 1] + k3[p, 3]
-            _slope(
-                Xs,
-                Vs,
-                F,
-                fs,
-                cf,
-                dy,
-                nd,
-                sa,
-                sb,
-                L,
-                K,
-                ns,
-                dd,
-                False,
-            )
             fx_ = fixed[b]
-            for i in range(nd):
-                p = dy[i]
-                if fx_[p]:
-                    Xs[p, 0] = X[p, 0]
-                    Xs[p, 1] = X[p, 1]
-                    continue
-                u0 = (((k1[p, 0] + 2 * k2[p, 0]) + 2 * k3[p, 0]) + Vs[p, 0] * DT) / 6
-                u1 = (((k1[p, 1] + 2 * k2[p, 1]) + 2 * k3[p, 1]) + Vs[p, 1] * DT) / 6
-                u2 = (((k1[p, 2] + 2 * k2[p, 2]) + 2 * k3[p, 2]) + F[p, 0] * DT) / 6
-                u3 = (((k1[p, 3] + 2 * k2[p, 3]) + 2 * k3[p, 3]) + F[p, 1] * DT) / 6
-                X[p, 0] += u0
-                X[p, 1] += u1
-                Vv[p, 0] += u2
-                Vv[p, 1] += u3
-                Xs[p, 0] = X[p, 0]
-                Xs[p, 1] = X[p, 1]
+            for stage in range(4):
+                kc = k1 if stage == 0 else (k2 if stage == 1 else k3)
+                _slope(
+                    Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, dd, stage, X, Vv, k1, k2, k3,
+                    kc, fx_,
+                )  # fmt: skip
 
             # ---- resolve_edge_constraints: Jacobi +-25 % on all springs, then rigid +-3 %
             # (exact shortcut: d^2 well inside the band cannot give a stress past a threshold;
