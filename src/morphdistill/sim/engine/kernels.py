@@ -265,6 +265,34 @@ def _aabb(pos, vox, b, i, box):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _aabbs(pos, vox, b, lst, n, box):
+    """`_aabb` of the voxels lst[:n], written out (one call per list, see `_resolve_pairs`)."""
+    for q in range(n):
+        v = lst[q]
+        p = vox[b, v, 0]
+        x0 = pos[p, 0]
+        x1 = x0
+        y0 = pos[p, 1]
+        y1 = y0
+        for j in range(1, 4):
+            p = vox[b, v, j]
+            x = pos[p, 0]
+            y = pos[p, 1]
+            if x < x0:
+                x0 = x
+            if x > x1:
+                x1 = x
+            if y < y0:
+                y0 = y
+            if y > y1:
+                y1 = y
+        box[v, 0] = x0
+        box[v, 1] = y0
+        box[v, 2] = x1
+        box[v, 3] = y1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _overlap(box, i, j):
     if box[i, 0] > box[j, 2] or box[i, 2] < box[j, 0]:
         return False
@@ -790,6 +818,12 @@ def _robot_env(
     corr = np.zeros((max(ns, 1), 2))
     hits = np.empty((1024, 5), dtype=np.int64)
     tp = np.empty((256, 2), dtype=np.int64)
+    tmov = np.empty(max(nts, 1), dtype=np.int64)  # the moving terrain voxels
+    ntmov = 0
+    for q in range(nts):
+        if t_moving[b, q]:
+            tmov[ntmov] = ts[b, q]
+            ntmov += 1
     tm = np.full(256, 255, dtype=np.int64)
     cmin = colb[b, 0]
     cmax = colb[b, 1]
@@ -801,33 +835,9 @@ def _robot_env(
     for step in range(n_steps):
         for _update in range(UPDATES_PER_STEP):
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
-            for q in range(nrs):  # _aabb, written out (see _resolve_pairs)
-                v = rs[b, q]
-                p = vox[b, v, 0]
-                x0 = X[p, 0]
-                x1 = x0
-                y0 = X[p, 1]
-                y1 = y0
-                for j in range(1, 4):
-                    p = vox[b, v, j]
-                    x = X[p, 0]
-                    y = X[p, 1]
-                    if x < x0:
-                        x0 = x
-                    if x > x1:
-                        x1 = x
-                    if y < y0:
-                        y0 = y
-                    if y > y1:
-                        y1 = y
-                box[v, 0] = x0
-                box[v, 1] = y0
-                box[v, 2] = x1
-                box[v, 3] = y1
+            _aabbs(X, vox, b, rs[b], nrs, box)
             if any_moving[b]:
-                for q in range(nts):
-                    if t_moving[b, q]:
-                        _aabb(X, vox, b, ts[b, q], box)
+                _aabbs(X, vox, b, tmov, ntmov, box)
                 _column_bounds(
                     box,
                     ts[b],
