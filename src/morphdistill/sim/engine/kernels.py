@@ -818,6 +818,10 @@ def _robot_env(
     corr = np.zeros((max(ns, 1), 2))
     hits = np.empty((1024, 5), dtype=np.int64)
     tp = np.empty((256, 2), dtype=np.int64)
+    hi = 0  # 1 + the highest integrated point
+    for i in range(nd):
+        if dy[i] + 1 > hi:
+            hi = dy[i] + 1
     tmov = np.empty(max(nts, 1), dtype=np.int64)  # the moving terrain voxels
     ntmov = 0
     for q in range(nts):
@@ -1011,9 +1015,9 @@ def _robot_env(
                     X[c, 0] += cx
                     X[c, 1] += cy
 
-            # ---- update_true_vel
-            for i in range(nd):
-                p = dy[i]
+            # ---- update_true_vel, on points 0 .. hi - 1 (a contiguous loop; the static points
+            # among them never move: X == PL there, so VT stays 0.0 and PL, Xs stay X)
+            for p in range(hi):
                 VT[p, 0] = (X[p, 0] - PL[p, 0]) / DT
                 VT[p, 1] = (X[p, 1] - PL[p, 1]) / DT
                 PL[p, 0] = X[p, 0]
