@@ -268,14 +268,14 @@ def _aabb(pos, vox, b, i, box):
 def _aabbs(pos, vox, b, lst, n, box):
     """`_aabb` of the voxels lst[:n], written out (one call per list, see `_resolve_pairs`)."""
     for q in range(n):
-        v = lst[q]
-        p = vox[b, v, 0]
+        v = np.uint64(lst[q])
+        p = np.uint64(vox[b, v, 0])
         x0 = pos[p, 0]
         x1 = x0
         y0 = pos[p, 1]
         y1 = y0
         for j in range(1, 4):
-            p = vox[b, v, j]
+            p = np.uint64(vox[b, v, j])
             x = pos[p, 0]
             y = pos[p, 1]
             if x < x0:
@@ -316,7 +316,7 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, stage, X0, V0, k1, k2
     evogym's separate loops.
     """
     for i in range(nd):
-        p = dyn[i]
+        p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
         F[p, 0] = 0.0
         F[p, 1] = 0.0
     if stage == 0:
@@ -327,13 +327,13 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, stage, X0, V0, k1, k2
             fy = fs[s, 1] * m
             fs[s, 0] = fx
             fs[s, 1] = fy
-            a = sa[s]
+            a = np.uint64(sa[s])
             F[a, 0] -= fx
             F[a, 1] -= fy
     else:
         for s in range(ns):
-            a = sa[s]
-            b = sb[s]
+            a = np.uint64(sa[s])
+            b = np.uint64(sb[s])
             vx = X[a, 0] - X[b, 0]
             vy = X[a, 1] - X[b, 1]
             d = math.sqrt(vx * vx + vy * vy)
@@ -345,11 +345,11 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, stage, X0, V0, k1, k2
             F[a, 0] -= fx
             F[a, 1] -= fy
     for s in range(ns):
-        b = sb[s]
+        b = np.uint64(sb[s])
         F[b, 0] += fs[s, 0]
         F[b, 1] += fs[s, 1]
     for i in range(nd):
-        p = dyn[i]
+        p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
         fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
         fy = F[p, 1] + V[p, 1] * (-VISCOUS_DRAG)
         fy = fy + 1.0 * (-GRAVITY)
@@ -549,8 +549,8 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
     """
     count = 0
     for w in range(n):
-        vi = pv[w, 0]
-        vj = pv[w, 1]
+        vi = np.uint64(pv[w, 0])
+        vj = np.uint64(pv[w, 1])
         if box[vi, 0] > box[vj, 2] or box[vi, 2] < box[vj, 0]:
             continue
         if box[vi, 1] > box[vj, 3] or box[vi, 3] < box[vj, 1]:
@@ -567,12 +567,12 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
                 mv = vj
                 rv = vi
                 mask = (mk >> 4) & 15
-            r0 = vox[b, rv, 0]
-            r2 = vox[b, rv, 2]
+            r0 = np.uint64(vox[b, rv, 0])
+            r2 = np.uint64(vox[b, rv, 2])
             for k in range(4):
                 if not (mask >> k) & 1:
                     continue
-                p = vox[b, mv, k]
+                p = np.uint64(vox[b, mv, k])
                 px = pos[p, 0]
                 py = pos[p, 1]
                 c = (pos[r2, 0] - px) * (pos[r0, 1] - py) - (pos[r2, 1] - py) * (pos[r0, 0] - px)
@@ -856,7 +856,7 @@ def _robot_env(
                     ty,
                 )
             for i in range(nd):  # cf rows of other points are scratch (never read)
-                p = dy[i]
+                p = np.uint64(dy[i])
                 cf[p, 0] = 0.0
                 cf[p, 1] = 0.0
             nh = 0
@@ -926,8 +926,10 @@ def _robot_env(
             # ---- update_actuators: rest length moves toward the goal, on every spring
             # (vec and d are also RK4 stage 1's: same positions, same operations -> reused)
             for s in range(ns):
-                dxs = X[sa[s], 0] - X[sb[s], 0]
-                dys = X[sa[s], 1] - X[sb[s], 1]
+                a = np.uint64(sa[s])
+                c = np.uint64(sb[s])
+                dxs = X[a, 0] - X[c, 0]
+                dys = X[a, 1] - X[c, 1]
                 d = math.sqrt(dxs * dxs + dys * dys)
                 L[s] = d + (G[s] - d) * CONVERGENCE
                 fs[s, 0] = dxs
@@ -936,7 +938,7 @@ def _robot_env(
 
             # ---- step_rk4 (contacts frozen; fixed points move inside the stages)
             for i in range(nd):
-                p = dy[i]
+                p = np.uint64(dy[i])
                 Xs[p, 0] = X[p, 0]
                 Xs[p, 1] = X[p, 1]
                 Vs[p, 0] = Vv[p, 0]
@@ -954,8 +956,8 @@ def _robot_env(
             # zero corrections are skipped, x - 0.0 == x)
             nc = 0
             for s in range(ns):
-                a = sa[s]
-                c = sb[s]
+                a = np.uint64(sa[s])
+                c = np.uint64(sb[s])
                 qx = X[a, 0] - X[c, 0]
                 qy = X[a, 1] - X[c, 1]
                 d2 = qx * qx + qy * qy
