@@ -67,7 +67,8 @@ class _Chunk:
     task: TaskSpec
     kind: str
     bodies: np.ndarray  # (n, 5, 5) one row per (body, repeat) item
-    params: np.ndarray  # (n, P)
+    params: np.ndarray  # (U, P) the distinct controllers of the chunk's items
+    which: np.ndarray  # (n,) row of `params` of each item
     seeds: tuple[tuple[int, tuple[int, ...]], ...]  # (entropy, spawn_key) per item
     backend: str
     max_decisions: int | None
@@ -78,7 +79,7 @@ def _run_chunk(chunk: _Chunk):
     from morphdistill.evaluation.policies import make_policy
 
     rngs = [np.random.default_rng(np.random.SeedSequence(e, spawn_key=k)) for e, k in chunk.seeds]
-    policy = make_policy(chunk.kind, chunk.params, list(chunk.bodies))
+    policy = make_policy(chunk.kind, chunk.params, list(chunk.bodies), which=chunk.which)
     return rollout(
         chunk.task,
         list(chunk.bodies),
@@ -141,15 +142,22 @@ def evaluate(
     if chunk_size is None:
         chunk_size = n if executor.workers == 1 else max(1, math.ceil(n / (4 * executor.workers)))
     starts = list(range(0, n, chunk_size))
+    # Items share controllers (the repeats; one student on many bodies): a chunk carries each
+    # distinct parameter vector once, not one copy per item (a 378k-parameter student on 292
+    # bodies x 10 runs was 9 GB of copies).
+    table, inverse = np.unique(params, axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).reshape(-1)
     chunks = []
     for s in starts:
         idx = [(b, r) for b in range(s, min(n, s + chunk_size)) for r in range(repeats)]
+        used, which = np.unique(inverse[[b for b, _ in idx]], return_inverse=True)
         chunks.append(
             _Chunk(
                 task=spec,
                 kind=kind,
                 bodies=np.stack([bodies[b] for b, _ in idx]),
-                params=np.stack([params[b] for b, _ in idx]),
+                params=table[used],
+                which=np.asarray(which, np.int64).reshape(-1),
                 seeds=tuple(
                     (ss.entropy, ss.spawn_key) for ss in (item_seed(root, b, r) for b, r in idx)
                 ),

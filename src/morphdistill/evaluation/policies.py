@@ -13,10 +13,12 @@ from morphdistill.sim.observation import N_CELLS, active_cells, global_to_local,
 class GlobalFCPolicy:
     """Global FC for B items at once through the batched numpy forward."""
 
-    def __init__(self, params: np.ndarray) -> None:
+    def __init__(self, params: np.ndarray, which: np.ndarray | None = None) -> None:
         self.params = np.asarray(params, dtype=np.float64)
+        self.which = which
 
     def __call__(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        rows = rows if self.which is None else self.which[rows]
         return global_fc_forward(self.params[rows], obs)
 
 
@@ -27,11 +29,21 @@ class TorchPolicy:
     global dataset into transformer and modular datasets (reference-facts 1.6-1.7).
     """
 
-    def __init__(self, kind: str, params: np.ndarray, bodies: Sequence[np.ndarray]) -> None:
+    def __init__(
+        self,
+        kind: str,
+        params: np.ndarray,
+        bodies: Sequence[np.ndarray],
+        which: np.ndarray | None = None,
+    ) -> None:
         self.kind = kind
         params = np.asarray(params, dtype=np.float64)
         # Items often share a controller (repeats, or one distilled controller on many bodies).
-        uniq, self._which = np.unique(params, axis=0, return_inverse=True)
+        if which is None:
+            uniq, self._which = np.unique(params, axis=0, return_inverse=True)
+            self._which = np.asarray(self._which).reshape(-1)
+        else:
+            uniq, self._which = params, np.asarray(which, np.int64)
         self._models = [make_model(kind, p) for p in uniq]
         self._active = [active_cells(b) for b in bodies]
         from morphdistill.controllers.models import is_global
@@ -73,12 +85,26 @@ class TorchPolicy:
         return out
 
 
-def make_policy(kind: str, params: np.ndarray, bodies: Sequence[np.ndarray]):
-    """The batch policy for `kind` with one parameter row per item."""
+def make_policy(
+    kind: str,
+    params: np.ndarray,
+    bodies: Sequence[np.ndarray],
+    which: np.ndarray | None = None,
+):
+    """The batch policy for `kind`: one parameter row per item, or with `which` (B,) a table of
+    parameter rows and the row of each item (items sharing a controller share one row)."""
     params = np.asarray(params, dtype=np.float64)
     expected = n_params(kind)
     if params.ndim != 2 or params.shape[1] != expected:
         raise ValueError(f"{kind} parameters must have shape (B, {expected}); got {params.shape}")
+    if which is not None:
+        which = np.asarray(which, np.int64)
+        if which.shape != (len(bodies),) or (
+            len(which) and not 0 <= which.min() <= which.max() < len(params)
+        ):
+            raise ValueError(
+                f"which must be {len(bodies)} row indices into {len(params)} parameter rows"
+            )
     if kind == "global_fc":
-        return GlobalFCPolicy(params)
-    return TorchPolicy(kind, params, bodies)
+        return GlobalFCPolicy(params, which)
+    return TorchPolicy(kind, params, bodies, which)

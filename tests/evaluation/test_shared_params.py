@@ -1,0 +1,44 @@
+"""Items that share a controller share one parameter row in the work items sent to workers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from morphdistill.bodies import named_body
+from morphdistill.controllers import n_params
+from morphdistill.evaluation import evaluate
+from morphdistill.evaluation.executors import SerialExecutor
+
+
+class _Capture(SerialExecutor):
+    """Serial, but keeps the work items and claims 2 workers (so evaluate makes several chunks)."""
+
+    workers = 2
+
+    def __init__(self) -> None:
+        self.items = []
+
+    def run(self, fn, items):
+        self.items.extend(items)
+        return super().run(fn, items)
+
+
+def test_one_student_on_many_bodies_travels_once_per_chunk():
+    bodies = [named_body(n) for n in ("biped", "worm", "triped", "block", "biped", "worm")]
+    student = np.random.default_rng(0).normal(0.0, 0.5, n_params("global_fc"))
+    other = student + 0.01
+    params = np.stack([student, student, other, student, other, student])
+    ex = _Capture()
+    res = evaluate("walker", bodies, params, repeats=3, seed=4, executor=ex, max_decisions=3)
+    assert len(ex.items) > 1
+    for chunk in ex.items:
+        assert chunk.params.shape[1] == n_params("global_fc")
+        assert len(chunk.params) == len(np.unique(chunk.params, axis=0))  # each row once
+        assert len(chunk.which) == len(chunk.bodies)
+    # item (b, r) of the chunks is controller params[b]
+    got = np.concatenate([c.params[c.which] for c in ex.items])
+    np.testing.assert_array_equal(got, np.repeat(params, 3, axis=0))
+    # the same returns as all items in one chunk
+    assert not np.array_equal(res.returns[0], res.returns[2])  # the controllers differ
+    single = evaluate("walker", bodies, params, repeats=3, seed=4, max_decisions=3)
+    np.testing.assert_array_equal(res.returns, single.returns)
