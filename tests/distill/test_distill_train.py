@@ -139,3 +139,25 @@ def test_resume_a_finished_run_changes_nothing(tmp_path):
     again = train(run, dataclasses.replace(_cfg(steps=10)), resume=True)
     assert again.step == 10 and np.array_equal(first.params, again.params)
     assert again.val_loss == first.val_loss
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_cosine_learning_rate_decays_and_resumes_exactly(tmp_path, dtype):
+    from morphdistill.distill.train import learning_rate
+
+    kw = dict(lr_decay_steps=20, lr_final=0.1, dtype=dtype)
+    cfg = _cfg(**kw)
+    assert learning_rate(cfg, 0) == cfg.lr and learning_rate(cfg, 10) == pytest.approx(0.55e-3)
+    assert learning_rate(cfg, 20) == learning_rate(cfg, 29) == pytest.approx(1e-4)
+    full = _run(tmp_path, "full")
+    ref = train(full, cfg)
+    last = torch.load(checkpoint_path(full, 30), weights_only=True)
+    assert last["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-4)
+    constant = train(_run(tmp_path, "constant"), _cfg(dtype=dtype))
+    assert not np.array_equal(constant.params, ref.params)  # the schedule changes the student
+    part = _run(tmp_path, "part")
+    train(part, _cfg(**kw, steps=17))
+    checkpoint_path(part, 17).unlink()
+    res = train(part, cfg, resume=True)  # from step 10, mid-decay
+    assert np.array_equal(res.params, ref.params)
+    _assert_same_training(full, part)

@@ -49,6 +49,18 @@ REMEDIES: dict[str, dict] = {
     },
     "wider_act": {"dtype": "float32", "model": "global_fc_w512_d2", "loss": "actuators"},
     "deeper_act": {"dtype": "float32", "model": "global_fc_w256_d3", "loss": "actuators"},
+    "wide_act_cos": {
+        "dtype": "float32",
+        "model": "global_fc_w256_d2",
+        "loss": "actuators",
+        "lr_decay_steps": "1x",
+    },
+    "wider_act_cos": {
+        "dtype": "float32",
+        "model": "global_fc_w512_d2",
+        "loss": "actuators",
+        "lr_decay_steps": "1x",
+    },
     "modular": {"dtype": "float32", "model": "modular_fc"},
     "tx_short": {"dtype": "float32", "model": "global_tx", "steps": "0.05x"},
     "dagger": {
@@ -78,7 +90,7 @@ def remedy_values(name: str, base_steps: int) -> dict:
     for k, v in REMEDIES[name].items():
         out[k] = (
             max(1, round(float(v[:-1]) * base_steps))
-            if k in ("steps", "dagger_steps") and isinstance(v, str)
+            if k in ("steps", "dagger_steps", "lr_decay_steps") and isinstance(v, str)
             else v
         )
     return out

@@ -76,6 +76,10 @@ class DistillConfig:
             teacher's noise-free action, adds them to the training pairs and trains on.
         dagger_episodes: student episodes per teacher body per DAgger round.
         dagger_steps: Adam steps per DAgger round (on the aggregated pairs).
+        lr_decay_steps: 0 (the paper: a constant learning rate) or the number of Adam steps over
+            which the learning rate falls from `lr` to `lr * lr_final` along a half cosine; it
+            stays there after. A function of the step alone, so a resume is exact.
+        lr_final: the fraction of `lr` reached at `lr_decay_steps` (in (0, 1]).
     """
 
     teachers: str = "all"
@@ -104,6 +108,8 @@ class DistillConfig:
     dagger_iters: int = 0
     dagger_episodes: int = 10
     dagger_steps: int = 20_000
+    lr_decay_steps: int = 0
+    lr_final: float = 0.01
 
     def __post_init__(self) -> None:
         if self.model not in MODELS and not _WIDE.match(self.model):
@@ -159,6 +165,8 @@ class DistillConfig:
         from morphdistill import validation as V
 
         V.check_float(DistillConfigError, "lr", self.lr, lo=0.0, lo_open=True)
+        V.check_int(DistillConfigError, "lr_decay_steps", self.lr_decay_steps, lo=0)
+        V.check_float(DistillConfigError, "lr_final", self.lr_final, lo=0.0, lo_open=True, hi=1.0)
         V.check_float(DistillConfigError, "ratio_offset", self.ratio_offset)
         V.check_int(DistillConfigError, "seed", self.seed, lo=0, hi=V.SEED_MAX)
         if self.backend not in BACKENDS:

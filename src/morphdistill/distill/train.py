@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import re
 import time
 from contextlib import contextmanager
@@ -312,6 +313,15 @@ class FusedAdamStep:
         )
 
 
+def learning_rate(cfg: DistillConfig, step: int) -> float:
+    """The learning rate of Adam step `step` (0-based): `cfg.lr`, or with `lr_decay_steps` a half
+    cosine from `lr` down to `lr * lr_final`, reached at `lr_decay_steps` and kept after."""
+    if not cfg.lr_decay_steps:
+        return cfg.lr
+    t = min(step, cfg.lr_decay_steps) / cfg.lr_decay_steps
+    return cfg.lr * (cfg.lr_final + (1.0 - cfg.lr_final) * 0.5 * (1.0 + math.cos(math.pi * t)))
+
+
 def checkpoint_path(run: Path, step: int) -> Path:
     """`RUN/checkpoints/ckpt-SSSSSSSSS.pt`."""
     return Path(run) / CKPT_DIR / f"ckpt-{step:09d}.pt"
@@ -523,6 +533,8 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
             ahead = min(cfg.steps, (step // cfg.checkpoint_every + 1) * cfg.checkpoint_every)
             block = batches.indices(rng, ahead - step)
         idx, block = block[0], block[1:]
+        if cfg.lr_decay_steps:
+            optimizer.param_groups[0]["lr"] = learning_rate(cfg, step)
         loss = batches.backward(model, idx)
         adam_step()
         step += 1
