@@ -302,18 +302,19 @@ def _overlap(box, i, j):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, stage, X0, V0, k1, k2, k3, kc, fixed):
+def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2, k3, kc, fixed):
     """One RK4 stage: get_pos_vel_slope's forces (mass 1) at (X, V) = the stage's positions and
     velocities (springs, drag, gravity, contacts, world floor), then the stage's update, per point.
 
     The springs are scattered in Eigen's order: F = 0, then F[a] -= f over all springs in order,
     then F[b] += f over all springs in order (each point gets the same operations in the same
     order as evogym's). F rows of points that are not integrated are scratch (never read).
-    stage 0: vec (in fs) and d (in dd) come from the actuator update; stages 0-2 write their k
-    (kc, one of k1 / k2 / k3) and the next stage's X, V from (X0, V0) = the update's start;
-    stage 3 combines ((k1 + 2 k2) + 2 k3 + k4) / 6 into (X0, V0), fixed points untouched. A point's
-    update reads only its own stage values, all read before written: the same operations as
-    evogym's separate loops.
+    Stage 0 (X = the update's start positions) also does update_actuators: every spring's rest
+    length moves toward its goal G, L = d + (G - d) * 0.006, from the same vec and d. Stages 0-2
+    write their k (kc, one of k1 / k2 / k3) and the next stage's X, V from (X0, V0) = the
+    update's start; stage 3 combines ((k1 + 2 k2) + 2 k3 + k4) / 6 into (X0, V0), fixed points
+    untouched. A point's update reads only its own stage values, all read before written: the
+    same operations as evogym's separate loops.
     """
     for i in range(nd):
         p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
@@ -321,13 +322,18 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, dd, stage, X0, V0, k1, k2
         F[p, 1] = 0.0
     if stage == 0:
         for s in range(ns):
-            d = dd[s]
-            m = (d - L[s]) * K[s] / d
-            fx = fs[s, 0] * m
-            fy = fs[s, 1] * m
+            a = np.uint64(sa[s])
+            b = np.uint64(sb[s])
+            vx = X[a, 0] - X[b, 0]
+            vy = X[a, 1] - X[b, 1]
+            d = math.sqrt(vx * vx + vy * vy)
+            rest = d + (G[s] - d) * CONVERGENCE
+            L[s] = rest
+            m = (d - rest) * K[s] / d
+            fx = vx * m
+            fy = vy * m
             fs[s, 0] = fx
             fs[s, 1] = fy
-            a = np.uint64(sa[s])
             F[a, 0] -= fx
             F[a, 1] -= fy
     else:
@@ -520,8 +526,9 @@ def _verlet_ready(
 ):  # fmt: skip
     """True when the candidate list is valid for this update (rebuilt if a point moved too far)."""
     if vl_meta[b, 0] == 1:
-        for i in range(vl_meta[b, 1]):
-            p = vl_pts[b, i]
+        for i0 in range(vl_meta[b, 1]):
+            i = np.uint64(i0)
+            p = np.uint64(vl_pts[b, i])
             if (
                 abs(X[p, 0] - vl_ref[b, i, 0]) > VL_MARGIN
                 or abs(X[p, 1] - vl_ref[b, i, 1]) > VL_MARGIN
@@ -687,7 +694,8 @@ def _self_list_ready(b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_
     if sl_valid[b] == 1:
         tx = X[0, 0] - sl_ref[b, 0, 0]
         ty = X[0, 1] - sl_ref[b, 0, 1]
-        for i in range(nr):
+        for i0 in range(nr):
+            i = np.uint64(i0)
             dx = (X[i, 0] - sl_ref[b, i, 0]) - tx
             dy = (X[i, 1] - sl_ref[b, i, 1]) - ty
             if not (abs(dx) <= SELF_MARGIN and abs(dy) <= SELF_MARGIN):
@@ -804,7 +812,6 @@ def _robot_env(
     G = goal[b]
 
     L = np.empty(ns)
-    dd = np.empty(max(ns, 1))
     active_corr = np.empty(max(ns, 1), dtype=np.int64)
     fs = np.empty((max(ns, 1), 2))
     cf = np.zeros((P, 2))
@@ -923,19 +930,7 @@ def _robot_env(
             if nh > 0:
                 _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
-            # ---- update_actuators: rest length moves toward the goal, on every spring
-            # (vec and d are also RK4 stage 1's: same positions, same operations -> reused)
-            for s in range(ns):
-                a = np.uint64(sa[s])
-                c = np.uint64(sb[s])
-                dxs = X[a, 0] - X[c, 0]
-                dys = X[a, 1] - X[c, 1]
-                d = math.sqrt(dxs * dxs + dys * dys)
-                L[s] = d + (G[s] - d) * CONVERGENCE
-                fs[s, 0] = dxs
-                fs[s, 1] = dys
-                dd[s] = d
-
+            # ---- update_actuators (rest lengths toward the goals): in RK4 stage 1's spring loop
             # ---- step_rk4 (contacts frozen; fixed points move inside the stages)
             for i in range(nd):
                 p = np.uint64(dy[i])
@@ -947,7 +942,7 @@ def _robot_env(
             for stage in range(4):
                 kc = k1 if stage == 0 else (k2 if stage == 1 else k3)
                 _slope(
-                    Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, dd, stage, X, Vv, k1, k2, k3,
+                    Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, G, stage, X, Vv, k1, k2, k3,
                     kc, fx_,
                 )  # fmt: skip
 
@@ -990,11 +985,11 @@ def _robot_env(
                     X[c, 0] += corr[s, 0]
                     X[c, 1] += corr[s, 1]
             for q in range(n_rigid[b]):
-                v = rigid[b, q]
+                v = np.uint64(rigid[b, q])
                 for j in range(4):
-                    s = vox[b, v, 4 + j]
-                    a = sa[s]
-                    c = sb[s]
+                    s = np.uint64(vox[b, v, 4 + j])
+                    a = np.uint64(sa[s])
+                    c = np.uint64(sb[s])
                     qx = X[a, 0] - X[c, 0]
                     qy = X[a, 1] - X[c, 1]
                     d2 = qx * qx + qy * qy
