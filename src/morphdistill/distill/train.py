@@ -129,8 +129,11 @@ class _Batches:
             mask = active_mask(data.obs)
         if not self.legacy and data.kind != "modular_fc":
             # inputs, targets (and the mask) side by side in one tensor: one gather per batch
+            # cast while concatenating: no float64 copy of the whole set (2.3M pairs: 4.7 GB)
             parts = [data.obs, data.act, *([mask] if masked else [])]
-            self.rows = torch.from_numpy(np.concatenate(parts, axis=1)).to(self.device, self.dtype)
+            host = np.float32 if cfg.dtype == "float32" else np.float64
+            rows = np.concatenate(parts, axis=1, dtype=host, casting="same_kind")
+            self.rows = torch.from_numpy(rows).to(self.device, self.dtype)
             a, b = data.obs.shape[1], data.obs.shape[1] + data.act.shape[1]
             self.tensors = (self.rows[:, :a], self.rows[:, a:b])
             self.mask = self.rows[:, b:] if masked else None
