@@ -49,6 +49,7 @@ REMEDIES: dict[str, dict] = {
     },
     "wider_act": {"dtype": "float32", "model": "global_fc_w512_d2", "loss": "actuators"},
     "deeper_act": {"dtype": "float32", "model": "global_fc_w256_d3", "loss": "actuators"},
+    "paper_cos": {"lr_decay_steps": "1x"},
     "wide_act_cos": {
         "dtype": "float32",
         "model": "global_fc_w256_d2",
