@@ -89,14 +89,20 @@ def package_versions(*packages: str) -> dict[str, str]:
 
 
 def read_run_doc(
-    run: str | Path, kind: str, what: str, command: str, error: type[Exception]
+    run: str | Path,
+    kind: str | tuple[str, ...],
+    what: str,
+    command: str,
+    error: type[Exception],
 ) -> tuple[dict[str, Any], Path]:
-    """(config.json document, its path) of a run folder of `kind`; `error` says why not.
+    """(config.json document, its path) of a run folder of `kind` (or one of several kinds);
+    `error` says why not.
 
     Args:
         what: the run named in the message, e.g. "a distillation run".
         command: the command that makes one, e.g. "morphdistill distill --out".
     """
+    kinds = (kind,) if isinstance(kind, str) else kind
     run = Path(run)
     path = run / "config.json"
     if not run.is_dir():
@@ -105,10 +111,12 @@ def read_run_doc(
         raise error(f"{run} is not a run folder (no config.json)")
     try:
         doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise error(f"cannot read {path}: {exc}") from None
+    except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not JSON
+        raise error(f"cannot read {path}: {type(exc).__name__}: {exc}") from None
     if not isinstance(doc, dict):
         raise error(f"cannot read {path}: expected a JSON object; got {type(doc).__name__}")
-    if doc.get("kind") != kind:
-        raise error(f"{run} is a {doc.get('kind')!r} run, not {what} (`{command}`)")
+    if doc.get("kind") is None:
+        raise error(f"{path} names no run kind; {run} is not a morphdistill run folder")
+    if doc["kind"] not in kinds:
+        raise error(f"{run} is a {doc['kind']!r} run, not {what} (`{command}`)")
     return doc, path
