@@ -6,7 +6,7 @@ import dataclasses
 import json
 import re
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -179,15 +179,9 @@ class DistillConfig:
 
 
 def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
-    known = {f.name: f for f in fields(DistillConfig)}
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise DistillConfigError(
-            f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}"
-        )
     from morphdistill.validation import coerce_fields
 
-    # a bool is not an int; floats are finite; ints are accepted for float keys
+    # unknown keys; a bool is not an int; floats are finite; ints are accepted for float keys
     return coerce_fields(DistillConfig, values, source, DistillConfigError)
 
 
