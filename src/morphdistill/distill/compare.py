@@ -97,6 +97,11 @@ def remedy_values(name: str, base_steps: int) -> dict:
     return out
 
 
+def remedy_folder(out: Path, name: str) -> Path:
+    """The run folder of remedy `name` under `out` (`recipe:NAME` -> `recipe-NAME`)."""
+    return out / name.replace(":", "-")
+
+
 def _ex(workers: int):
     from morphdistill.evaluation.executors import make_executor
 
@@ -351,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     teacher_returns = None
     rows = []
     for name in names:
-        folder = out / name.replace(":", "-")
+        folder = remedy_folder(out, name)
         if name != "paper":
             cfg = dataclasses.replace(base_cfg, **remedy_values(name, base_cfg.steps))
             if not (folder / "config.json").exists():
@@ -402,14 +407,14 @@ def main(argv: list[str] | None = None) -> int:
     for name in [n for n in args.unseen.split(",") if n]:
         from morphdistill.experiments.unseen import run_unseen
 
-        target = out / name.replace(":", "-") / "unseen"
+        target = remedy_folder(out, name) / "unseen"
         if (target / "unseen.json").exists():
             continue
         ex = _ex(args.workers)
         try:
             u = run_unseen(
                 args.map,
-                out / name.replace(":", "-"),
+                remedy_folder(out, name),
                 target,
                 pairs=10,
                 runs=args.unseen_runs,

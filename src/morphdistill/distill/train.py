@@ -135,6 +135,7 @@ class _Batches:
             rows = np.concatenate(parts, axis=1, dtype=host, casting="same_kind")
             self.rows = torch.from_numpy(rows).to(self.device, self.dtype)
             a, b = data.obs.shape[1], data.obs.shape[1] + data.act.shape[1]
+            self.cols = (a, b)  # where the targets and the mask start in a row
             self.tensors = (self.rows[:, :a], self.rows[:, a:b])
             self.mask = self.rows[:, b:] if masked else None
         elif masked:
@@ -194,7 +195,7 @@ class _Batches:
         it = torch.from_numpy(idx).to(self.device)
         if self.rows is not None:
             rows = self.rows.index_select(0, it)
-            a, b = self.tensors[0].shape[1], self.tensors[0].shape[1] + self.tensors[1].shape[1]
+            a, b = self.cols
             x, y, m = rows[:, :a], rows[:, a:b], (None if self.mask is None else rows[:, b:])
         else:  # modular: local views assembled in numpy
             xn, yn = self.data.batch(idx)
