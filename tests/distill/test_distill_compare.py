@@ -46,3 +46,25 @@ def test_compare_refuses_an_unknown_remedy():
 
     with pytest.raises(SystemExit, match="unknown remedy 'widest'"):
         remedy_values("widest", 100)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--remedies", "paper,widest"], "unknown remedy 'widest'"),
+        (["--remedies", "recipe:nope"], "unknown recipe 'nope'"),
+        (["--episodes", "0"], "episodes must be >= 1"),
+    ],
+)
+def test_compare_bad_input_is_one_line_before_anything_is_written(
+    tiny_map, tmp_path, extra, message
+):
+    from morphdistill.distill.compare import main
+    from morphdistill.errors import UsageError
+
+    out = tmp_path / "cmp"
+    with pytest.raises(UsageError, match=message):
+        main(["--map", str(tiny_map), "--out", str(out), *extra])
+    with pytest.raises(UsageError, match="does not exist"):
+        main(["--map", str(tmp_path / "nothing"), "--out", str(out)])
+    assert not out.exists()

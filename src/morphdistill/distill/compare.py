@@ -21,7 +21,6 @@ is the measurement behind `docs/distill.md` (issue 12).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import logging
@@ -302,8 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     from morphdistill.distill.assess import assess
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import fork_run, read_run, resume_distill, run_distill
+    from morphdistill.validation import ArgumentParser
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="compare", description=__doc__.split("\n\n")[0])
     p.add_argument("--map", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--episodes", type=int, default=10)
@@ -319,19 +319,36 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-decisions", type=int, default=0)
     p.add_argument("--steps", type=int, default=100_000, help="base Adam steps (paper 100,000)")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     out = Path(args.out)
+    # bad input is one line and exit 2 before anything is written or recorded (an unknown
+    # remedy would otherwise surface only after the dataset's recording)
+    from morphdistill.distill.config import DistillConfigError
+    from morphdistill.distill.teachers import TeacherError, map_task
+
+    try:
+        map_task(args.map)
+        base_cfg = build_config(
+            "paper",
+            None,
+            {
+                "episodes": args.episodes,
+                "seed": args.seed,
+                "max_decisions": args.max_decisions,
+                "steps": args.steps,
+            },
+        )
+        for name in {*args.remedies.split(","), *args.unseen.split(",")} - {"", "paper"}:
+            if not name.startswith("recipe:") and name not in REMEDIES:
+                raise DistillConfigError(
+                    f"unknown remedy {name!r}; known: {', '.join(REMEDIES)}, recipe:NAME"
+                )
+            remedy_values(name, args.steps)  # a recipe:NAME that does not exist
+    except (DistillConfigError, TeacherError) as exc:
+        p.error(str(exc))
+    if out.exists() and not out.is_dir():
+        p.error(f"--out {out} is a file, not a folder")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     out.mkdir(parents=True, exist_ok=True)
-    base_cfg = build_config(
-        "paper",
-        None,
-        {
-            "episodes": args.episodes,
-            "seed": args.seed,
-            "max_decisions": args.max_decisions,
-            "steps": args.steps,
-        },
-    )
     base = out / "paper"
     timing: dict[str, float] = {}
     if not (base / "student.npz").exists():
@@ -456,4 +473,12 @@ def _write_summary(out: Path, rows: list[dict], timing: dict, args) -> None:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    import sys
+
+    from morphdistill.errors import UsageError
+
+    try:
+        raise SystemExit(main())
+    except UsageError as exc:  # bad input: one line, exit 2, nothing written
+        print(str(exc), file=sys.stderr)
+        raise SystemExit(2) from None
