@@ -13,7 +13,14 @@ For each student (Global FC, Modular FC, Global Tx) on one synthetic dataset of 
 * `distill float32`: the same with `dtype = "float32"` (device tensors, fused Adam);
 * `together x12`: 12 Global FC students trained at once (`distill.together.train_together`),
   reported per student-step;
-* Global Tx only, `distill float32, 2 threads`: the same with `torch_threads = 2`.
+* Global Tx only: `distill float32, autograd`: float32 with autograd's step (the path before
+  `distill.tx_backward`), and `distill float32, 2 threads`: the written-out step with
+  `torch_threads = 2`.
+
+`OMP_WAIT_POLICY` is set to PASSIVE for this process unless given (`--omp-wait`; it is read when
+torch loads its OpenMP runtime, so it is set before torch is imported): on a machine shared with
+other jobs two threads that spin while they wait for each other ran 10x slower than one; the
+one-thread rows do not use it. On a machine of one's own, `--omp-wait active` may be faster.
 
 Every variant runs the same number of steps in the same process, one after the other, with one
 torch thread (the config default) unless named, so the ratios are measured side by side. 100k-step
@@ -129,12 +136,35 @@ def together_rate(base: Path, folder: Path, n: int, steps: int, dtype: str) -> f
     return n * steps / read_metrics(runs[-1] / "metrics.jsonl")[-1]["wall_time"]
 
 
+def autograd_tx(fn, *a, **kw):
+    """`fn(*a, **kw)` with the float32 Global Tx step left to autograd (as before
+    `distill.tx_backward`)."""
+    from morphdistill.distill import tx_backward
+
+    keep = tx_backward.tx_params
+    tx_backward.tx_params = lambda model: None
+    try:
+        return fn(*a, **kw)
+    finally:
+        tx_backward.tx_params = keep
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer steps (a few minutes)")
     p.add_argument("--json", default=None, metavar="PATH", help="write make-bench rows")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    p.add_argument(
+        "--omp-wait",
+        default="passive",
+        choices=("passive", "active", "env"),
+        help="OMP_WAIT_POLICY for the 2-thread row (env: leave the environment's)",
+    )
     args = p.parse_args(argv)
+    if args.omp_wait != "env":
+        if "torch" in sys.modules:
+            raise SystemExit("--omp-wait must be applied before torch is imported")
+        os.environ["OMP_WAIT_POLICY"] = args.omp_wait.upper()
     import torch
 
     torch.set_num_threads(1)
@@ -173,6 +203,14 @@ def main(argv: list[str] | None = None) -> int:
                 )
         measure(
             "global_tx",
+            "distill float32, autograd",
+            autograd_tx,
+            distill_rate,
+            *(base, folder, "global_tx", steps["global_tx"]),
+            dtype="float32",
+        )
+        measure(
+            "global_tx",
             "distill float32, 2 threads",
             distill_rate,
             *(base, folder, "global_tx", steps["global_tx"]),
@@ -187,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(
         f"torch {torch.__version__}, 1 thread unless named, batch 128, device {device}, load "
-        f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; steps/s"
+        f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores, OMP_WAIT_POLICY "
+        f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}; steps/s"
     )
     for kind, r in rates.items():
         plain = r["plain torch"]
@@ -205,7 +244,14 @@ def main(argv: list[str] | None = None) -> int:
         tx_keys = [f"distill float32 {device}"]
     tx_key = max(tx_keys, key=lambda k: tx_rates[k])
     tx = 1e5 / tx_rates[tx_key] / 3600
-    tx_core = 1e5 / (tx_rates["distill float32"] / share["global_tx", "distill float32"]) / 3600
+
+    def per_cpu_s(name):
+        return tx_rates[name] / share["global_tx", name]
+
+    tx_core = 1e5 / per_cpu_s("distill float32") / 3600
+    two = "distill float32, 2 threads"
+    # two threads, each on a free core at the CPU-time rate measured: the most 2 cores could do
+    tx_two = 1e5 / (2 * per_cpu_s(two)) / 3600
     cores = f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
     fc_share = share["global_fc", "distill float32"]
     rows.append(
@@ -236,8 +282,11 @@ def main(argv: list[str] | None = None) -> int:
             "h",
             "<= 1.5 h",
             tx <= 1.5,
-            f"{tx_key}, projected from {steps['global_tx']} steps; 1 thread on a core of its "
-            f"own (per cpu-s) {tx_core:.1f} h; plain torch loop "
+            f"{tx_key}, projected from {steps['global_tx']} steps, {cores}; 1 thread on a core "
+            f"of its own (per cpu-s) {tx_core:.2f} h; 2 threads on 2 free cores at most "
+            f"{tx_two:.2f} h (cpu {share['global_tx', two]:.2f}, OMP_WAIT_POLICY "
+            f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}); autograd float32 (before) "
+            f"{1e5 / tx_rates['distill float32, autograd'] / 3600:.1f} h; plain torch loop "
             f"{1e5 / rates['global_tx']['plain torch'] / 3600:.1f} h",
         )
     )

@@ -1,6 +1,6 @@
-"""The fast float32 training step (issue 10, item 3): the closed-form MLP gradient equals
-autograd's, the direct fused-Adam call equals `optimizer.step()` bit for bit, and a float32 run
-resumes bit-exactly."""
+"""The fast float32 training step (issue 10, item 3): the closed-form MLP and transformer
+gradients equal autograd's, the direct fused-Adam call equals `optimizer.step()` bit for bit, and
+a float32 run resumes bit-exactly."""
 
 from __future__ import annotations
 
@@ -73,12 +73,94 @@ def test_closed_form_gradient_equals_autograd(dataset, dtype, kind, loss, sampli
         assert float((g - r).abs().max()) <= tol * scale
 
 
+def _autograd_tx(model, tokens, y, mask):
+    from torch.nn.attention import SDPBackend, sdpa_kernel
+
+    model.zero_grad()
+    with sdpa_kernel(SDPBackend.MATH):
+        err2 = (model(tokens) - y) ** 2
+        loss = err2.mean() if mask is None else (err2 * mask).sum() / mask.sum().clamp_min(1.0)
+    loss.backward()
+    return float(loss.detach()), [p.grad.clone() for p in model.parameters()]
+
+
+def _perturbed_tx(dtype, score_scale=1.0):
+    model = _model("global_tx", dtype)
+    gen = torch.Generator().manual_seed(3)
+    with torch.no_grad():  # LayerNorm weights away from 1 / 0, so their use is tested too
+        for name, p in model.named_parameters():
+            if "norm" in name:
+                p.add_(0.2 * torch.randn(p.shape, generator=gen, dtype=dtype))
+            if "in_proj_weight" in name:
+                p.mul_(score_scale)
+    return model
+
+
+@pytest.mark.parametrize("loss", ["all", "actuators"])
+@pytest.mark.parametrize("score_scale", [1.0, 40.0])  # 40: scores past exp's range (the fallback)
+def test_tx_closed_form_gradient_equals_autograd(dataset, loss, score_scale, monkeypatch):
+    from morphdistill.distill import tx_backward as txb
+
+    fallbacks = []
+    fast = txb._softmax_
+
+    def spy(s, rs):
+        out = fast(s, rs)
+        fallbacks.append(out is None)
+        return out
+
+    monkeypatch.setattr(txb, "_softmax_", spy)
+
+    cfg = DistillConfig(model="global_tx", batch_size=48, loss=loss, dtype="float32")
+    data = StudentData("global_tx", dataset.obs_train, dataset.act_train)
+    batches = _Batches(cfg, data, dataset.teacher_train)
+    model = _perturbed_tx(torch.float32, score_scale)
+    batches.closed_form(model)
+    assert batches.tx is not None and batches.layers is None
+    idx = batches.indices(np.random.default_rng(1))
+    xn, yn = data.batch(idx)
+    x, y = torch.from_numpy(xn).float(), torch.from_numpy(yn).float()
+    mask = None if batches.mask is None else batches.mask[torch.from_numpy(idx)]
+    ref_loss, ref = _autograd_tx(model, x, y, mask)
+
+    for _ in range(2):  # the second step reuses the workspace and the .grad tensors
+        got_loss = batches.backward(model, idx)
+        got = [p.grad for p in model.parameters()]
+        for g, r in zip(got, ref, strict=True):
+            assert g.shape == r.shape and g.dtype == r.dtype and bool(g.isfinite().all())
+        if score_scale != 1.0:
+            # scores of hundreds: float32's rounding of them is amplified by exp, and any two
+            # float32 computations (autograd's included) differ by percents; float64 below
+            continue
+        assert float(got_loss) == pytest.approx(ref_loss, rel=1e-5)
+        for g, r in zip(got, ref, strict=True):
+            scale = float(r.abs().max())
+            assert scale > 0
+            assert float((g - r).abs().max()) <= 2e-5 * scale
+    assert any(fallbacks) == (score_scale != 1.0)  # the safe softmax ran where it had to
+
+    # float64: the same algebra to ~1e-15 (the float32 path differs by rounding only)
+    model64 = _perturbed_tx(torch.float64, score_scale)
+    x64, y64 = torch.from_numpy(xn), torch.from_numpy(yn)
+    m64 = None if mask is None else mask.double()
+    ref_loss, ref = _autograd_tx(model64, x64, y64, m64)
+    got_loss = txb.tx_backward(txb.tx_params(model64), x64, y64, m64)
+    tol = 1e-11 if score_scale == 1.0 else 1e-8  # large scores: conditioning, as above
+    assert float(got_loss) == pytest.approx(ref_loss, rel=tol)
+    for p, r in zip(model64.parameters(), ref, strict=True):
+        assert float((p.grad - r).abs().max()) <= tol * float(r.abs().max())
+
+
 def test_only_the_mlp_students_get_the_closed_form():
     assert mlp_layers(make_model("global_tx")) is None
     cfg = DistillConfig()  # float64 on the CPU: the paper's path stays autograd
     batches = _Batches(cfg, StudentData("global_fc", np.zeros((2, 201)), np.ones((2, 25))), [0, 0])
     batches.closed_form(make_model("global_fc"))
     assert batches.layers is None
+    tx = StudentData("global_tx", np.zeros((2, 201)), np.ones((2, 25)))
+    batches = _Batches(cfg, tx, [0, 0])  # float64: the transformer stays autograd too
+    batches.closed_form(make_model("global_tx"))
+    assert batches.tx is None
 
 
 def test_fused_adam_step_equals_optimizer_step():
@@ -106,7 +188,11 @@ def test_fused_adam_step_equals_optimizer_step():
 
 @pytest.mark.parametrize(
     ("kind", "loss", "sampling"),
-    [("global_fc", "actuators", "per_teacher"), ("modular_fc", "all", "pooled")],
+    [
+        ("global_fc", "actuators", "per_teacher"),
+        ("modular_fc", "all", "pooled"),
+        ("global_tx", "actuators", "pooled"),
+    ],
 )
 def test_float32_resume_after_a_crash_is_bit_exact(tmp_path, kind, loss, sampling):
     def cfg(steps):

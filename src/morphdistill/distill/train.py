@@ -15,7 +15,8 @@ checkpoint are drawn in one generator call (the same numbers as one call per bat
 
 `dtype = "float32"` (or a GPU) is the fast path (docs/distill.md, "3b. Speed"): the pairs live in
 one device tensor, MLP students get their gradient in closed form (`mlp_backward`) instead of
-from autograd, and Adam's fused kernel is called directly (`FusedAdamStep`).
+from autograd, a float32 Global Tx on the CPU too (`distill.tx_backward`), and Adam's fused kernel
+is called directly (`FusedAdamStep`).
 """
 
 from __future__ import annotations
@@ -122,6 +123,7 @@ class _Batches:
         self.legacy = cfg.dtype == "float64" and self.device == "cpu"
         self.tensors, self.rows, self.mask = None, None, None
         self.layers = None  # (weight, bias) of each layer when `backward` uses `mlp_backward`
+        self.tx = None  # the transformer's tensors when `backward` uses `tx_backward`
         masked = cfg.loss == "actuators" and data.kind != "modular_fc"
         if masked:
             from morphdistill.distill.dataset import active_mask
@@ -182,9 +184,18 @@ class _Batches:
         float64 on the CPU (the paper's path, bit for bit as before) and the transformer use
         autograd. float32 / GPU MLP students (Global FC, its wider / deeper variants, Modular FC;
         `self.layers` set by `closed_form`) use `mlp_backward`, the same gradient written out:
-        autograd's per-node overhead is most of such a small step (tested against autograd)."""
+        autograd's per-node overhead is most of such a small step (tested against autograd).
+        A float32 Global Tx on the CPU (`self.tx` set by `closed_form`) uses `tx_backward`, the
+        transformer's step written out the same way (tested against autograd)."""
         import torch
 
+        if self.tx is not None:
+            from morphdistill.distill.tx_backward import tokens_from_rows, tx_backward
+
+            rows = self.rows.index_select(0, torch.from_numpy(idx).to(self.device))
+            a, b = self.cols
+            m = None if self.mask is None else rows[:, b:]
+            return tx_backward(self.tx, tokens_from_rows(rows[:, :a]), rows[:, a:b], m)
         if self.layers is None:
             with self.attention():
                 loss = self.loss(model, idx)
@@ -217,8 +228,15 @@ class _Batches:
         return sdpa_kernel(SDPBackend.MATH)
 
     def closed_form(self, model) -> None:
-        """Use `mlp_backward` for `model` where it applies (float32 / GPU, an MLP student)."""
+        """Use `mlp_backward` for `model` where it applies (float32 / GPU, an MLP student), and
+        `tx_backward` for a Global Tx in float32 on the CPU (on a GPU autograd's fused attention
+        kernels are kept: the written-out step is measured on the CPU only)."""
         self.layers = None if self.legacy else mlp_layers(model)
+        self.tx = None
+        if not self.legacy and self.device == "cpu" and self.rows is not None:
+            from morphdistill.distill.tx_backward import tx_params
+
+            self.tx = tx_params(model)
 
 
 def mlp_layers(model) -> list | None:

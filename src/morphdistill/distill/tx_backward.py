@@ -1,0 +1,264 @@
+"""The Global Tx training step written out: forward and closed-form backward, no autograd graph.
+
+`GlobalTx` (`controllers.models`) is 4 post-norm `nn.TransformerEncoderLayer`s of 8 heads of
+width 8 over 25 tokens. In autograd its float32 step spends about two thirds of the time outside
+the linear layers (the attention's per-op copies, the masked-row checks of its safe softmax, one
+graph node per small op). `tx_backward` computes the same loss and writes the same gradient into
+each parameter's `.grad` (tested against autograd to float32 rounding) with few, large ops:
+
+* each layer's Q, K, V as one (B*25, 64) x (64, 192) product, then one copy into head-major
+  (3, B*8, 25, 8) blocks, so every attention product is one contiguous batched product (the scale
+  1/sqrt(8) folded into it);
+* softmax and its backward, LayerNorm and its backward as torch's own kernels
+  (`native_layer_norm(_backward)`, `_softmax(_backward_data)`);
+* per weight one product for its gradient and one for the input gradient, as `mlp_backward`.
+
+The parameters and their `.grad` stay the model's own tensors, so Adam (`FusedAdamStep`),
+checkpoints, resume and the saved student are unchanged; only the step's arithmetic differs (in
+float32 rounding) from autograd's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+EPS_DEFAULT = 1e-5
+
+
+class TxParams:
+    """The tensors of a `GlobalTx` the step reads: its parameters (the model's own tensors) and its
+    fixed positions. None from `tx_params` when the model is not a plain `GlobalTx`."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+        self.d = model.d_model
+        self.embed = (model.embed.weight, model.embed.bias)
+        self.positions = model.positions
+        self.head = (model.head.weight, model.head.bias)
+        self.layers = []
+        for layer in model.encoder.layers:
+            att = layer.self_attn
+            self.heads = att.num_heads
+            self.layers.append(
+                {
+                    "in": (att.in_proj_weight, att.in_proj_bias),
+                    "out": (att.out_proj.weight, att.out_proj.bias),
+                    "ff1": (layer.linear1.weight, layer.linear1.bias),
+                    "ff2": (layer.linear2.weight, layer.linear2.bias),
+                    "ln1": (layer.norm1.weight, layer.norm1.bias, layer.norm1.eps),
+                    "ln2": (layer.norm2.weight, layer.norm2.bias, layer.norm2.eps),
+                }
+            )
+
+
+def tx_params(model) -> TxParams | None:
+    """A `TxParams` for `model` if it is a `GlobalTx` of the shape `tx_backward` writes out
+    (post-norm layers, ReLU, no dropout, no final norm, self-attention with one in-projection and
+    biases), else None (the caller keeps autograd)."""
+    import torch.nn.functional as F
+    from torch import nn
+
+    from morphdistill.controllers.models import GlobalTx
+
+    if type(model) is not GlobalTx or model.encoder.norm is not None:
+        return None
+    for layer in model.encoder.layers:
+        att = layer.self_attn
+        if (
+            type(layer) is not nn.TransformerEncoderLayer
+            or layer.norm_first
+            or layer.activation is not F.relu
+            or layer.dropout.p != 0.0
+            or layer.dropout1.p != 0.0
+            or layer.dropout2.p != 0.0
+            or att.dropout != 0.0
+            or not att.batch_first
+            or not att._qkv_same_embed_dim
+            or att.in_proj_bias is None
+            or att.bias_k is not None
+            or att.add_zero_attn
+        ):
+            return None
+    return TxParams(model)
+
+
+def tokens_from_rows(obs):
+    """Global views (B, 201) (a tensor, any row stride) -> tokens (B, 25, 9): each cell's 8
+    features + time, as `sim.observation.global_to_tokens`."""
+    b = obs.shape[0]
+    cells = obs[:, :-1].reshape(b, 25, 8)
+    t = obs[:, -1:].unsqueeze(1).expand(b, 25, 1)
+    return torch.cat([cells, t], dim=2)
+
+
+class _Workspace:
+    """Buffers of one batch shape, reused from step to step: a fresh (3200, 256) float32 tensor
+    costs about as much as the pass that fills it (first-touch page faults), so every large
+    intermediate of `tx_backward` is written into one of these (`out=`, in place)."""
+
+    def __init__(self, p: TxParams, b: int, t: int, like) -> None:
+        d, ff = p.d, p.layers[0]["ff1"][0].shape[0]
+        m, bh, hd = b * t, b * p.heads, d // p.heads
+
+        def new(*shape):
+            return torch.empty(shape, dtype=like.dtype, device=like.device)
+
+        self.key = (b, t, like.dtype, like.device)
+        self.x0 = new(m, d)
+        self.qkv = new(m, 3 * d)
+        self.o = new(bh, t, hd)
+        self.rs = new(bh, t, 1)
+        self.saved = []
+        for _ in p.layers:
+            self.saved.append(
+                {
+                    "blocks": new(3, bh, t, hd),
+                    "att": new(bh, t, t),
+                    "a": new(m, d),
+                    "r1": new(m, d),
+                    "f1": new(m, ff),
+                    "r2": new(m, d),
+                }
+            )
+        self.dx, self.dy1, self.da = (new(m, d) for _ in range(3))
+        self.df1 = new(m, ff)
+        self.do = new(bh, t, hd)
+        self.dblocks = new(3, bh, t, hd)
+        self.datt, self.ds = new(bh, t, t), new(bh, t, t)
+        self.dqkv = new(m, 3 * d)
+
+
+def _grad(param):
+    """`param.grad`, created (uninitialized) if missing: the gradients are written into it."""
+    if param.grad is None or param.grad.shape != param.shape or param.grad.dtype != param.dtype:
+        param.grad = torch.empty_like(param)
+    return param.grad
+
+
+def _softmax_(s, rs):
+    """Softmax over the last axis of the scores `s`, in place. exp(s) / sum without subtracting
+    each row's max (the max costs as much as the rest of this 25-wide softmax); where a row sum
+    over- or underflows (scores beyond about +-80), the whole tensor is redone the safe way."""
+    torch.exp(s, out=s)
+    torch.sum(s, -1, keepdim=True, out=rs)
+    lo, hi = torch.aminmax(rs)
+    if float(lo) > 1e-30 and float(hi) < 1e30:
+        return s.mul_(rs.reciprocal_())
+    return None
+
+
+def tx_backward(p: TxParams, tokens, y, mask=None):
+    """Loss of `GlobalTx(tokens)` (tokens (B, 25, 9)) against `y` (B, 25): the mean over every
+    element, or with `mask` (B, 25, 0 / 1) the masked sum over the mask's sum, as
+    `train._Batches.loss`. Its gradient is written to each parameter's `.grad`."""
+    from morphdistill.controllers.models import ACTION_OFFSET
+
+    aten = torch.ops.aten
+    with torch.no_grad():
+        b, t, _ = tokens.shape
+        d, h = p.d, p.heads
+        hd = d // h
+        m = b * t
+        scale = 1.0 / math.sqrt(hd)
+        ws = getattr(p, "ws", None)
+        if ws is None or ws.key != (b, t, tokens.dtype, tokens.device):
+            ws = p.ws = _Workspace(p, b, t, tokens)
+        we, be = p.embed
+        tok = tokens.reshape(m, -1)
+        # x = embed(tokens) * sqrt(d) + positions
+        x = torch.addmm(be, tok, we.t(), out=ws.x0).mul_(math.sqrt(d))
+        x.view(b, t, d).add_(p.positions)
+        inputs = []
+        for lp, sv in zip(p.layers, ws.saved, strict=True):
+            inputs.append(x)
+            w_in, b_in = lp["in"]
+            qkv = torch.mm(x, w_in.t(), out=ws.qkv)  # (m, 3d): q | k | v, each (heads, hd)
+            # + bias, into head-major blocks (3, b * heads, t, hd): contiguous batched products
+            blocks = sv["blocks"]
+            torch.add(
+                qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4),
+                b_in.view(3, 1, h, 1, hd),
+                out=blocks.view(3, b, h, t, hd),
+            )
+            q, k, v = blocks[0], blocks[1], blocks[2]
+            att = sv["att"]
+            torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
+            if _softmax_(att, ws.rs) is None:
+                torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
+                aten._softmax.out(att.clone(), -1, False, out=att)
+            torch.bmm(att, v, out=ws.o)  # (b * heads, t, hd)
+            a = sv["a"]
+            a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
+            w_o, b_o = lp["out"]
+            r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
+            g1, c1, eps1 = lp["ln1"]
+            # (the `.out` overloads of the LayerNorm kernels compute into new tensors and copy)
+            y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
+            sv["y1"] = y1
+            w1, b1 = lp["ff1"]
+            f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
+            w2, b2 = lp["ff2"]
+            r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
+            g2, c2, eps2 = lp["ln2"]
+            y2, sv["mean2"], sv["rstd2"] = aten.native_layer_norm(r2, (d,), g2, c2, eps2)
+            x = y2
+        wh, bh = p.head
+        z = torch.addmm(bh, x, wh.t()).view(b, t)
+        out = z.sigmoid_()
+        err = out.add(ACTION_OFFSET).sub_(y)
+        if mask is None:
+            loss = err.square().mean()
+            g = err.mul(2.0 / err.numel())
+        else:
+            den = mask.sum().clamp_min(1.0)
+            err.mul_(mask)
+            loss = err.square().sum().div_(den)
+            g = err.mul_(2.0).mul_(den.reciprocal())
+        gz = aten.sigmoid_backward(g, out).view(m, 1)
+        torch.mm(gz.t(), x, out=_grad(wh))
+        torch.sum(gz, 0, out=_grad(bh))
+        dx = torch.mm(gz, wh, out=ws.dx)  # (m, d)
+        for lp, sv, x in zip(reversed(p.layers), reversed(ws.saved), reversed(inputs), strict=True):
+            g2, c2, _ = lp["ln2"]
+            dr2, g2.grad, c2.grad = aten.native_layer_norm_backward(
+                dx, sv["r2"], (d,), sv["mean2"], sv["rstd2"], g2, c2, (True, True, True)
+            )
+            w2, b2 = lp["ff2"]
+            f1 = sv["f1"]
+            torch.mm(dr2.t(), f1, out=_grad(w2))
+            torch.sum(dr2, 0, out=_grad(b2))
+            df1 = torch.mm(dr2, w2, out=ws.df1)
+            aten.threshold_backward.grad_input(df1, f1, 0.0, grad_input=df1)
+            w1, b1 = lp["ff1"]
+            torch.mm(df1.t(), sv["y1"], out=_grad(w1))
+            torch.sum(df1, 0, out=_grad(b1))
+            dy1 = torch.addmm(dr2, df1, w1, out=ws.dy1)
+            g1, c1, _ = lp["ln1"]
+            dr1, g1.grad, c1.grad = aten.native_layer_norm_backward(
+                dy1, sv["r1"], (d,), sv["mean1"], sv["rstd1"], g1, c1, (True, True, True)
+            )
+            w_o, b_o = lp["out"]
+            torch.mm(dr1.t(), sv["a"], out=_grad(w_o))
+            torch.sum(dr1, 0, out=_grad(b_o))
+            da = torch.mm(dr1, w_o, out=ws.da)  # (m, d)
+            do = ws.do
+            do.view(b, h, t, hd).copy_(da.view(b, t, h, hd).transpose(1, 2))
+            blocks, att, dblocks = sv["blocks"], sv["att"], ws.dblocks
+            q, k, v = blocks[0], blocks[1], blocks[2]
+            torch.bmm(att.transpose(1, 2), do, out=dblocks[2])  # dV
+            datt = torch.bmm(do, v.transpose(1, 2), out=ws.datt)
+            ds = aten._softmax_backward_data.out(datt, att, -1, att.dtype, grad_input=ws.ds)
+            torch.baddbmm(dblocks[0], ds, k, beta=0.0, alpha=scale, out=dblocks[0])  # dQ
+            torch.baddbmm(dblocks[1], ds.transpose(1, 2), q, beta=0.0, alpha=scale, out=dblocks[1])
+            dqkv = ws.dqkv
+            dqkv.view(b, t, 3, h, hd).copy_(dblocks.view(3, b, h, t, hd).permute(1, 3, 0, 2, 4))
+            w_in, b_in = lp["in"]
+            torch.mm(dqkv.t(), x, out=_grad(w_in))
+            torch.sum(dqkv, 0, out=_grad(b_in))
+            dx = torch.addmm(dr1, dqkv, w_in, out=ws.dx)
+        de = dx.mul_(math.sqrt(d))
+        torch.mm(de.t(), tok, out=_grad(we))
+        torch.sum(de, 0, out=_grad(be))
+    return loss
