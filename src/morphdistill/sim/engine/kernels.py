@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from morphdistill.sim.engine.simd import add_pair, springs4, springs4_rest
+
 DT = 0.0001
 UPDATES_PER_STEP = 30
 VISCOUS_DRAG = 0.1
@@ -320,8 +322,11 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
         p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
         F[p, 0] = 0.0
         F[p, 1] = 0.0
+    n4 = ns - ns % 4  # springs 0 .. n4 - 1 four at a time (simd.py), the rest scalar
     if stage == 0:
-        for s in range(ns):
+        for s in range(0, n4, 4):
+            springs4_rest(X, F, fs, sa, sb, L, K, G, s)
+        for s in range(n4, ns):
             a = np.uint64(sa[s])
             b = np.uint64(sb[s])
             vx = X[a, 0] - X[b, 0]
@@ -337,7 +342,9 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
             F[a, 0] -= fx
             F[a, 1] -= fy
     else:
-        for s in range(ns):
+        for s in range(0, n4, 4):
+            springs4(X, F, fs, sa, sb, L, K, G, s)
+        for s in range(n4, ns):
             a = np.uint64(sa[s])
             b = np.uint64(sb[s])
             vx = X[a, 0] - X[b, 0]
@@ -351,9 +358,7 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
             F[a, 0] -= fx
             F[a, 1] -= fy
     for s in range(ns):
-        b = np.uint64(sb[s])
-        F[b, 0] += fs[s, 0]
-        F[b, 1] += fs[s, 1]
+        add_pair(F, fs, sb, s)  # F[sb[s]] += fs[s]
     for i in range(nd):
         p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
         fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
