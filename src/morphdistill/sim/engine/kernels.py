@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from morphdistill.sim.engine.simd import add_pair, springs4, springs4_rest
+from morphdistill.sim.engine.simd import add_pair, point_stages, springs4, springs4_rest
 
 DT = 0.0001
 UPDATES_PER_STEP = 30
@@ -36,6 +36,9 @@ OVER_RIGID = 1 + 0.03
 UNDER_RIGID = 1 - 0.03
 FLOOR_FRICTION = -10 * DYN_FRICTION
 VOXEL = 0.1
+
+# the per-point RK4 stage update in (x, y) pairs (simd.py), for points not below the world floor
+_point_half, _point_full, _point_combine = point_stages(VISCOUS_DRAG, GRAVITY, DT)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -361,6 +364,18 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
         add_pair(F, fs, sb, s)  # F[sb[s]] += fs[s]
     for i in range(nd):
         p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
+        if not X[p, 1] < 0:  # not below the world floor (NaN included): pair operations
+            if stage == 3:
+                if fixed[p]:
+                    X[p, 0] = X0[p, 0]
+                    X[p, 1] = X0[p, 1]
+                else:
+                    _point_combine(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
+            elif stage == 2:
+                _point_full(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
+            else:
+                _point_half(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
+            continue
         fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
         fy = F[p, 1] + V[p, 1] * (-VISCOUS_DRAG)
         fy = fy + 1.0 * (-GRAVITY)

@@ -179,3 +179,86 @@ def add_pair(typingctx, F, fs, idx, s):
         return context.get_dummy_value()
 
     return types.void(F, fs, idx, types.int64), codegen
+
+
+def _point_codegen(mode: int, drag: float, gravity: float, dt: float):
+    """mode 0: RK4 stages 0-1 (next X = X0 + c * 0.5), 1: stage 2 (X0 + c), 2: stage 3's combine
+    of a point that is not fixed."""
+
+    def codegen(context, builder, sig, args):
+        pairs = zip(sig.args[:10], args[:10], strict=True)
+        ptrs = [_data(context, builder, ty, val) for ty, val in pairs]
+        X, V, F, cf, X0, V0, kc, k1, k2, k3 = ptrs
+        p = args[10]
+        p2 = builder.mul(p, _TWO)
+        p4 = builder.mul(p, ir.Constant(_I64, 4))
+        vp = _vload(builder, V, p2, _V2)
+        # f = ((F + V * -drag) + (-0.0, -gravity)) + cf: x + -0.0 is x, bit for bit
+        f = builder.fadd(
+            _vload(builder, F, p2, _V2),
+            builder.fmul(vp, ir.Constant(_V2, [-drag, -drag])),
+        )
+        f = builder.fadd(f, ir.Constant(_V2, [-0.0, -gravity]))
+        f = builder.fadd(f, _vload(builder, cf, p2, _V2))
+        dtv = ir.Constant(_V2, [dt, dt])
+        c = _shuf(builder, builder.fmul(vp, dtv), builder.fmul(f, dtv), [0, 1, 2, 3])
+        if mode == 2:
+            two = ir.Constant(_V4, [2.0] * 4)
+            u = builder.fadd(
+                _vload(builder, k1, p4, _V4), builder.fmul(two, _vload(builder, k2, p4, _V4))
+            )
+            u = builder.fadd(u, builder.fmul(two, _vload(builder, k3, p4, _V4)))
+            u = builder.fdiv(builder.fadd(u, c), ir.Constant(_V4, [6.0] * 4))
+            x0 = builder.fadd(_vload(builder, X0, p2, _V2), _shuf(builder, u, u, [0, 1]))
+            v0 = builder.fadd(_vload(builder, V0, p2, _V2), _shuf(builder, u, u, [2, 3]))
+            _vstore(builder, x0, X0, p2)
+            _vstore(builder, v0, V0, p2)
+            _vstore(builder, x0, X, p2)
+            return context.get_dummy_value()
+        _vstore(builder, c, kc, p4)
+        if mode == 0:
+            c = builder.fmul(c, ir.Constant(_V4, [0.5] * 4))
+        x = builder.fadd(_vload(builder, X0, p2, _V2), _shuf(builder, c, c, [0, 1]))
+        v = builder.fadd(_vload(builder, V0, p2, _V2), _shuf(builder, c, c, [2, 3]))
+        _vstore(builder, x, X, p2)
+        _vstore(builder, v, V, p2)
+        return context.get_dummy_value()
+
+    return codegen
+
+
+def _point_typing(name, args):
+    names = ("X", "V", "F", "cf", "X0", "V0", "kc", "k1", "k2", "k3")
+    _check(name, [(n, t, 2, types.float64) for n, t in zip(names, args[:10], strict=True)])
+    if not isinstance(args[10], types.Integer):
+        raise errors.TypingError(f"{name}: p must be an integer; got {args[10]}")
+    return types.void(*args[:10], types.int64)
+
+
+def point_stages(drag: float, gravity: float, dt: float):
+    """The per-point RK4 stage update (kernels._slope) as three intrinsics
+    (half, full, combine), each `f(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)` for one point p whose
+    y is not below the world floor (the caller handles y < 0 in scalar code):
+
+    f = ((F[p] + V[p] * -drag) + (-0.0, -gravity)) + cf[p] and c = (V[p] * dt, f * dt);
+    half: kc[p] = c, X[p] = X0[p] + c[:2] * 0.5, V[p] = V0[p] + c[2:] * 0.5;
+    full: the same without * 0.5; combine: u = (((k1[p] + 2 k2[p]) + 2 k3[p]) + c) / 6,
+    X0[p] += u[:2], V0[p] += u[2:], X[p] = X0[p]. Shapes: (n, 2), kc and k1-k3 (n, 4).
+    """
+
+    @intrinsic
+    def point_half(typingctx, X, V, F, cf, X0, V0, kc, k1, k2, k3, p):
+        args = (X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
+        return _point_typing("point_half", args), _point_codegen(0, drag, gravity, dt)
+
+    @intrinsic
+    def point_full(typingctx, X, V, F, cf, X0, V0, kc, k1, k2, k3, p):
+        args = (X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
+        return _point_typing("point_full", args), _point_codegen(1, drag, gravity, dt)
+
+    @intrinsic
+    def point_combine(typingctx, X, V, F, cf, X0, V0, kc, k1, k2, k3, p):
+        args = (X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
+        return _point_typing("point_combine", args), _point_codegen(2, drag, gravity, dt)
+
+    return point_half, point_full, point_combine
