@@ -123,7 +123,8 @@ def test_tx_closed_form_gradient_equals_autograd(dataset, loss, score_scale, mon
     mask = None if batches.mask is None else batches.mask[torch.from_numpy(idx)]
     ref_loss, ref = _autograd_tx(model, x, y, mask)
 
-    for _ in range(2):  # the second step reuses the workspace and the .grad tensors
+    for threads in (1, 1, 2, 3):  # again: reuses the buffers; 2, 3: the batch split in blocks
+        batches.tx_threads = threads
         got_loss = batches.backward(model, idx)
         got = [p.grad for p in model.parameters()]
         for g, r in zip(got, ref, strict=True):

@@ -124,6 +124,7 @@ class _Batches:
         self.tensors, self.rows, self.mask = None, None, None
         self.layers = None  # (weight, bias) of each layer when `backward` uses `mlp_backward`
         self.tx = None  # the transformer's tensors when `backward` uses `tx_backward`
+        self.tx_threads = max(1, cfg.torch_threads)  # its batch split over that many threads
         masked = cfg.loss == "actuators" and data.kind != "modular_fc"
         if masked:
             from morphdistill.distill.dataset import active_mask
@@ -195,7 +196,11 @@ class _Batches:
             rows = self.rows.index_select(0, torch.from_numpy(idx).to(self.device))
             a, b = self.cols
             m = None if self.mask is None else rows[:, b:]
-            return tx_backward(self.tx, tokens_from_rows(rows[:, :a]), rows[:, a:b], m)
+            x = tokens_from_rows(rows[:, :a])
+            if self.tx_threads == 1:
+                return tx_backward(self.tx, x, rows[:, a:b], m)
+            with torch_threads(1):  # a block of the batch per thread, one torch thread each
+                return tx_backward(self.tx, x, rows[:, a:b], m, threads=self.tx_threads)
         if self.layers is None:
             with self.attention():
                 loss = self.loss(model, idx)

@@ -36,6 +36,8 @@ class TxParams:
         self.d = model.d_model
         self.embed = (model.embed.weight, model.embed.bias)
         self.positions = model.positions
+        self.ws = {}  # block -> `_Workspace` of its shape
+        self.pool, self.pool_size = None, 1  # the threads of a split batch (`tx_backward`)
         self.head = (model.head.weight, model.head.bias)
         self.layers = []
         for layer in model.encoder.layers:
@@ -128,6 +130,13 @@ class _Workspace:
         self.dblocks = new(3, bh, t, hd)
         self.datt, self.ds = new(bh, t, t), new(bh, t, t)
         self.dqkv = new(m, 3 * d)
+        self.grads = {}  # a block's gradients (parameter -> tensor) when the batch is split
+
+    def grad(self, param):
+        """This block's gradient buffer of `param` (created on first use)."""
+        if param not in self.grads:
+            self.grads[param] = torch.empty_like(param)
+        return self.grads[param]
 
 
 def _grad(param):
@@ -135,6 +144,10 @@ def _grad(param):
     if param.grad is None or param.grad.shape != param.shape or param.grad.dtype != param.dtype:
         param.grad = torch.empty_like(param)
     return param.grad
+
+
+def _set_grad(param, value) -> None:
+    param.grad = value
 
 
 def _softmax_(s, rs):
@@ -149,10 +162,11 @@ def _softmax_(s, rs):
     return None
 
 
-def tx_backward(p: TxParams, tokens, y, mask=None):
-    """Loss of `GlobalTx(tokens)` (tokens (B, 25, 9)) against `y` (B, 25): the mean over every
-    element, or with `mask` (B, 25, 0 / 1) the masked sum over the mask's sum, as
-    `train._Batches.loss`. Its gradient is written to each parameter's `.grad`."""
+def _pass(p: TxParams, part: int, tokens, y, mask, norm):
+    """Forward and backward of the rows `tokens` (b, 25, 9) of a batch: returns their share of
+    the loss (squared errors, masked, over `norm`: the whole batch's element count or mask sum)
+    and writes their gradient into the parameters' `.grad` (`part` 0) or into the workspace of
+    `part` (added by `tx_backward`)."""
     from morphdistill.controllers.models import ACTION_OFFSET
 
     aten = torch.ops.aten
@@ -162,9 +176,13 @@ def tx_backward(p: TxParams, tokens, y, mask=None):
         hd = d // h
         m = b * t
         scale = 1.0 / math.sqrt(hd)
-        ws = getattr(p, "ws", None)
+        ws = p.ws.get(part)
         if ws is None or ws.key != (b, t, tokens.dtype, tokens.device):
-            ws = p.ws = _Workspace(p, b, t, tokens)
+            ws = p.ws[part] = _Workspace(p, b, t, tokens)
+        if part == 0:
+            gbuf, put = _grad, _set_grad
+        else:
+            gbuf, put = ws.grad, ws.grads.__setitem__
         we, be = p.embed
         tok = tokens.reshape(m, -1)
         # x = embed(tokens) * sqrt(d) + positions
@@ -206,42 +224,42 @@ def tx_backward(p: TxParams, tokens, y, mask=None):
             x = y2
         wh, bh = p.head
         z = torch.addmm(bh, x, wh.t()).view(b, t)
-        out = z.sigmoid_()
-        err = out.add(ACTION_OFFSET).sub_(y)
-        if mask is None:
-            loss = err.square().mean()
-            g = err.mul(2.0 / err.numel())
-        else:
-            den = mask.sum().clamp_min(1.0)
-            err.mul_(mask)
-            loss = err.square().sum().div_(den)
-            g = err.mul_(2.0).mul_(den.reciprocal())
-        gz = aten.sigmoid_backward(g, out).view(m, 1)
-        torch.mm(gz.t(), x, out=_grad(wh))
-        torch.sum(gz, 0, out=_grad(bh))
+        act = z.sigmoid_()
+        err = act.add(ACTION_OFFSET).sub_(y)
+        if mask is not None:
+            err.mul_(mask)  # mask is 0 / 1: (err * mask)^2 is err^2 * mask
+        loss = err.square().sum().div_(norm)
+        g = err.mul_(2.0).div_(norm)
+        gz = aten.sigmoid_backward(g, act).view(m, 1)
+        torch.mm(gz.t(), x, out=gbuf(wh))
+        torch.sum(gz, 0, out=gbuf(bh))
         dx = torch.mm(gz, wh, out=ws.dx)  # (m, d)
         for lp, sv, x in zip(reversed(p.layers), reversed(ws.saved), reversed(inputs), strict=True):
             g2, c2, _ = lp["ln2"]
-            dr2, g2.grad, c2.grad = aten.native_layer_norm_backward(
+            dr2, dg2, dc2 = aten.native_layer_norm_backward(
                 dx, sv["r2"], (d,), sv["mean2"], sv["rstd2"], g2, c2, (True, True, True)
             )
+            put(g2, dg2)
+            put(c2, dc2)
             w2, b2 = lp["ff2"]
             f1 = sv["f1"]
-            torch.mm(dr2.t(), f1, out=_grad(w2))
-            torch.sum(dr2, 0, out=_grad(b2))
+            torch.mm(dr2.t(), f1, out=gbuf(w2))
+            torch.sum(dr2, 0, out=gbuf(b2))
             df1 = torch.mm(dr2, w2, out=ws.df1)
             aten.threshold_backward.grad_input(df1, f1, 0.0, grad_input=df1)
             w1, b1 = lp["ff1"]
-            torch.mm(df1.t(), sv["y1"], out=_grad(w1))
-            torch.sum(df1, 0, out=_grad(b1))
+            torch.mm(df1.t(), sv["y1"], out=gbuf(w1))
+            torch.sum(df1, 0, out=gbuf(b1))
             dy1 = torch.addmm(dr2, df1, w1, out=ws.dy1)
             g1, c1, _ = lp["ln1"]
-            dr1, g1.grad, c1.grad = aten.native_layer_norm_backward(
+            dr1, dg1, dc1 = aten.native_layer_norm_backward(
                 dy1, sv["r1"], (d,), sv["mean1"], sv["rstd1"], g1, c1, (True, True, True)
             )
+            put(g1, dg1)
+            put(c1, dc1)
             w_o, b_o = lp["out"]
-            torch.mm(dr1.t(), sv["a"], out=_grad(w_o))
-            torch.sum(dr1, 0, out=_grad(b_o))
+            torch.mm(dr1.t(), sv["a"], out=gbuf(w_o))
+            torch.sum(dr1, 0, out=gbuf(b_o))
             da = torch.mm(dr1, w_o, out=ws.da)  # (m, d)
             do = ws.do
             do.view(b, h, t, hd).copy_(da.view(b, t, h, hd).transpose(1, 2))
@@ -255,10 +273,42 @@ def tx_backward(p: TxParams, tokens, y, mask=None):
             dqkv = ws.dqkv
             dqkv.view(b, t, 3, h, hd).copy_(dblocks.view(3, b, h, t, hd).permute(1, 3, 0, 2, 4))
             w_in, b_in = lp["in"]
-            torch.mm(dqkv.t(), x, out=_grad(w_in))
-            torch.sum(dqkv, 0, out=_grad(b_in))
+            torch.mm(dqkv.t(), x, out=gbuf(w_in))
+            torch.sum(dqkv, 0, out=gbuf(b_in))
             dx = torch.addmm(dr1, dqkv, w_in, out=ws.dx)
         de = dx.mul_(math.sqrt(d))
-        torch.mm(de.t(), tok, out=_grad(we))
-        torch.sum(de, 0, out=_grad(be))
+        torch.mm(de.t(), tok, out=gbuf(we))
+        torch.sum(de, 0, out=gbuf(be))
+    return loss
+
+
+def tx_backward(p: TxParams, tokens, y, mask=None, threads: int = 1):
+    """Loss of `GlobalTx(tokens)` (tokens (B, 25, 9)) against `y` (B, 25): the mean over every
+    element, or with `mask` (B, 25, 0 / 1) the masked sum over the mask's sum, as
+    `train._Batches.loss`. Its gradient is written to each parameter's `.grad`.
+
+    `threads` > 1 splits the batch into that many row blocks, stepped at once on as many threads
+    (one torch thread each; torch releases the GIL inside its ops) and their gradients added: one
+    hand-off per step instead of OpenMP's at every op. The caller keeps torch at one thread."""
+    with torch.no_grad():
+        norm = y.numel() if mask is None else mask.sum().clamp_min(1.0)
+        threads = max(1, min(int(threads), len(tokens)))
+        if threads == 1:
+            return _pass(p, 0, tokens, y, mask, norm)
+        if p.pool is None or p.pool_size != threads:
+            from concurrent.futures import ThreadPoolExecutor
+
+            one = {"initializer": torch.set_num_threads, "initargs": (1,)}
+            p.pool, p.pool_size = ThreadPoolExecutor(threads - 1, **one), threads
+        parts = [torch.tensor_split(a, threads) if a is not None else [None] * threads
+                 for a in (tokens, y, mask)]  # fmt: skip
+        jobs = [
+            p.pool.submit(_pass, p, k, parts[0][k], parts[1][k], parts[2][k], norm)
+            for k in range(1, threads)
+        ]
+        loss = _pass(p, 0, parts[0][0], parts[1][0], parts[2][0], norm)
+        params = [q for q in p.model.parameters()]
+        for k, job in enumerate(jobs, start=1):
+            loss = loss + job.result()
+            torch._foreach_add_([q.grad for q in params], [p.ws[k].grads[q] for q in params])
     return loss
