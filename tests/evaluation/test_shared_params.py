@@ -7,6 +7,7 @@ import numpy as np
 from morphdistill.bodies import named_body
 from morphdistill.controllers import n_params
 from morphdistill.evaluation import evaluate
+from morphdistill.evaluation.evaluate import _groups
 from morphdistill.evaluation.executors import SerialExecutor
 
 
@@ -23,6 +24,19 @@ class _Capture(SerialExecutor):
         return super().run(fn, items)
 
 
+def test_pool_items_go_largest_body_first_and_cover_every_body_once():
+    bodies = [named_body(n) for n in ("worm", "block", "biped", "triped", "worm")]
+    sizes = [int(np.count_nonzero(b)) for b in bodies]
+    for size in (1, 2, 3):
+        groups = _groups(bodies, size, 2)
+        flat = [b for g in groups for b in g]
+        assert sorted(flat) == list(range(len(bodies)))
+        assert all(len(g) == size for g in groups[:-1])
+        assert [sizes[b] for b in flat] == sorted(sizes, reverse=True)
+    # one worker: one chunk in the caller's order
+    assert _groups(bodies, len(bodies), 1) == [list(range(len(bodies)))]
+
+
 def test_one_student_on_many_bodies_travels_once_per_chunk():
     bodies = [named_body(n) for n in ("biped", "worm", "triped", "block", "biped", "worm")]
     student = np.random.default_rng(0).normal(0.0, 0.5, n_params("global_fc"))
@@ -35,9 +49,14 @@ def test_one_student_on_many_bodies_travels_once_per_chunk():
         assert chunk.params.shape[1] == n_params("global_fc")
         assert len(chunk.params) == len(np.unique(chunk.params, axis=0))  # each row once
         assert len(chunk.which) == len(chunk.bodies)
-    # item (b, r) of the chunks is controller params[b]
+    # item (b, r) of the chunks is controller params[b], body bodies[b] (the pool's order:
+    # largest bodies first)
+    order = [b for group in _groups(bodies, 1, 2) for b in group]
+    assert sorted(order) == list(range(len(bodies)))
     got = np.concatenate([c.params[c.which] for c in ex.items])
-    np.testing.assert_array_equal(got, np.repeat(params, 3, axis=0))
+    np.testing.assert_array_equal(got, np.repeat(params[order], 3, axis=0))
+    got_bodies = np.concatenate([c.bodies for c in ex.items])
+    np.testing.assert_array_equal(got_bodies, np.repeat(np.stack(bodies)[order], 3, axis=0))
     # the same returns as all items in one chunk
     assert not np.array_equal(res.returns[0], res.returns[2])  # the controllers differ
     single = evaluate("walker", bodies, params, repeats=3, seed=4, max_decisions=3)

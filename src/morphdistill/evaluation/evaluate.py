@@ -91,6 +91,16 @@ def _run_chunk(chunk: _Chunk):
     )
 
 
+def _groups(bodies: list[np.ndarray], size: int, workers: int) -> list[list[int]]:
+    """The bodies of each work item. With a pool, bodies go largest first (voxels as the cost
+    proxy), so the pool's last items are its smallest and no worker waits long for the last one
+    at the end of a batch; results do not depend on the grouping (per-item seeds)."""
+    order = list(range(len(bodies)))
+    if workers > 1:
+        order.sort(key=lambda b: -int(np.count_nonzero(bodies[b])))  # stable
+    return [order[s : s + size] for s in range(0, len(order), size)]
+
+
 def evaluate(
     task: str | TaskSpec,
     bodies: Sequence[np.ndarray] | np.ndarray,
@@ -141,15 +151,15 @@ def evaluate(
     root = _seed_root(seed)
     if chunk_size is None:
         chunk_size = n if executor.workers == 1 else max(1, math.ceil(n / (4 * executor.workers)))
-    starts = list(range(0, n, chunk_size))
+    groups = _groups(bodies, chunk_size, executor.workers)
     # Items share controllers (the repeats; one student on many bodies): a chunk carries each
     # distinct parameter vector once, not one copy per item (a 378k-parameter student on 292
     # bodies x 10 runs was 9 GB of copies).
     table, inverse = np.unique(params, axis=0, return_inverse=True)
     inverse = np.asarray(inverse).reshape(-1)
     chunks = []
-    for s in starts:
-        idx = [(b, r) for b in range(s, min(n, s + chunk_size)) for r in range(repeats)]
+    for group in groups:
+        idx = [(b, r) for b in group for r in range(repeats)]
         used, which = np.unique(inverse[[b for b, _ in idx]], return_inverse=True)
         chunks.append(
             _Chunk(
@@ -174,20 +184,20 @@ def evaluate(
     errors: list[str | None] = [None] * n
     transitions = [[None] * repeats for _ in range(n)] if record else None
     env_steps = 0
-    for s, out in zip(starts, outcomes, strict=True):
-        hi = min(n, s + chunk_size)
+    for group, out in zip(groups, outcomes, strict=True):
+        rows = np.asarray(group)
         if not out.ok:
-            for b in range(s, hi):
+            for b in group:
                 errors[b] = out.error
             continue
         res = out.value
         env_steps += int(res.sim_steps.sum())
-        shape = (hi - s, repeats)
-        returns[s:hi] = res.returns.reshape(shape)
-        decisions[s:hi] = res.decisions.reshape(shape)
-        goal[s:hi] = res.reached_goal.reshape(shape)
-        unstable[s:hi] = res.unstable.reshape(shape)
+        shape = (len(group), repeats)
+        returns[rows] = res.returns.reshape(shape)
+        decisions[rows] = res.decisions.reshape(shape)
+        goal[rows] = res.reached_goal.reshape(shape)
+        unstable[rows] = res.unstable.reshape(shape)
         if record:
             for j, tr in enumerate(res.transitions):
-                transitions[s + j // repeats][j % repeats] = tr
+                transitions[group[j // repeats]][j % repeats] = tr
     return EvalResult(returns, decisions, goal, unstable, errors, env_steps, transitions)
