@@ -92,7 +92,7 @@ def plain_loop(kind: str, obs: np.ndarray, act: np.ndarray, steps: int) -> float
     return steps / (time.perf_counter() - t0)
 
 
-def distill_rate(base: Path, folder: Path, kind: str, steps: int, **changes) -> float:
+def distill_rate(base: Path, folder: Path, kind: str, steps: int, tag="", **changes) -> float:
     """steps/s of `train`, its validation (every 100 steps and at the end, on 512 pairs, so a
     short Global Tx measurement is not dominated by one validation) and one final checkpoint
     included."""
@@ -110,7 +110,7 @@ def distill_rate(base: Path, folder: Path, kind: str, steps: int, **changes) -> 
         **changes,
     )
     name = "-".join(f"{k}={v}" for k, v in sorted(changes.items()))
-    out = folder / f"{kind}-{name or 'paper'}"
+    out = folder / f"{kind}-{name or 'paper'}{tag}"
     fork_run(base, out, cfg)
     train(out, cfg)
     return steps / read_metrics(out / "metrics.jsonl")[-1]["wall_time"]
@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     from morphdistill.distill.train import resolve_device
 
     device = resolve_device(args.device)
-    steps = {"global_fc": 3000, "modular_fc": 1000, "global_tx": 20}
+    steps = {"global_fc": 3000, "modular_fc": 1000, "global_tx": 40}
     if not args.quick:
         steps = {k: v * 4 for k, v in steps.items()}
     rows = []
@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
             "distill float32, autograd",
             autograd_tx,
             distill_rate,
-            *(base, folder, "global_tx", steps["global_tx"]),
+            *(base, folder, "global_tx", steps["global_tx"], "-autograd"),
             dtype="float32",
         )
         measure(

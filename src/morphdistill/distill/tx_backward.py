@@ -24,7 +24,7 @@ import math
 
 import torch
 
-EPS_DEFAULT = 1e-5
+_FUSED_LINEAR_RELU = True  # the feed-forward's first linear and ReLU as one oneDNN op
 
 
 class TxParams:
@@ -131,6 +131,13 @@ class _Workspace:
         self.datt, self.ds = new(bh, t, t), new(bh, t, t)
         self.dqkv = new(m, 3 * d)
         self.grads = {}  # a block's gradients (parameter -> tensor) when the batch is split
+        self.ones = torch.ones(m, dtype=like.dtype, device=like.device)  # bias sums as products
+        self.fused = (
+            _FUSED_LINEAR_RELU
+            and like.dtype == torch.float32
+            and like.device.type == "cpu"
+            and torch.backends.mkldnn.is_available()
+        )
 
     def grad(self, param):
         """This block's gradient buffer of `param` (created on first use)."""
@@ -216,7 +223,10 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
             sv["y1"] = y1
             w1, b1 = lp["ff1"]
-            f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
+            if ws.fused:  # oneDNN's linear with the bias and ReLU in its epilogue: one pass
+                f1 = sv["f1"] = torch.ops.mkldnn._linear_pointwise(y1, w1, b1, "relu", [], "")
+            else:
+                f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
             w2, b2 = lp["ff2"]
             r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
             g2, c2, eps2 = lp["ln2"]
@@ -244,12 +254,12 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             w2, b2 = lp["ff2"]
             f1 = sv["f1"]
             torch.mm(dr2.t(), f1, out=gbuf(w2))
-            torch.sum(dr2, 0, out=gbuf(b2))
+            torch.mv(dr2.t(), ws.ones, out=gbuf(b2))
             df1 = torch.mm(dr2, w2, out=ws.df1)
             aten.threshold_backward.grad_input(df1, f1, 0.0, grad_input=df1)
             w1, b1 = lp["ff1"]
             torch.mm(df1.t(), sv["y1"], out=gbuf(w1))
-            torch.sum(df1, 0, out=gbuf(b1))
+            torch.mv(df1.t(), ws.ones, out=gbuf(b1))
             dy1 = torch.addmm(dr2, df1, w1, out=ws.dy1)
             g1, c1, _ = lp["ln1"]
             dr1, dg1, dc1 = aten.native_layer_norm_backward(
@@ -259,7 +269,7 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             put(c1, dc1)
             w_o, b_o = lp["out"]
             torch.mm(dr1.t(), sv["a"], out=gbuf(w_o))
-            torch.sum(dr1, 0, out=gbuf(b_o))
+            torch.mv(dr1.t(), ws.ones, out=gbuf(b_o))
             da = torch.mm(dr1, w_o, out=ws.da)  # (m, d)
             do = ws.do
             do.view(b, h, t, hd).copy_(da.view(b, t, h, hd).transpose(1, 2))
@@ -274,11 +284,11 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             dqkv.view(b, t, 3, h, hd).copy_(dblocks.view(3, b, h, t, hd).permute(1, 3, 0, 2, 4))
             w_in, b_in = lp["in"]
             torch.mm(dqkv.t(), x, out=gbuf(w_in))
-            torch.sum(dqkv, 0, out=gbuf(b_in))
+            torch.mv(dqkv.t(), ws.ones, out=gbuf(b_in))
             dx = torch.addmm(dr1, dqkv, w_in, out=ws.dx)
         de = dx.mul_(math.sqrt(d))
         torch.mm(de.t(), tok, out=gbuf(we))
-        torch.sum(de, 0, out=gbuf(be))
+        torch.mv(de.t(), ws.ones, out=gbuf(be))
     return loss
 
 
