@@ -80,3 +80,24 @@ def test_controller_file_round_trip(tmp_path, rng):
     np.testing.assert_array_equal(p, q)
     with pytest.raises(ControllerFileError, match="not found"):
         load_controller(tmp_path / "nope.npz")
+
+
+def test_unique_rows_is_bitwise_first_seen_and_inverts():
+    from morphdistill.controllers import unique_rows
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(4, 300))
+    late = base[1].copy()
+    late[250] += 1e-12  # equal to row 1 in its first 128 bytes (16 columns), not after
+    zero = base[2].copy()
+    zero[5] = 0.0
+    negz = zero.copy()
+    negz[5] = -0.0  # == 0.0, but another bit pattern: kept apart
+    rows = np.stack([base[3], base[1], late, base[1], zero, negz, base[3], late])
+    table, inverse = unique_rows(rows)
+    assert table.shape == (5, 300)
+    assert inverse.tolist() == [0, 1, 2, 1, 3, 4, 0, 2]
+    assert table[inverse].tobytes() == rows.tobytes()
+    np.testing.assert_array_equal(table[0], base[3])  # first seen first
+    with pytest.raises(ValueError, match="2-D"):
+        unique_rows(rows[0])

@@ -10,6 +10,7 @@ from morphdistill.controllers.params import (
     make_model,
     n_params,
     set_flat,
+    unique_rows,
 )
 
 KINDS = ("global_fc", "modular_fc", "global_tx")
@@ -26,4 +27,5 @@ __all__ = [
     "n_params",
     "save_controller",
     "set_flat",
+    "unique_rows",
 ]

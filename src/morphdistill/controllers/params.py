@@ -72,3 +72,32 @@ def init_params(kind: str, rng: np.random.Generator) -> np.ndarray:
         torch.manual_seed(seed)
         model = make_model(kind)
     return get_flat(model)
+
+
+def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(table, inverse): the bitwise-distinct rows of a 2-D array in first-seen order, and the
+    table row of each row (rows[i] is table[inverse[i]] bit for bit).
+
+    `np.unique(axis=0)` builds a structured dtype with one field per column: ~15 ms for 16
+    controllers of 7k parameters, once per generation. Rows are keyed by their first columns
+    and confirmed on all their bits.
+    """
+    rows = np.ascontiguousarray(rows)
+    if rows.ndim != 2:
+        raise ValueError(f"unique_rows takes a 2-D array; got shape {rows.shape}")
+    bits = rows.view(np.uint8).reshape(rows.shape[0], -1)
+    head = min(bits.shape[1], 128)
+    buckets: dict[bytes, list[int]] = {}
+    first: list[int] = []
+    inverse = np.empty(rows.shape[0], np.int64)
+    for i in range(rows.shape[0]):
+        bucket = buckets.setdefault(bits[i, :head].tobytes(), [])
+        for j in bucket:
+            if np.array_equal(bits[first[j]], bits[i]):
+                inverse[i] = j
+                break
+        else:
+            bucket.append(len(first))
+            inverse[i] = len(first)
+            first.append(i)
+    return rows[first], inverse

@@ -139,7 +139,7 @@ def evaluate(
     params = np.asarray(params, dtype=np.float64)
     if params.ndim != 2 or params.shape[0] != n:
         raise ValueError(f"params must have shape ({n}, P) for {n} bodies; got {params.shape}")
-    from morphdistill.controllers import n_params
+    from morphdistill.controllers import n_params, unique_rows
 
     if params.shape[1] != n_params(kind):
         raise ValueError(
@@ -155,8 +155,7 @@ def evaluate(
     # Items share controllers (the repeats; one student on many bodies): a chunk carries each
     # distinct parameter vector once, not one copy per item (a 378k-parameter student on 292
     # bodies x 10 runs was 9 GB of copies).
-    table, inverse = np.unique(params, axis=0, return_inverse=True)
-    inverse = np.asarray(inverse).reshape(-1)
+    table, inverse = unique_rows(params)
     chunks = []
     for group in groups:
         idx = [(b, r) for b in group for r in range(repeats)]

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from morphdistill.controllers import global_fc_forward, make_model, n_params
+from morphdistill.controllers import global_fc_forward, make_model, n_params, unique_rows
 from morphdistill.sim.observation import N_CELLS, active_cells, global_to_local, global_to_tokens
 
 
@@ -40,8 +40,7 @@ class TorchPolicy:
         params = np.asarray(params, dtype=np.float64)
         # Items often share a controller (repeats, or one distilled controller on many bodies).
         if which is None:
-            uniq, self._which = np.unique(params, axis=0, return_inverse=True)
-            self._which = np.asarray(self._which).reshape(-1)
+            uniq, self._which = unique_rows(params)
         else:
             uniq, self._which = params, np.asarray(which, np.int64)
         self._models = [make_model(kind, p) for p in uniq]
