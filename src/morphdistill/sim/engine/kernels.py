@@ -17,7 +17,14 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from morphdistill.sim.engine.simd import add_pair, point_stages, springs4, springs4_rest
+from morphdistill.sim.engine.simd import (
+    add_pair,
+    outside_band4,
+    point_stages,
+    springs4,
+    springs4_rest,
+    true_vel2,
+)
 
 DT = 0.0001
 UPDATES_PER_STEP = 30
@@ -463,8 +470,10 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
 # when a terrain point has moved more than VL_MARGIN (per axis) since the last build. Two AABBs
 # that overlap now were at most 2 * VL_MARGIN apart at the build, so the list (pairs at most that
 # far apart, in the column scan's visiting order) holds every pair the scan would find, in the
-# same order: exactly the same contacts, without the per-update scan.
-VL_MARGIN = 0.004
+# same order: exactly the same contacts, without the per-update scan. 2 cm: the bridge voxels that
+# share no corner are a voxel (10 cm) apart, so the list is as short as with 4 mm (288 pairs on
+# sampled bodies; 300 at 3 cm) while the sagging bridge's early updates rebuild it far less often.
+VL_MARGIN = 0.02
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -970,28 +979,39 @@ def _robot_env(
             # (exact shortcut: d^2 well inside the band cannot give a stress past a threshold;
             # zero corrections are skipped, x - 0.0 == x)
             nc = 0
-            for s in range(ns):
-                a = np.uint64(sa[s])
-                c = np.uint64(sb[s])
-                qx = X[a, 0] - X[c, 0]
-                qy = X[a, 1] - X[c, 1]
-                d2 = qx * qx + qy * qy
-                if d2 > lo2[b, s] and d2 < hi2[b, s]:
+            lo2b = lo2[b]
+            hi2b = hi2[b]
+            for s0 in range(0, ns, 4):
+                # four springs' d^2 band test at a time (simd.py); the rest as before
+                outside = 15
+                if s0 + 4 <= ns:
+                    outside = outside_band4(X, sa, sb, lo2b, hi2b, s0)
+                if outside == 0:
                     continue
-                d = math.sqrt(d2)
-                stress = d / L0[s]
-                if stress > OVER:
-                    m = (d - L0[s] * OVER) / (d * 2)
-                    corr[s, 0] = (qx * m + 0.0) * 0.8
-                    corr[s, 1] = (qy * m + 0.0) * 0.8
-                elif stress < UNDER:
-                    m = (d - L0[s] * UNDER) / (d * 2)
-                    corr[s, 0] = (0.0 + qx * m) * 0.8
-                    corr[s, 1] = (0.0 + qy * m) * 0.8
-                else:
-                    continue
-                active_corr[nc] = s
-                nc += 1
+                for s in range(s0, min(s0 + 4, ns)):
+                    if not (outside >> (s - s0)) & 1:
+                        continue
+                    a = np.uint64(sa[s])
+                    c = np.uint64(sb[s])
+                    qx = X[a, 0] - X[c, 0]
+                    qy = X[a, 1] - X[c, 1]
+                    d2 = qx * qx + qy * qy
+                    if d2 > lo2b[s] and d2 < hi2b[s]:
+                        continue
+                    d = math.sqrt(d2)
+                    stress = d / L0[s]
+                    if stress > OVER:
+                        m = (d - L0[s] * OVER) / (d * 2)
+                        corr[s, 0] = (qx * m + 0.0) * 0.8
+                        corr[s, 1] = (qy * m + 0.0) * 0.8
+                    elif stress < UNDER:
+                        m = (d - L0[s] * UNDER) / (d * 2)
+                        corr[s, 0] = (0.0 + qx * m) * 0.8
+                        corr[s, 1] = (0.0 + qy * m) * 0.8
+                    else:
+                        continue
+                    active_corr[nc] = s
+                    nc += 1
             for j in range(nc):
                 s = active_corr[j]
                 a = sa[s]
@@ -1034,7 +1054,9 @@ def _robot_env(
 
             # ---- update_true_vel, on points 0 .. hi - 1 (a contiguous loop; the static points
             # among them never move: X == PL there, so VT stays 0.0 and PL, Xs stay X)
-            for p in range(hi):
+            for p in range(0, hi - hi % 2, 2):
+                true_vel2(X, PL, VT, Xs, p, DT)  # two points at a time (simd.py)
+            for p in range(hi - hi % 2, hi):
                 VT[p, 0] = (X[p, 0] - PL[p, 0]) / DT
                 VT[p, 1] = (X[p, 1] - PL[p, 1]) / DT
                 PL[p, 0] = X[p, 0]

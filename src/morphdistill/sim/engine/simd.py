@@ -262,3 +262,81 @@ def point_stages(drag: float, gravity: float, dt: float):
         return _point_typing("point_combine", args), _point_codegen(2, drag, gravity, dt)
 
     return point_half, point_full, point_combine
+
+
+@intrinsic
+def outside_band4(typingctx, X, sa, sb, lo2, hi2, s):
+    """Bit j set (j < 4) unless lo2[s + j] < d^2 < hi2[s + j] for spring s + j, where
+    d^2 = qx * qx + qy * qy and (qx, qy) = X[sa] - X[sb], as the scalar constraint test computes
+    it (NaN is outside). Shapes: X (n, 2)."""
+    _check(
+        "outside_band4",
+        [
+            ("X", X, 2, types.float64),
+            ("sa", sa, 1, types.int64),
+            ("sb", sb, 1, types.int64),
+            ("lo2", lo2, 1, types.float64),
+            ("hi2", hi2, 1, types.float64),
+        ],
+    )
+
+    def codegen(context, builder, sig, args):
+        X, sa, sb, lo2, hi2, s = args
+        xd = _data(context, builder, sig.args[0], X)
+        ad = _data(context, builder, sig.args[1], sa)
+        bd = _data(context, builder, sig.args[2], sb)
+        lod = _data(context, builder, sig.args[3], lo2)
+        hid = _data(context, builder, sig.args[4], hi2)
+        dv = []
+        for j in range(4):
+            sj = builder.add(s, ir.Constant(_I64, j))
+            a = builder.mul(builder.load(builder.gep(ad, [sj])), _TWO)
+            b = builder.mul(builder.load(builder.gep(bd, [sj])), _TWO)
+            dv.append(builder.fsub(_vload(builder, xd, a, _V2), _vload(builder, xd, b, _V2)))
+        qx = _shuf(
+            builder,
+            _shuf(builder, dv[0], dv[1], [0, 2]),
+            _shuf(builder, dv[2], dv[3], [0, 2]),
+            [0, 1, 2, 3],
+        )
+        qy = _shuf(
+            builder,
+            _shuf(builder, dv[0], dv[1], [1, 3]),
+            _shuf(builder, dv[2], dv[3], [1, 3]),
+            [0, 1, 2, 3],
+        )
+        d2 = builder.fadd(builder.fmul(qx, qx), builder.fmul(qy, qy))
+        inside = builder.and_(
+            builder.fcmp_ordered(">", d2, _vload(builder, lod, s, _V4)),
+            builder.fcmp_ordered("<", d2, _vload(builder, hid, s, _V4)),
+        )
+        bits = builder.bitcast(builder.not_(inside), ir.IntType(4))
+        return builder.zext(bits, _I64)
+
+    return types.int64(X, sa, sb, lo2, hi2, types.int64), codegen
+
+
+@intrinsic
+def true_vel2(typingctx, X, PL, VT, Xs, p, dt):
+    """Points p and p + 1: VT = (X - PL) / dt, then PL = X and Xs = X (rows of (n, 2) arrays)."""
+    _check(
+        "true_vel2",
+        [(n, t, 2, types.float64) for n, t in (("X", X), ("PL", PL), ("VT", VT), ("Xs", Xs))],
+    )
+
+    def codegen(context, builder, sig, args):
+        xd, pd, vd, sd = (_data(context, builder, sig.args[i], args[i]) for i in range(4))
+        p2 = builder.mul(args[4], _TWO)
+        dt4 = _shuf(builder, _splat2(builder, args[5]), _splat2(builder, args[5]), [0, 1, 2, 3])
+        x = _vload(builder, xd, p2, _V4)
+        _vstore(builder, builder.fdiv(builder.fsub(x, _vload(builder, pd, p2, _V4)), dt4), vd, p2)
+        _vstore(builder, x, pd, p2)
+        _vstore(builder, x, sd, p2)
+        return context.get_dummy_value()
+
+    return types.void(X, PL, VT, Xs, types.int64, types.float64), codegen
+
+
+def _splat2(builder, x):
+    v = builder.insert_element(ir.Constant(_V2, ir.Undefined), x, ir.Constant(_I32, 0))
+    return builder.insert_element(v, x, ir.Constant(_I32, 1))
