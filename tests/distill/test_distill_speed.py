@@ -188,17 +188,19 @@ def test_fused_adam_step_equals_optimizer_step():
 
 
 @pytest.mark.parametrize(
-    ("kind", "loss", "sampling"),
+    ("kind", "loss", "sampling", "threads"),
     [
-        ("global_fc", "actuators", "per_teacher"),
-        ("modular_fc", "all", "pooled"),
-        ("global_tx", "actuators", "pooled"),
+        ("global_fc", "actuators", "per_teacher", 1),
+        ("modular_fc", "all", "pooled", 1),
+        ("global_tx", "actuators", "pooled", 1),
+        ("global_tx", "all", "per_teacher", 2),  # the batch split over 2 threads
     ],
 )
-def test_float32_resume_after_a_crash_is_bit_exact(tmp_path, kind, loss, sampling):
+def test_float32_resume_after_a_crash_is_bit_exact(tmp_path, kind, loss, sampling, threads):
     def cfg(steps):
         return DistillConfig(
             model=kind,
+            torch_threads=threads,
             steps=steps,
             batch_size=32,
             val_every=4,
