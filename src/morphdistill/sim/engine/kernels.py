@@ -19,6 +19,7 @@ from numba import njit, prange
 
 from morphdistill.sim.engine.simd import (
     add_pair,
+    corner_candidates,
     outside_band4,
     point_stages,
     springs4,
@@ -584,6 +585,7 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
     overlapping pairs with bit 8).
     """
     count = 0
+    voxb = vox[b]
     for w in range(n):
         vi = np.uint64(pv[w, 0])
         vj = np.uint64(pv[w, 1])
@@ -605,6 +607,8 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
                 mask = (mk >> 4) & 15
             r0 = np.uint64(vox[b, rv, 0])
             r2 = np.uint64(vox[b, rv, 2])
+            # the corners that can pass the test below, four at a time (simd.py)
+            mask &= corner_candidates(pos, voxb, box, mv, rv)
             for k in range(4):
                 if not (mask >> k) & 1:
                     continue
