@@ -6,12 +6,17 @@ the linear layers (the attention's per-op copies, the masked-row checks of its s
 graph node per small op). `tx_backward` computes the same loss and writes the same gradient into
 each parameter's `.grad` (tested against autograd to float32 rounding) with few, large ops:
 
-* each layer's Q, K, V as one (B*25, 64) x (64, 192) product, then one copy into head-major
-  (3, B*8, 25, 8) blocks, so every attention product is one contiguous batched product (the scale
-  1/sqrt(8) folded into it);
-* softmax and its backward, LayerNorm and its backward as torch's own kernels
-  (`native_layer_norm(_backward)`, `_softmax(_backward_data)`);
-* per weight one product for its gradient and one for the input gradient, as `mlp_backward`.
+* each layer's Q, K, V as one (B*25, 64) x (64, 192) product, then one copy (with the bias) into
+  head-major (3, B*8, 25, 8) blocks, so every attention product is one contiguous batched product
+  (the scale 1/sqrt(8) folded into it);
+* softmax as exp / row sum (`_softmax_`: no row max, with a fallback to the safe kernel), its
+  backward, LayerNorm and its backward as torch's own kernels;
+* the feed-forward's first linear, bias and ReLU as one oneDNN op (float32 on the CPU);
+* per weight one product for its gradient and one for the input gradient, as `mlp_backward`; the
+  bias gradients as products with a ones vector;
+* every large intermediate in buffers reused from step to step (`_Workspace`).
+
+`threads` > 1 splits the batch into row blocks stepped at once on that many threads.
 
 The parameters and their `.grad` stay the model's own tensors, so Adam (`FusedAdamStep`),
 checkpoints, resume and the saved student are unchanged; only the step's arithmetic differs (in
