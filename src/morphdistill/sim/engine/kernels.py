@@ -19,8 +19,8 @@ from numba import njit, prange
 
 from morphdistill.sim.engine.simd import (
     add_pair,
-    corner_candidates,
     outside_band4,
+    pair_candidates,
     point_stages,
     springs4,
     springs4_rest,
@@ -596,6 +596,10 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
         mk = pm[w]
         if mk >> 8:
             count += 1
+        # only the corners that can pass the test below, eight at a time (simd.py)
+        mk &= pair_candidates(pos, voxb, box, vi, vj)
+        if mk == 0:
+            continue
         for side in range(2):
             if side == 0:
                 mv = vi
@@ -607,8 +611,6 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
                 mask = (mk >> 4) & 15
             r0 = np.uint64(vox[b, rv, 0])
             r2 = np.uint64(vox[b, rv, 2])
-            # the corners that can pass the test below, four at a time (simd.py)
-            mask &= corner_candidates(pos, voxb, box, mv, rv)
             for k in range(4):
                 if not (mask >> k) & 1:
                     continue

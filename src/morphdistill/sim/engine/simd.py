@@ -342,16 +342,63 @@ def _splat2(builder, x):
     return builder.insert_element(v, x, ir.Constant(_I32, 1))
 
 
+def _corner_bits(builder, xd, vd, bd, width, mv, rv):
+    """<4 x i1>: the candidate corners of voxel mv against voxel rv (see `pair_candidates`)."""
+    row_m = builder.mul(mv, width)
+    row_r = builder.mul(rv, width)
+    pts = []
+    for k in range(4):
+        p = builder.load(builder.gep(vd, [builder.add(row_m, ir.Constant(_I64, k))]))
+        pts.append(_vload(builder, xd, builder.mul(p, _TWO), _V2))
+    px = _shuf(
+        builder, _shuf(builder, pts[0], pts[1], [0, 2]), _shuf(builder, pts[2], pts[3], [0, 2]),
+        [0, 1, 2, 3],
+    )  # fmt: skip
+    py = _shuf(
+        builder, _shuf(builder, pts[0], pts[1], [1, 3]), _shuf(builder, pts[2], pts[3], [1, 3]),
+        [0, 1, 2, 3],
+    )  # fmt: skip
+    r0 = builder.load(builder.gep(vd, [row_r]))
+    r2 = builder.load(builder.gep(vd, [builder.add(row_r, _TWO)]))
+    x0 = _vload(builder, xd, builder.mul(r0, _TWO), _V2)
+    x2 = _vload(builder, xd, builder.mul(r2, _TWO), _V2)
+
+    def bcast(v, lane):
+        return _shuf(builder, v, v, [lane] * 4)
+
+    c = builder.fsub(
+        builder.fmul(builder.fsub(bcast(x2, 0), px), builder.fsub(bcast(x0, 1), py)),
+        builder.fmul(builder.fsub(bcast(x2, 1), py), builder.fsub(bcast(x0, 0), px)),
+    )
+    bx = _vload(builder, bd, builder.mul(rv, ir.Constant(_I64, 4)), _V4)
+    eps = ir.Constant(_V4, [1e-9] * 4)
+    lo = builder.fsub(bx, eps)
+    hi = builder.fadd(bx, eps)
+    out = builder.or_(
+        builder.or_(
+            builder.fcmp_ordered("<", px, bcast(lo, 0)),
+            builder.fcmp_ordered(">", px, bcast(hi, 2)),
+        ),
+        builder.or_(
+            builder.fcmp_ordered("<", py, bcast(lo, 1)),
+            builder.fcmp_ordered(">", py, bcast(hi, 3)),
+        ),
+    )
+    zero = builder.fcmp_ordered("==", c, ir.Constant(_V4, [0.0] * 4))
+    return builder.or_(zero, builder.not_(out))
+
+
 @intrinsic
-def corner_candidates(typingctx, X, vox, box, mv, rv):
-    """Bit k set for each corner p = vox[mv, k] (k < 4) of voxel mv that might collide with voxel
-    rv: the cross product c = (X[r2] - p).x * (X[r0] - p).y - (X[r2] - p).y * (X[r0] - p).x
-    (r0, r2 = vox[rv, 0], vox[rv, 2]) is 0, or p is not outside rv's AABB box[rv] widened by
-    1e-9 (NaN included). A superset of the corners the scalar test in kernels._resolve_pairs
-    accepts, which re-tests each candidate itself. Shapes: X (n, 2), vox (m, >= 4), box (m, 4).
+def pair_candidates(typingctx, X, vox, box, vi, vj):
+    """Bits 0-3: the corners k of voxel vi (points vox[vi, k]) that might collide with voxel vj,
+    bits 4-7: the converse. A corner p of mv might collide with rv if the cross product
+    c = (X[r2] - p).x * (X[r0] - p).y - (X[r2] - p).y * (X[r0] - p).x (r0, r2 = vox[rv, 0],
+    vox[rv, 2]) is 0, or p is not outside rv's AABB box[rv] widened by 1e-9 (NaN included): a
+    superset of the corners the scalar test in kernels._resolve_pairs accepts, which re-tests
+    each candidate itself. Shapes: X (n, 2), vox (m, >= 4), box (m, 4).
     """
     _check(
-        "corner_candidates",
+        "pair_candidates",
         [("X", X, 2, types.float64), ("vox", vox, 2, types.int64), ("box", box, 2, types.float64)],
     )
 
@@ -359,53 +406,12 @@ def corner_candidates(typingctx, X, vox, box, mv, rv):
         xd = _data(context, builder, sig.args[0], args[0])
         vd = _data(context, builder, sig.args[1], args[1])
         bd = _data(context, builder, sig.args[2], args[2])
-        vox_ty = sig.args[1]
-        vox_arr = context.make_array(vox_ty)(context, builder, args[1])
+        vox_arr = context.make_array(sig.args[1])(context, builder, args[1])
         width = builder.extract_value(vox_arr.shape, 1)
-        mv, rv = args[3], args[4]
-        row_m = builder.mul(mv, width)
-        row_r = builder.mul(rv, width)
-        pts = []
-        for k in range(4):
-            p = builder.load(builder.gep(vd, [builder.add(row_m, ir.Constant(_I64, k))]))
-            pts.append(_vload(builder, xd, builder.mul(p, _TWO), _V2))
-        px = _shuf(
-            builder, _shuf(builder, pts[0], pts[1], [0, 2]), _shuf(builder, pts[2], pts[3], [0, 2]),
-            [0, 1, 2, 3],
-        )  # fmt: skip
-        py = _shuf(
-            builder, _shuf(builder, pts[0], pts[1], [1, 3]), _shuf(builder, pts[2], pts[3], [1, 3]),
-            [0, 1, 2, 3],
-        )  # fmt: skip
-        r0 = builder.load(builder.gep(vd, [row_r]))
-        r2 = builder.load(builder.gep(vd, [builder.add(row_r, _TWO)]))
-        x0 = _vload(builder, xd, builder.mul(r0, _TWO), _V2)
-        x2 = _vload(builder, xd, builder.mul(r2, _TWO), _V2)
-
-        def bcast(v2, lane):
-            return _shuf(builder, v2, v2, [lane] * 4)
-
-        c = builder.fsub(
-            builder.fmul(builder.fsub(bcast(x2, 0), px), builder.fsub(bcast(x0, 1), py)),
-            builder.fmul(builder.fsub(bcast(x2, 1), py), builder.fsub(bcast(x0, 0), px)),
-        )
-        bx = _vload(builder, bd, builder.mul(rv, ir.Constant(_I64, 4)), _V4)
-        eps = ir.Constant(_V4, [1e-9] * 4)
-        lo = builder.fsub(bx, eps)
-        hi = builder.fadd(bx, eps)
-        out = builder.or_(
-            builder.or_(
-                builder.fcmp_ordered("<", px, bcast(lo, 0)),
-                builder.fcmp_ordered(">", px, bcast(hi, 2)),
-            ),
-            builder.or_(
-                builder.fcmp_ordered("<", py, bcast(lo, 1)),
-                builder.fcmp_ordered(">", py, bcast(hi, 3)),
-            ),
-        )
-        cand = builder.or_(
-            builder.fcmp_ordered("==", c, ir.Constant(_V4, [0.0] * 4)), builder.not_(out)
-        )
-        return builder.zext(builder.bitcast(cand, ir.IntType(4)), _I64)
+        vi, vj = args[3], args[4]
+        lo = _corner_bits(builder, xd, vd, bd, width, vi, vj)
+        hi = _corner_bits(builder, xd, vd, bd, width, vj, vi)
+        both = builder.shuffle_vector(lo, hi, ir.Constant(ir.VectorType(_I32, 8), list(range(8))))
+        return builder.zext(builder.bitcast(both, ir.IntType(8)), _I64)
 
     return types.int64(X, vox, box, types.int64, types.int64), codegen
