@@ -152,6 +152,21 @@ def test_tx_closed_form_gradient_equals_autograd(dataset, loss, score_scale, mon
         assert float((p.grad - r).abs().max()) <= tol * float(r.abs().max())
 
 
+def test_tx_predict_equals_the_model(dataset):
+    from morphdistill.distill.tx_backward import tx_params, tx_predict
+
+    model = _perturbed_tx(torch.float32).eval()
+    data = StudentData("global_tx", dataset.obs_train, dataset.act_train)
+    x = torch.from_numpy(data.batch(np.arange(300))[0]).float()
+    with torch.no_grad():
+        ref = model(x)
+    p = tx_params(model)
+    for chunk in (256, 300):  # 256 + 44 (two buffer shapes), one chunk
+        got = tx_predict(p, x, chunk=chunk)
+        assert got.shape == ref.shape == (300, 25)
+        assert float((got - ref).abs().max()) <= 1e-5
+
+
 def test_only_the_mlp_students_get_the_closed_form():
     assert mlp_layers(make_model("global_tx")) is None
     cfg = DistillConfig()  # float64 on the CPU: the paper's path stays autograd

@@ -74,9 +74,10 @@ def validation_subset(n_val: int, n_samples: int, seed: int) -> np.ndarray:
     return np.sort(rng.choice(n_val, size=n_samples, replace=False))
 
 
-def mse_over(model, data: StudentData, dtype=None, device=None) -> float:
+def mse_over(model, data: StudentData, dtype=None, device=None, predict=None) -> float:
     """Mean squared error over every output element of every sample of `data` (computed in the
-    model's `dtype` on `device`; None: float64 on the CPU, as the paper)."""
+    model's `dtype` on `device`; None: float64 on the CPU, as the paper). `predict(x)`, when
+    given, stands for `model(x)` (`tx_backward.tx_predict`)."""
     import torch
 
     total, count = 0.0, 0
@@ -86,7 +87,7 @@ def mse_over(model, data: StudentData, dtype=None, device=None) -> float:
             x, y = torch.from_numpy(x), torch.from_numpy(y)
             if dtype is not None:
                 x, y = x.to(device, dtype), y.to(device, dtype)
-            err = model(x) - y
+            err = (model(x) if predict is None else predict(x)) - y
             total += float((err**2).sum())
             count += err.numel()
     return total / max(count, 1)
@@ -525,6 +526,12 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
         optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)
     adam_step = optimizer.step if batches.legacy else FusedAdamStep(optimizer)
     vkw = {} if batches.legacy else {"dtype": batches.dtype, "device": batches.device}
+    if batches.tx is not None:  # validation by the written-out forward too (about 2x eval's)
+        from functools import partial
+
+        from morphdistill.distill.tx_backward import tx_predict
+
+        vkw["predict"] = partial(tx_predict, batches.tx)
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(BATCH_KEY,)))
     step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
 

@@ -105,7 +105,7 @@ class _Workspace:
     costs about as much as the pass that fills it (first-touch page faults), so every large
     intermediate of `tx_backward` is written into one of these (`out=`, in place)."""
 
-    def __init__(self, p: TxParams, b: int, t: int, like) -> None:
+    def __init__(self, p: TxParams, b: int, t: int, like, layers: int | None = None) -> None:
         d, ff = p.d, p.layers[0]["ff1"][0].shape[0]
         m, bh, hd = b * t, b * p.heads, d // p.heads
 
@@ -118,7 +118,7 @@ class _Workspace:
         self.o = new(bh, t, hd)
         self.rs = new(bh, t, 1)
         self.saved = []
-        for _ in p.layers:
+        for _ in range(len(p.layers) if layers is None else layers):
             self.saved.append(
                 {
                     "blocks": new(3, bh, t, hd),
@@ -174,6 +174,81 @@ def _softmax_(s, rs):
     return None
 
 
+def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
+    """The encoder's output (b * 25, d) for `tokens` (b, 25, 9), and each layer's input. With
+    `keep` every layer's intermediates stay in `ws.saved` for the backward."""
+    aten = torch.ops.aten
+    b, t, _ = tokens.shape
+    d, h = p.d, p.heads
+    hd = d // h
+    m = b * t
+    scale = 1.0 / math.sqrt(hd)
+    we, be = p.embed
+    tok = tokens.reshape(m, -1)
+    # x = embed(tokens) * sqrt(d) + positions
+    x = torch.addmm(be, tok, we.t(), out=ws.x0).mul_(math.sqrt(d))
+    x.view(b, t, d).add_(p.positions)
+    inputs = []
+    for i, lp in enumerate(p.layers):
+        sv = ws.saved[i if keep else 0]  # without `keep` the layers share one set
+        inputs.append(x)
+        w_in, b_in = lp["in"]
+        qkv = torch.mm(x, w_in.t(), out=ws.qkv)  # (m, 3d): q | k | v, each (heads, hd)
+        # + bias, into head-major blocks (3, b * heads, t, hd): contiguous batched products
+        blocks = sv["blocks"]
+        torch.add(
+            qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4),
+            b_in.view(3, 1, h, 1, hd),
+            out=blocks.view(3, b, h, t, hd),
+        )
+        q, k, v = blocks[0], blocks[1], blocks[2]
+        att = sv["att"]
+        torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
+        if _softmax_(att, ws.rs) is None:
+            torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
+            aten._softmax.out(att.clone(), -1, False, out=att)
+        torch.bmm(att, v, out=ws.o)  # (b * heads, t, hd)
+        a = sv["a"]
+        a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
+        w_o, b_o = lp["out"]
+        r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
+        g1, c1, eps1 = lp["ln1"]
+        # (the `.out` overloads of the LayerNorm kernels compute into new tensors and copy)
+        y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
+        sv["y1"] = y1
+        w1, b1 = lp["ff1"]
+        if ws.fused:  # oneDNN's linear with the bias and ReLU in its epilogue: one pass
+            f1 = sv["f1"] = torch.ops.mkldnn._linear_pointwise(y1, w1, b1, "relu", [], "")
+        else:
+            f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
+        w2, b2 = lp["ff2"]
+        r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
+        g2, c2, eps2 = lp["ln2"]
+        y2, sv["mean2"], sv["rstd2"] = aten.native_layer_norm(r2, (d,), g2, c2, eps2)
+        x = y2
+    return x, inputs
+
+
+def tx_predict(p: TxParams, tokens, chunk: int = 256):
+    """`GlobalTx(tokens)` (B, 25) for tokens (B, 25, 9), by the written-out forward (float32 on the
+    CPU: validation), `chunk` samples at a time (bounded buffers)."""
+    from morphdistill.controllers.models import ACTION_OFFSET
+
+    with torch.no_grad():
+        out = []
+        for s in range(0, len(tokens), chunk):
+            part = tokens[s : s + chunk]
+            b, t, _ = part.shape
+            key = ("eval", b)
+            ws = p.ws.get(key)
+            if ws is None or ws.key != (b, t, part.dtype, part.device):
+                ws = p.ws[key] = _Workspace(p, b, t, part, layers=1)
+            x, _ = _forward(p, ws, part, keep=False)
+            wh, bh = p.head
+            out.append(torch.addmm(bh, x, wh.t()).view(b, t).sigmoid_().add_(ACTION_OFFSET))
+        return torch.cat(out) if len(out) != 1 else out[0]
+
+
 def _pass(p: TxParams, part: int, tokens, y, mask, norm):
     """Forward and backward of the rows `tokens` (b, 25, 9) of a batch: returns their share of
     the loss (squared errors, masked, over `norm`: the whole batch's element count or mask sum)
@@ -197,46 +272,7 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             gbuf, put = ws.grad, ws.grads.__setitem__
         we, be = p.embed
         tok = tokens.reshape(m, -1)
-        # x = embed(tokens) * sqrt(d) + positions
-        x = torch.addmm(be, tok, we.t(), out=ws.x0).mul_(math.sqrt(d))
-        x.view(b, t, d).add_(p.positions)
-        inputs = []
-        for lp, sv in zip(p.layers, ws.saved, strict=True):
-            inputs.append(x)
-            w_in, b_in = lp["in"]
-            qkv = torch.mm(x, w_in.t(), out=ws.qkv)  # (m, 3d): q | k | v, each (heads, hd)
-            # + bias, into head-major blocks (3, b * heads, t, hd): contiguous batched products
-            blocks = sv["blocks"]
-            torch.add(
-                qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4),
-                b_in.view(3, 1, h, 1, hd),
-                out=blocks.view(3, b, h, t, hd),
-            )
-            q, k, v = blocks[0], blocks[1], blocks[2]
-            att = sv["att"]
-            torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
-            if _softmax_(att, ws.rs) is None:
-                torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
-                aten._softmax.out(att.clone(), -1, False, out=att)
-            torch.bmm(att, v, out=ws.o)  # (b * heads, t, hd)
-            a = sv["a"]
-            a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
-            w_o, b_o = lp["out"]
-            r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
-            g1, c1, eps1 = lp["ln1"]
-            # (the `.out` overloads of the LayerNorm kernels compute into new tensors and copy)
-            y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
-            sv["y1"] = y1
-            w1, b1 = lp["ff1"]
-            if ws.fused:  # oneDNN's linear with the bias and ReLU in its epilogue: one pass
-                f1 = sv["f1"] = torch.ops.mkldnn._linear_pointwise(y1, w1, b1, "relu", [], "")
-            else:
-                f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
-            w2, b2 = lp["ff2"]
-            r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
-            g2, c2, eps2 = lp["ln2"]
-            y2, sv["mean2"], sv["rstd2"] = aten.native_layer_norm(r2, (d,), g2, c2, eps2)
-            x = y2
+        x, inputs = _forward(p, ws, tokens, keep=True)
         wh, bh = p.head
         z = torch.addmm(bh, x, wh.t()).view(b, t)
         act = z.sigmoid_()
