@@ -168,6 +168,8 @@ def _stage_scalar(X, V, F, cf, X0, V0, kc, k1, k2, k3, fixed, n, stage):
     for p in range(n):
         fx = F[p, 0] + V[p, 0] * (-DRAG)
         fy = F[p, 1] + V[p, 1] * (-DRAG)
+        F[p, 0] = 0.0  # the kernel resets F for the next stage
+        F[p, 1] = 0.0
         fy = fy + 1.0 * (-GRAV)
         fx = fx + cf[p, 0]
         fy = fy + cf[p, 1]
@@ -216,6 +218,8 @@ def _stage_vector(X, V, F, cf, X0, V0, kc, k1, k2, k3, fixed, n, stage):
             if fixed[p]:
                 X[p, 0] = X0[p, 0]
                 X[p, 1] = X0[p, 1]
+                F[p, 0] = 0.0
+                F[p, 1] = 0.0
             else:
                 COMBINE(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
         elif stage == 2:

@@ -321,7 +321,9 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
 
     The springs are scattered in Eigen's order: F = 0, then F[a] -= f over all springs in order,
     then F[b] += f over all springs in order (each point gets the same operations in the same
-    order as evogym's). F rows of points that are not integrated are scratch (never read).
+    order as evogym's). F rows of points that are not integrated are scratch (never read); those
+    of integrated points are 0 on entry (zeros when allocated, reset by each stage's point loop
+    after reading them).
     Stage 0 (X = the update's start positions) also does update_actuators: every spring's rest
     length moves toward its goal G, L = d + (G - d) * 0.006, from the same vec and d. Stages 0-2
     write their k (kc, one of k1 / k2 / k3) and the next stage's X, V from (X0, V0) = the
@@ -329,10 +331,6 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
     untouched. A point's update reads only its own stage values, all read before written: the
     same operations as evogym's separate loops.
     """
-    for i in range(nd):
-        p = np.uint64(dyn[i])  # unsigned: no negative-index wraparound code
-        F[p, 0] = 0.0
-        F[p, 1] = 0.0
     n4 = ns - ns % 4  # springs 0 .. n4 - 1 four at a time (simd.py), the rest scalar
     if stage == 0:
         for s in range(0, n4, 4):
@@ -377,6 +375,8 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
                 if fixed[p]:
                     X[p, 0] = X0[p, 0]
                     X[p, 1] = X0[p, 1]
+                    F[p, 0] = 0.0
+                    F[p, 1] = 0.0
                 else:
                     _point_combine(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
             elif stage == 2:
@@ -386,6 +386,8 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
             continue
         fx = F[p, 0] + V[p, 0] * (-VISCOUS_DRAG)
         fy = F[p, 1] + V[p, 1] * (-VISCOUS_DRAG)
+        F[p, 0] = 0.0  # the next stage's F = 0
+        F[p, 1] = 0.0
         fy = fy + 1.0 * (-GRAVITY)
         fx = fx + cf[p, 0]
         fy = fy + cf[p, 1]

@@ -198,6 +198,7 @@ def _point_codegen(mode: int, drag: float, gravity: float, dt: float):
             _vload(builder, F, p2, _V2),
             builder.fmul(vp, ir.Constant(_V2, [-drag, -drag])),
         )
+        _vstore(builder, ir.Constant(_V2, [0.0, 0.0]), F, p2)  # the next stage's F = 0
         f = builder.fadd(f, ir.Constant(_V2, [-0.0, -gravity]))
         f = builder.fadd(f, _vload(builder, cf, p2, _V2))
         dtv = ir.Constant(_V2, [dt, dt])
@@ -240,10 +241,11 @@ def point_stages(drag: float, gravity: float, dt: float):
     (half, full, combine), each `f(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)` for one point p whose
     y is not below the world floor (the caller handles y < 0 in scalar code):
 
-    f = ((F[p] + V[p] * -drag) + (-0.0, -gravity)) + cf[p] and c = (V[p] * dt, f * dt);
-    half: kc[p] = c, X[p] = X0[p] + c[:2] * 0.5, V[p] = V0[p] + c[2:] * 0.5;
-    full: the same without * 0.5; combine: u = (((k1[p] + 2 k2[p]) + 2 k3[p]) + c) / 6,
-    X0[p] += u[:2], V0[p] += u[2:], X[p] = X0[p]. Shapes: (n, 2), kc and k1-k3 (n, 4).
+    f = ((F[p] + V[p] * -drag) + (-0.0, -gravity)) + cf[p] and c = (V[p] * dt, f * dt), then
+    F[p] = 0 (the next stage's start); half: kc[p] = c, X[p] = X0[p] + c[:2] * 0.5,
+    V[p] = V0[p] + c[2:] * 0.5; full: the same without * 0.5; combine:
+    u = (((k1[p] + 2 k2[p]) + 2 k3[p]) + c) / 6, X0[p] += u[:2], V0[p] += u[2:], X[p] = X0[p].
+    Shapes: (n, 2), kc and k1-k3 (n, 4).
     """
 
     @intrinsic
