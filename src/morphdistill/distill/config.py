@@ -55,6 +55,8 @@ class DistillConfig:
         torch_threads: torch's intra-op threads while training; 0 keeps torch's default. In the
             config because the last bits of a float reduction can depend on the thread count, so
             a resume must use the same. 1 is fastest for these small models on a busy machine.
+            A float32 Global Tx on the CPU with N > 1 splits each batch over N threads instead
+            (`distill.tx_backward`): 2 for it on 2 cores.
         seed: seeds the recording noise, the shuffle, torch's initialization and the batches.
         backend: physics backend for recording and assessing (`evogym` is the reference).
         assess_runs: noisy episodes per body for the student and for each teacher (paper: 10).

@@ -183,9 +183,9 @@ class _Batches:
     def backward(self, model, idx: np.ndarray):
         """The loss of batch `idx` (detached), its gradient left in each parameter's `.grad`.
 
-        float64 on the CPU (the paper's path, bit for bit as before) and the transformer use
-        autograd. float32 / GPU MLP students (Global FC, its wider / deeper variants, Modular FC;
-        `self.layers` set by `closed_form`) use `mlp_backward`, the same gradient written out:
+        float64 on the CPU (the paper's path, bit for bit as before) and the transformer on a GPU
+        use autograd. float32 / GPU MLP students (Global FC, its wider / deeper variants, Modular
+        FC; `self.layers` set by `closed_form`) use `mlp_backward`, the same gradient written out:
         autograd's per-node overhead is most of such a small step (tested against autograd).
         A float32 Global Tx on the CPU (`self.tx` set by `closed_form`) uses `tx_backward`, the
         transformer's step written out the same way (tested against autograd)."""
