@@ -11,7 +11,8 @@ each parameter's `.grad` (tested against autograd to float32 rounding) with few,
   (the scale 1/sqrt(8) folded into it);
 * softmax as exp / row sum (`_softmax_`: no row max, with a fallback to the safe kernel), its
   backward, LayerNorm and its backward as torch's own kernels;
-* the feed-forward's first linear, bias and ReLU as one oneDNN op (float32 on the CPU);
+* the feed-forward's first linear, bias and ReLU as one oneDNN op, and the attention output's and
+  the feed-forward's last linear with bias and residual as one (float32 on the CPU);
 * per weight one product for its gradient and one for the input gradient, as `mlp_backward`; the
   bias gradients as products with a ones vector;
 * every large intermediate in buffers reused from step to step (`_Workspace`).
@@ -211,7 +212,10 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         a = sv["a"]
         a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
         w_o, b_o = lp["out"]
-        r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
+        if ws.fused:
+            r1 = sv["r1"] = torch.ops.mkldnn._linear_pointwise.binary(a, x, w_o, b_o, "add")
+        else:
+            r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
         g1, c1, eps1 = lp["ln1"]
         # (the `.out` overloads of the LayerNorm kernels compute into new tensors and copy)
         y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
@@ -222,7 +226,10 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         else:
             f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
         w2, b2 = lp["ff2"]
-        r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
+        if ws.fused:  # the bias and the residual in oneDNN's epilogue
+            r2 = sv["r2"] = torch.ops.mkldnn._linear_pointwise.binary(f1, y1, w2, b2, "add")
+        else:
+            r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
         g2, c2, eps2 = lp["ln2"]
         y2, sv["mean2"], sv["rstd2"] = aten.native_layer_norm(r2, (d,), g2, c2, eps2)
         x = y2
