@@ -6,7 +6,7 @@ the linear layers (the attention's per-op copies, the masked-row checks of its s
 graph node per small op). `tx_backward` computes the same loss and writes the same gradient into
 each parameter's `.grad` (tested against autograd to float32 rounding) with few, large ops:
 
-* each layer's Q, K, V as one (B*25, 64) x (64, 192) product, then one copy (with the bias) into
+* each layer's Q, K, V as one (B*25, 64) x (64, 192) product (with the bias), then one copy into
   head-major (3, B*8, 25, 8) blocks, so every attention product is one contiguous batched product
   (the scale 1/sqrt(8) folded into it);
 * softmax as exp / row sum (`_softmax_`: no row max, with a fallback to the safe kernel), its
@@ -194,14 +194,19 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         sv = ws.saved[i if keep else 0]  # without `keep` the layers share one set
         inputs.append(x)
         w_in, b_in = lp["in"]
-        qkv = torch.mm(x, w_in.t(), out=ws.qkv)  # (m, 3d): q | k | v, each (heads, hd)
-        # + bias, into head-major blocks (3, b * heads, t, hd): contiguous batched products
+        # (m, 3d): q | k | v, each (heads, hd), copied into head-major blocks (3, b * heads,
+        # t, hd): contiguous batched products
         blocks = sv["blocks"]
-        torch.add(
-            qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4),
-            b_in.view(3, 1, h, 1, hd),
-            out=blocks.view(3, b, h, t, hd),
-        )
+        if ws.fused:
+            qkv = torch.ops.mkldnn._linear_pointwise(x, w_in, b_in, "none", [], "")
+            blocks.view(3, b, h, t, hd).copy_(qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4))
+        else:
+            qkv = torch.mm(x, w_in.t(), out=ws.qkv)
+            torch.add(
+                qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4),
+                b_in.view(3, 1, h, 1, hd),
+                out=blocks.view(3, b, h, t, hd),
+            )
         q, k, v = blocks[0], blocks[1], blocks[2]
         att = sv["att"]
         torch.baddbmm(att, q, k.transpose(1, 2), beta=0.0, alpha=scale, out=att)
