@@ -2,6 +2,7 @@
 side in one run (issue 10, item 3).
 
     python benchmarks/distill_throughput.py [--quick] [--json PATH] [--device cpu|cuda|auto]
+        [--omp-wait passive|active|env] [--models global_fc,modular_fc,global_tx]
 
 For each student (Global FC, Modular FC, Global Tx) on one synthetic dataset of real shape
 (201-value global views, 25-slot targets; batch 128):
@@ -160,7 +161,16 @@ def main(argv: list[str] | None = None) -> int:
         choices=("passive", "active", "env"),
         help="OMP_WAIT_POLICY for the 2-thread row (env: leave the environment's)",
     )
+    p.add_argument(
+        "--models",
+        default="global_fc,modular_fc,global_tx",
+        help="comma-separated students to measure (default all three; e.g. global_tx alone for "
+        "its rows on an idle machine)",
+    )
     args = p.parse_args(argv)
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    if not models or set(models) - {"global_fc", "modular_fc", "global_tx"}:
+        p.error(f"--models takes global_fc, modular_fc, global_tx; got {args.models!r}")
     if args.omp_wait != "env":
         if "torch" in sys.modules:
             raise SystemExit("--omp-wait must be applied before torch is imported")
@@ -175,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = {"global_fc": 3000, "modular_fc": 1000, "global_tx": 40}
     if not args.quick:
         steps = {k: v * 4 for k, v in steps.items()}
+    steps = {k: v for k, v in steps.items() if k in models}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -201,28 +212,30 @@ def main(argv: list[str] | None = None) -> int:
                     dtype="float32",
                     device=device,
                 )
-        measure(
-            "global_tx",
-            "distill float32, autograd",
-            autograd_tx,
-            distill_rate,
-            *(base, folder, "global_tx", steps["global_tx"], "-autograd"),
-            dtype="float32",
-        )
-        measure(
-            "global_tx",
-            "distill float32, 2 threads",
-            distill_rate,
-            *(base, folder, "global_tx", steps["global_tx"]),
-            dtype="float32",
-            torch_threads=2,
-        )
-        measure(
-            "global_fc",
-            "together x12 float32 (per student)",
-            together_rate,
-            *(base, folder, 12, steps["global_fc"], "float32"),
-        )
+        if "global_tx" in steps:
+            measure(
+                "global_tx",
+                "distill float32, autograd",
+                autograd_tx,
+                distill_rate,
+                *(base, folder, "global_tx", steps["global_tx"], "-autograd"),
+                dtype="float32",
+            )
+            measure(
+                "global_tx",
+                "distill float32, 2 threads",
+                distill_rate,
+                *(base, folder, "global_tx", steps["global_tx"]),
+                dtype="float32",
+                torch_threads=2,
+            )
+        if "global_fc" in steps:
+            measure(
+                "global_fc",
+                "together x12 float32 (per student)",
+                together_rate,
+                *(base, folder, 12, steps["global_fc"], "float32"),
+            )
     print(
         f"torch {torch.__version__}, 1 thread unless named, batch 128, device {device}, load "
         f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores, OMP_WAIT_POLICY "
@@ -236,71 +249,23 @@ def main(argv: list[str] | None = None) -> int:
                 f"  {kind:<10} {name:<36} {v:9.1f} steps/s  {v / plain:5.2f}x plain  "
                 f"100k steps: {1e5 / v:8.1f} s  cpu {c:4.2f}  per cpu-s {v / c:9.1f}"
             )
-    fc32 = 1e5 / rates["global_fc"]["distill float32"]
-    fc_tog = 1e5 / rates["global_fc"]["together x12 float32 (per student)"]
-    tx_rates = rates["global_tx"]
-    tx_keys = ["distill float32", "distill float32, 2 threads"]
-    if device != "cpu":
-        tx_keys = [f"distill float32 {device}"]
-    tx_key = max(tx_keys, key=lambda k: tx_rates[k])
-    tx = 1e5 / tx_rates[tx_key] / 3600
-
-    def per_cpu_s(name):
-        return tx_rates[name] / share["global_tx", name]
-
-    tx_core = 1e5 / per_cpu_s("distill float32") / 3600
-    two = "distill float32, 2 threads"
-    # two threads, each on a free core at the CPU-time rate measured: the most 2 cores could do
-    tx_two = 1e5 / (2 * per_cpu_s(two)) / 3600
     cores = f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
-    fc_share = share["global_fc", "distill float32"]
-    rows.append(
-        _row(
-            "Global FC 100k steps, float32",
-            fc32,
-            "s",
-            "<= 30 s",
-            fc32 <= 30,
-            f"batch 128, 1 thread, {cores}, {fc_share:.2f} of a core; plain torch loop "
-            f"{1e5 / rates['global_fc']['plain torch']:.0f} s",
+    if "global_fc" in rates:
+        rows += _fc_rows(rates, share, cores)
+    if "global_tx" in rates:
+        rows.append(_tx_row(rates, share, cores, device, steps["global_tx"]))
+    if "modular_fc" in rates:
+        md = 1e5 / rates["modular_fc"]["distill float32"]
+        rows.append(
+            _row(
+                "Modular FC 100k steps, float32",
+                md,
+                "s",
+                "",
+                None,
+                f"plain torch loop {1e5 / rates['modular_fc']['plain torch']:.0f} s",
+            )
         )
-    )
-    rows.append(
-        _row(
-            "Global FC 100k steps, 12 together (per student)",
-            fc_tog,
-            "s",
-            "<= 30 s",
-            fc_tog <= 30,
-            "train_together, float32",
-        )
-    )
-    rows.append(
-        _row(
-            f"Global Tx 100k steps, float32 ({device})",
-            tx,
-            "h",
-            "<= 1.5 h",
-            tx <= 1.5,
-            f"{tx_key}, projected from {steps['global_tx']} steps, {cores}; 1 thread on a core "
-            f"of its own (per cpu-s) {tx_core:.2f} h; 2 threads on 2 free cores at most "
-            f"{tx_two:.2f} h (cpu {share['global_tx', two]:.2f}, OMP_WAIT_POLICY "
-            f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}); autograd float32 (before) "
-            f"{1e5 / tx_rates['distill float32, autograd'] / 3600:.1f} h; plain torch loop "
-            f"{1e5 / rates['global_tx']['plain torch'] / 3600:.1f} h",
-        )
-    )
-    md = 1e5 / rates["modular_fc"]["distill float32"]
-    rows.append(
-        _row(
-            "Modular FC 100k steps, float32",
-            md,
-            "s",
-            "",
-            None,
-            f"plain torch loop {1e5 / rates['modular_fc']['plain torch']:.0f} s",
-        )
-    )
     for r in rows:
         print(
             f"{r['figure']}: {r['value']:.1f} {r['unit']} (goal {r['goal'] or '-'}) "
@@ -312,6 +277,62 @@ def main(argv: list[str] | None = None) -> int:
             json.dump(rows, f, indent=1)
         os.replace(tmp, args.json)
     return 0
+
+
+def _fc_rows(rates, share, cores) -> list[dict]:
+    fc32 = 1e5 / rates["global_fc"]["distill float32"]
+    fc_tog = 1e5 / rates["global_fc"]["together x12 float32 (per student)"]
+    fc_share = share["global_fc", "distill float32"]
+    return [
+        _row(
+            "Global FC 100k steps, float32",
+            fc32,
+            "s",
+            "<= 30 s",
+            fc32 <= 30,
+            f"batch 128, 1 thread, {cores}, {fc_share:.2f} of a core; plain torch loop "
+            f"{1e5 / rates['global_fc']['plain torch']:.0f} s",
+        ),
+        _row(
+            "Global FC 100k steps, 12 together (per student)",
+            fc_tog,
+            "s",
+            "<= 30 s",
+            fc_tog <= 30,
+            "train_together, float32",
+        ),
+    ]
+
+
+def _tx_row(rates, share, cores, device, steps) -> dict:
+    tx_rates = rates["global_tx"]
+    two = "distill float32, 2 threads"
+    tx_keys = ["distill float32", two]
+    if device != "cpu":
+        tx_keys = [f"distill float32 {device}"]
+    tx_key = max(tx_keys, key=lambda k: tx_rates[k])
+    tx = 1e5 / tx_rates[tx_key] / 3600
+
+    def per_cpu_s(name):
+        return tx_rates[name] / share["global_tx", name]
+
+    tx_core = 1e5 / per_cpu_s("distill float32") / 3600
+    # both cores at the CPU-time rate measured: an upper bound where `cpu` < 2 (the rate per
+    # CPU-second drops when both cores are busy: 84% of one thread's at cpu 1.8 here, 95% at 1.0)
+    tx_two = 1e5 / (2 * per_cpu_s(two)) / 3600
+    return _row(
+        f"Global Tx 100k steps, float32 ({device})",
+        tx,
+        "h",
+        "<= 1.5 h",
+        tx <= 1.5,
+        f"{tx_key}, projected from {steps} steps, {cores}; 1 thread on a core of its own "
+        f"(per cpu-s) {tx_core:.2f} h; 2 threads got {share['global_tx', two]:.2f} cores "
+        f"(OMP_WAIT_POLICY {os.environ.get('OMP_WAIT_POLICY', 'unset')}), both cores at their "
+        f"rate per cpu-s {tx_two:.2f} h (a bound where that is < 2); autograd float32 (before) "
+        f"{1e5 / tx_rates['distill float32, autograd'] / 3600:.1f} h; plain torch loop "
+        f"{1e5 / tx_rates['plain torch'] / 3600:.1f} h",
+    )
 
 
 def _row(figure, value, unit, goal, met, note):
