@@ -301,7 +301,7 @@ def _scalar_accepts(pos, vox, box, mv, rv, k) -> bool:
     return not (py < box[rv, 1] - 1e-9 or py > box[rv, 3] + 1e-9)
 
 
-def test_pair_candidates_hold_every_corner_the_scalar_test_accepts() -> None:
+def test_pair_candidates_are_the_scalar_aabb_and_corner_tests() -> None:
     rng = np.random.default_rng(3)
     n_pts, n_vox = 60, 30
     pos = rng.uniform(0.0, 0.4, (n_pts, 2))
@@ -323,11 +323,15 @@ def test_pair_candidates_hold_every_corner_the_scalar_test_accepts() -> None:
     out = np.zeros(len(pairs), dtype=np.int64)
     _candidates(pos, vox, box, pairs, out)
     for w, (i, j) in enumerate(pairs):
+        apart = box[i, 0] > box[j, 2] or box[i, 2] < box[j, 0]
+        apart = apart or box[i, 1] > box[j, 3] or box[i, 3] < box[j, 1]
+        assert bool(out[w] >> 8) == apart  # NaN: not apart
         for side, (mv, rv) in enumerate(((i, j), (j, i))):
             for k in range(4):
                 bit = bool((out[w] >> (4 * side + k)) & 1)
                 assert bit == _scalar_accepts(pos, vox, box, mv, rv, k)  # NaN: both accept
     assert out[0] & 0b1111 << 4 == 0b1101 << 4  # voxel 1 against voxel 0: corners 0, 2, 3
+    assert 0 < (out >> 8).sum() < len(out)
 
 
 def test_constants_agree_with_the_kernel() -> None:

@@ -591,15 +591,14 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
     for w in range(n):
         vi = np.uint64(pv[w, 0])
         vj = np.uint64(pv[w, 1])
-        if box[vi, 0] > box[vj, 2] or box[vi, 2] < box[vj, 0]:
-            continue
-        if box[vi, 1] > box[vj, 3] or box[vi, 3] < box[vj, 1]:
-            continue
+        # the AABB test and the corners that can pass the test below, in one (simd.py)
+        cand = pair_candidates(pos, voxb, box, vi, vj)
+        if cand >> 8:
+            continue  # AABBs apart
         mk = pm[w]
         if mk >> 8:
             count += 1
-        # only the corners that can pass the test below, eight at a time (simd.py)
-        mk &= pair_candidates(pos, voxb, box, vi, vj)
+        mk &= cand
         if mk == 0:
             continue
         for side in range(2):

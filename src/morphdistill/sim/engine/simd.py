@@ -392,8 +392,9 @@ def _corner_bits(builder, xd, vd, bd, width, mv, rv):
 
 @intrinsic
 def pair_candidates(typingctx, X, vox, box, vi, vj):
-    """Bits 0-3: the corners k of voxel vi (points vox[vi, k]) that might collide with voxel vj,
-    bits 4-7: the converse. A corner p of mv might collide with rv if the cross product
+    """Bit 8: the AABBs box[vi], box[vj] are apart (kernels._resolve_pairs' test, NaN is not
+    apart). Bits 0-3: the corners k of voxel vi (points vox[vi, k]) that might collide with
+    voxel vj, bits 4-7: the converse. A corner p of mv might collide with rv if the cross product
     c = (X[r2] - p).x * (X[r0] - p).y - (X[r2] - p).y * (X[r0] - p).x (r0, r2 = vox[rv, 0],
     vox[rv, 2]) is 0, or p is not outside rv's AABB box[rv] widened by 1e-9 (NaN included): a
     superset of the corners the scalar test in kernels._resolve_pairs accepts, which re-tests
@@ -414,6 +415,20 @@ def pair_candidates(typingctx, X, vox, box, vi, vj):
         lo = _corner_bits(builder, xd, vd, bd, width, vi, vj)
         hi = _corner_bits(builder, xd, vd, bd, width, vj, vi)
         both = builder.shuffle_vector(lo, hi, ir.Constant(ir.VectorType(_I32, 8), list(range(8))))
-        return builder.zext(builder.bitcast(both, ir.IntType(8)), _I64)
+        bits = builder.zext(builder.bitcast(both, ir.IntType(8)), _I64)
+        # bit 8: the AABBs are apart, box[vi].x0 > box[vj].x2 or box[vi].x2 < box[vj].x0 or the
+        # same in y (NaN: not apart), the scalar code's test
+        four = ir.Constant(_I64, 4)
+        bi = _vload(builder, bd, builder.mul(vi, four), _V4)
+        bj = _vload(builder, bd, builder.mul(vj, four), _V4)
+        gt = builder.fcmp_ordered(
+            ">", _shuf(builder, bi, bi, [0, 1]), _shuf(builder, bj, bj, [2, 3])
+        )  # x0 > x2', y0 > y3'
+        lt = builder.fcmp_ordered(
+            "<", _shuf(builder, bi, bi, [2, 3]), _shuf(builder, bj, bj, [0, 1])
+        )  # x2 < x0', y3 < y1'
+        apart = builder.bitcast(builder.or_(gt, lt), ir.IntType(2))
+        apart = builder.icmp_unsigned("!=", apart, ir.Constant(ir.IntType(2), 0))
+        return builder.or_(bits, builder.shl(builder.zext(apart, _I64), ir.Constant(_I64, 8)))
 
     return types.int64(X, vox, box, types.int64, types.int64), codegen
