@@ -23,6 +23,7 @@ from morphdistill.sim.engine.simd import (
     springs4,
     springs4_rest,
     true_vel2,
+    voxel_aabb,
 )
 
 DRAG, GRAV, DT = kernels.VISCOUS_DRAG, kernels.GRAVITY, kernels.DT
@@ -332,6 +333,48 @@ def test_pair_candidates_are_the_scalar_aabb_and_corner_tests() -> None:
                 assert bit == _scalar_accepts(pos, vox, box, mv, rv, k)  # NaN: both accept
     assert out[0] & 0b1111 << 4 == 0b1101 << 4  # voxel 1 against voxel 0: corners 0, 2, 3
     assert 0 < (out >> 8).sum() < len(out)
+
+
+@njit(cache=False, error_model="numpy")
+def _aabbs_both(pos, vox, box, box2):
+    for v in range(vox.shape[0]):
+        voxel_aabb(pos, vox, box, v)
+        p = vox[v, 0]
+        x0 = pos[p, 0]
+        x1 = x0
+        y0 = pos[p, 1]
+        y1 = y0
+        for j in range(1, 4):
+            p = vox[v, j]
+            x = pos[p, 0]
+            y = pos[p, 1]
+            if x < x0:
+                x0 = x
+            if x > x1:
+                x1 = x
+            if y < y0:
+                y0 = y
+            if y > y1:
+                y1 = y
+        box2[v, 0] = x0
+        box2[v, 1] = y0
+        box2[v, 2] = x1
+        box2[v, 3] = y1
+
+
+def test_voxel_aabb_matches_scalar() -> None:
+    rng = np.random.default_rng(4)
+    n_pts, n_vox = 50, 200
+    pos = rng.normal(size=(n_pts, 2))
+    pos[:10] = rng.choice([0.0, -0.0, 1.0], (10, 2))  # ties: +0.0 / -0.0, equal values
+    pos[10] = np.nan
+    pos[11, 1] = -np.inf
+    vox = np.zeros((n_vox, 8), dtype=np.int64)
+    vox[:, :4] = rng.integers(0, 12, (n_vox, 4))  # mostly the special points
+    vox[::3, :4] = rng.integers(0, n_pts, (len(vox[::3]), 4))
+    box, box2 = np.zeros((n_vox, 4)), np.ones((n_vox, 4))
+    _aabbs_both(pos, vox, box, box2)
+    assert box.tobytes() == box2.tobytes()
 
 
 def test_constants_agree_with_the_kernel() -> None:

@@ -25,6 +25,7 @@ from morphdistill.sim.engine.simd import (
     springs4,
     springs4_rest,
     true_vel2,
+    voxel_aabb,
 )
 
 DT = 0.0001
@@ -279,30 +280,10 @@ def _aabb(pos, vox, b, i, box):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _aabbs(pos, vox, b, lst, n, box):
-    """`_aabb` of the voxels lst[:n], written out (one call per list, see `_resolve_pairs`)."""
+    """`_aabb` of the voxels lst[:n], x and y as one pair (simd.voxel_aabb)."""
+    voxb = vox[b]
     for q in range(n):
-        v = np.uint64(lst[q])
-        p = np.uint64(vox[b, v, 0])
-        x0 = pos[p, 0]
-        x1 = x0
-        y0 = pos[p, 1]
-        y1 = y0
-        for j in range(1, 4):
-            p = np.uint64(vox[b, v, j])
-            x = pos[p, 0]
-            y = pos[p, 1]
-            if x < x0:
-                x0 = x
-            if x > x1:
-                x1 = x
-            if y < y0:
-                y0 = y
-            if y > y1:
-                y1 = y
-        box[v, 0] = x0
-        box[v, 1] = y0
-        box[v, 2] = x1
-        box[v, 3] = y1
+        voxel_aabb(pos, voxb, box, lst[q])
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -432,3 +432,36 @@ def pair_candidates(typingctx, X, vox, box, vi, vj):
         return builder.or_(bits, builder.shl(builder.zext(apart, _I64), ir.Constant(_I64, 8)))
 
     return types.int64(X, vox, box, types.int64, types.int64), codegen
+
+
+@intrinsic
+def voxel_aabb(typingctx, X, vox, box, v):
+    """box[v] = (xmin, ymin, xmax, ymax) over the corners X[vox[v, 0..3]], in the scalar code's
+    order (start from corner 0, then `if x < xmin: xmin = x` etc. for corners 1-3: the first of
+    equal values is kept, NaN never replaces), x and y as one pair. Shapes: X (n, 2),
+    vox (m, >= 4), box (m, 4)."""
+    _check(
+        "voxel_aabb",
+        [("X", X, 2, types.float64), ("vox", vox, 2, types.int64), ("box", box, 2, types.float64)],
+    )
+
+    def codegen(context, builder, sig, args):
+        xd = _data(context, builder, sig.args[0], args[0])
+        vd = _data(context, builder, sig.args[1], args[1])
+        bd = _data(context, builder, sig.args[2], args[2])
+        vox_arr = context.make_array(sig.args[1])(context, builder, args[1])
+        row = builder.mul(args[3], builder.extract_value(vox_arr.shape, 1))
+        lo = hi = None
+        for k in range(4):
+            p = builder.load(builder.gep(vd, [builder.add(row, ir.Constant(_I64, k))]))
+            q = _vload(builder, xd, builder.mul(p, _TWO), _V2)
+            if k == 0:
+                lo = hi = q
+                continue
+            lo = builder.select(builder.fcmp_ordered("<", q, lo), q, lo)
+            hi = builder.select(builder.fcmp_ordered(">", q, hi), q, hi)
+        out = _shuf(builder, lo, hi, [0, 1, 2, 3])
+        _vstore(builder, out, bd, builder.mul(args[3], ir.Constant(_I64, 4)))
+        return context.get_dummy_value()
+
+    return types.void(X, vox, box, types.int64), codegen
