@@ -75,7 +75,10 @@ REMEDY_OPTIONS = {
     "balanced teachers, float32": ["--sampling", "per_teacher", "--dtype", "float32"],
     "more episodes, longer": ["--episodes", "3", "--steps", "60"],
     "dagger": ["--dagger-iters", "1", "--loss", "actuators"],
-}
+    "transformer, batch split over 2 threads": [
+        "--model", "global_tx", "--dtype", "float32", "--torch-threads", "2",
+    ],
+}  # fmt: skip
 
 
 @pytest.mark.evogym
@@ -92,10 +95,12 @@ def test_each_remedy_end_to_end(tiny_map, tmp_path, name):
     assert main(["assess", str(run), "--runs", "1"]) == 0  # usable by assess (and so evaluate)
     a = json.loads((run / "assessment.json").read_text())
     assert a["student"] == kind and len(a["bodies"]) == 4
-    if "--model" in REMEDY_OPTIONS[name]:
+    if name == "wider and deeper":
         assert kind == "global_fc_w64_d3"
     if name == "dagger":
         assert (run / "dagger" / "round-001.npz").is_file()
+    if "--torch-threads" in REMEDY_OPTIONS[name]:
+        assert kind == "global_tx" and doc["config"]["torch_threads"] == 2
 
 
 def _small_dagger(tmp_path):

@@ -28,6 +28,7 @@ _RUN_OPTIONS = (
     "loss",
     "sampling",
     "dagger_iters",
+    "torch_threads",
 )
 
 
@@ -63,6 +64,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"))
     p.add_argument("--loss", default=None, choices=("all", "actuators"))
     p.add_argument("--sampling", default=None, choices=("pooled", "per_teacher"))
+    p.add_argument(
+        "--torch-threads",
+        type=V.nonneg_int,
+        default=None,
+        metavar="N",
+        help="training threads (default 1; 0: torch's default); a float32 Global Tx on the CPU "
+        "splits each batch over N threads",
+    )
     p.add_argument(
         "--dagger-iters", type=V.nonneg_int, default=None, metavar="N", help="DAgger rounds"
     )
@@ -192,6 +201,7 @@ def _distill(args: argparse.Namespace) -> int:
                 "loss": args.loss,
                 "sampling": args.sampling,
                 "dagger_iters": args.dagger_iters,
+                "torch_threads": args.torch_threads,
             }
             cfg = build_config(args.preset or "paper", args.config, overrides, recipe=args.recipe)
             maps = args.map[0] if len(args.map) == 1 else args.map
