@@ -5,9 +5,12 @@ not vectorise it (the scatter F[a] -= f may alias) and numba exposes no vector t
 intrinsics compute four springs' forces in 4-lane vectors (vsqrtpd / vdivpd) and scatter them in
 spring order with 2-lane (x, y) pair operations. Every lane performs exactly the scalar code's
 IEEE operations in the same order (no fast-math flags, so no FMA contraction or reassociation):
-the results are the scalar loop's, bit for bit. Arrays must be C-contiguous; point-indexed arrays
-(positions, forces) and the force rows fs have shape (n, 2), so a point's (x, y) is one 16-byte
-pair.
+the results are the scalar loop's, bit for bit (NaN payloads aside, which LLVM does not keep
+even in scalar code). Arrays must be C-contiguous; point-indexed arrays (positions, forces) and
+the force rows fs have shape (n, 2), so a point's (x, y) is one 16-byte pair.
+
+numba's on-disk cache of the kernels (`cache=True`) is keyed on kernels.py alone: after editing
+this file, touch kernels.py (or delete its `__pycache__` entries) so that the kernels recompile.
 """
 
 from __future__ import annotations
