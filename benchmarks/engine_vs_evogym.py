@@ -8,8 +8,9 @@ quotes), one robot after another in this process (per core) and in 2 processes a
 The engine is timed through `EngineBatch.step` (actions, physics and evogym's reward), on a batch
 of the same bodies, with numba on 1 and on 2 threads. The JIT is warmed up (and cached on
 disk) before timing. Body sets: `random_body` samples, MAP-Elites-like mutants, and with `--map`
-a grown map's elites. Prints one line per set, task and measure, ratios as `...: 21.3x`;
-`--json` writes the `make bench` rows.
+a grown map's elites. evogym (per core), the engine on 1 and on 2 threads are measured in turn
+`--rounds` times (default 3); each ratio is taken within a round and the median over rounds is
+printed, as `...: 21.3x`, with the range; `--json` writes the `make bench` rows.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import io
 import json
 import multiprocessing
 import os
+import statistics
 import time
 import warnings
 
@@ -134,6 +136,9 @@ def main() -> None:
     )
     parser.add_argument("--map", help="also a grown explore run's elite bodies (a run folder)")
     parser.add_argument("--tasks", default=",".join(TASKS), help="comma list of env ids")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="evogym / engine measurements in turn (median)"
+    )
     parser.add_argument("--json", help="write the table rows here (benchmarks/table.py)")
     args = parser.parse_args()
 
@@ -157,8 +162,6 @@ def main() -> None:
     for set_name, bodies in sets.items():
         eng_bodies = bodies * rep
         for env_id in [t.strip() for t in args.tasks.split(",") if t.strip()]:
-            s, t = _evogym_rate((env_id, bodies, evo_steps[env_id], None))
-            evo1 = s / t
             half = len(bodies) // 2
             with ctx.Pool(2) as pool:  # both loops start together; rate = steps / the slower loop
                 start_at = time.time() + 5.0
@@ -170,37 +173,50 @@ def main() -> None:
                     ],
                 )
                 evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
-            eng1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)
-            eng2 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 2)
+            # evogym, engine on 1 thread and on 2 threads in turn, `rounds` times: each ratio is
+            # taken within a round (seconds apart), and the median over rounds is reported, so
+            # a slow spell of the machine moves one round, not the figure.
+            per_round = []
+            for _ in range(args.rounds):
+                s, t = _evogym_rate((env_id, bodies, evo_steps[env_id], None))
+                e1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)
+                e2 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 2)
+                per_round.append((s / t, e1, e2))
+            evo1, eng1, eng2 = (statistics.median(r[i] for r in per_round) for i in range(3))
+            ratios = [r[1] / r[0] for r in per_round]
+            core = statistics.median(ratios)
+            par = statistics.median(r[2] / r[1] for r in per_round)
+            spread = f"{min(ratios):.1f}-{max(ratios):.1f}x over {args.rounds} rounds"
             tag = f"{env_id} ({set_name})" if set_name != "sampled" else env_id
             print(f"{tag} evogym: {evo1:.0f} env steps/s per core, {evo2:.0f} on 2 processes")
             print(f"{tag} engine: {eng1:.0f} env steps/s on 1 thread, {eng2:.0f} on 2 threads")
-            print(f"{tag} engine/evogym per core: {eng1 / evo1:.1f}x")
+            print(f"{tag} engine/evogym per core: {core:.1f}x (median; {spread})")
             print(f"{tag} engine/evogym on 2 cores: {eng2 / evo2:.1f}x")
-            print(f"{tag} engine 2 threads/1 thread: {eng2 / eng1:.2f}x")
+            print(f"{tag} engine 2 threads/1 thread: {par:.2f}x (median over {args.rounds} rounds)")
             note = (
                 f"{set_name} bodies ({n_bodies}, batch {len(eng_bodies)}): evogym {evo1:.0f}, "
-                f"engine {eng1:.0f} env steps/s per core"
+                f"engine {eng1:.0f} env steps/s per core (medians); ratios {spread}"
             )
             g = goals.get(env_id)
             rows.append(
                 {
                     "figure": f"{tag} engine/evogym per core",
-                    "value": round(eng1 / evo1, 2),
+                    "value": round(core, 2),
                     "unit": "x",
                     "goal": f">= {g:g}x" if g else "",
-                    "met": bool(eng1 / evo1 >= g) if g else None,
+                    "met": bool(core >= g) if g else None,
                     "note": note,
                 }
             )
             rows.append(
                 {
                     "figure": f"{tag} engine 2 threads / 1 thread",
-                    "value": round(eng2 / eng1, 2),
+                    "value": round(par, 2),
                     "unit": "x",
                     "goal": ">= 1.9x",
-                    "met": bool(eng2 / eng1 >= 1.9),
-                    "note": f"{eng2:.0f} vs {eng1:.0f} env steps/s (needs an idle machine)",
+                    "met": bool(par >= 1.9),
+                    "note": f"{eng2:.0f} vs {eng1:.0f} env steps/s, medians over {args.rounds} "
+                    "rounds (needs an idle machine)",
                 }
             )
     if args.json:
