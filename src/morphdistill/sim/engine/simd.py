@@ -70,6 +70,32 @@ def _sqrt(builder, v):
     return builder.call(fn, [v])
 
 
+def _differences4(builder, xd, ad, bd, s):
+    """Springs s .. s + 3: their endpoint offsets a * 2 and the 4-lane x and y vectors of
+    X[a] - X[b], each endpoint's (x, y) one 16-byte load."""
+    ia, dv = [], []
+    for j in range(4):
+        sj = builder.add(s, ir.Constant(_I64, j))
+        a = builder.mul(builder.load(builder.gep(ad, [sj])), _TWO)
+        b = builder.mul(builder.load(builder.gep(bd, [sj])), _TWO)
+        ia.append(a)
+        # (X[a, 0] - X[b, 0], X[a, 1] - X[b, 1])
+        dv.append(builder.fsub(_vload(builder, xd, a, _V2), _vload(builder, xd, b, _V2)))
+    vx = _shuf(
+        builder,
+        _shuf(builder, dv[0], dv[1], [0, 2]),
+        _shuf(builder, dv[2], dv[3], [0, 2]),
+        [0, 1, 2, 3],
+    )
+    vy = _shuf(
+        builder,
+        _shuf(builder, dv[0], dv[1], [1, 3]),
+        _shuf(builder, dv[2], dv[3], [1, 3]),
+        [0, 1, 2, 3],
+    )
+    return ia, vx, vy
+
+
 def _springs4_codegen(rest: bool):
     def codegen(context, builder, sig, args):
         X, F, fs, sa, sb, L, K, G, s = args
@@ -82,26 +108,7 @@ def _springs4_codegen(rest: bool):
         ld = _data(context, builder, tL, L)
         kd = _data(context, builder, tK, K)
         gd = _data(context, builder, tG, G)
-        ia, dv = [], []
-        for j in range(4):
-            sj = builder.add(s, ir.Constant(_I64, j))
-            a = builder.mul(builder.load(builder.gep(ad, [sj])), _TWO)
-            b = builder.mul(builder.load(builder.gep(bd, [sj])), _TWO)
-            ia.append(a)
-            # (X[a, 0] - X[b, 0], X[a, 1] - X[b, 1])
-            dv.append(builder.fsub(_vload(builder, xd, a, _V2), _vload(builder, xd, b, _V2)))
-        vx = _shuf(
-            builder,
-            _shuf(builder, dv[0], dv[1], [0, 2]),
-            _shuf(builder, dv[2], dv[3], [0, 2]),
-            [0, 1, 2, 3],
-        )
-        vy = _shuf(
-            builder,
-            _shuf(builder, dv[0], dv[1], [1, 3]),
-            _shuf(builder, dv[2], dv[3], [1, 3]),
-            [0, 1, 2, 3],
-        )
+        ia, vx, vy = _differences4(builder, xd, ad, bd, s)
         # d = sqrt(vx * vx + vy * vy)
         d = _sqrt(builder, builder.fadd(builder.fmul(vx, vx), builder.fmul(vy, vy)))
         k4 = _vload(builder, kd, s, _V4)
@@ -292,24 +299,7 @@ def outside_band4(typingctx, X, sa, sb, lo2, hi2, s):
         bd = _data(context, builder, sig.args[2], sb)
         lod = _data(context, builder, sig.args[3], lo2)
         hid = _data(context, builder, sig.args[4], hi2)
-        dv = []
-        for j in range(4):
-            sj = builder.add(s, ir.Constant(_I64, j))
-            a = builder.mul(builder.load(builder.gep(ad, [sj])), _TWO)
-            b = builder.mul(builder.load(builder.gep(bd, [sj])), _TWO)
-            dv.append(builder.fsub(_vload(builder, xd, a, _V2), _vload(builder, xd, b, _V2)))
-        qx = _shuf(
-            builder,
-            _shuf(builder, dv[0], dv[1], [0, 2]),
-            _shuf(builder, dv[2], dv[3], [0, 2]),
-            [0, 1, 2, 3],
-        )
-        qy = _shuf(
-            builder,
-            _shuf(builder, dv[0], dv[1], [1, 3]),
-            _shuf(builder, dv[2], dv[3], [1, 3]),
-            [0, 1, 2, 3],
-        )
+        _, qx, qy = _differences4(builder, xd, ad, bd, s)
         d2 = builder.fadd(builder.fmul(qx, qx), builder.fmul(qy, qy))
         inside = builder.and_(
             builder.fcmp_ordered(">", d2, _vload(builder, lod, s, _V4)),
