@@ -43,8 +43,9 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 @njit(cache=False, error_model="numpy")
-def _springs_scalar(X, F, fs, sa, sb, L, K, G, ns, rest):
-    for s in range(ns):
+def _springs_a(X, F, fs, sa, sb, L, K, G, lo, hi, rest):
+    """The session-3 spring loop over springs lo .. hi - 1: forces, F[a] -= f in spring order."""
+    for s in range(lo, hi):
         a = sa[s]
         b = sb[s]
         vx = X[a, 0] - X[b, 0]
@@ -59,6 +60,11 @@ def _springs_scalar(X, F, fs, sa, sb, L, K, G, ns, rest):
         fs[s, 1] = fy
         F[a, 0] -= fx
         F[a, 1] -= fy
+
+
+@njit(cache=False, error_model="numpy")
+def _springs_scalar(X, F, fs, sa, sb, L, K, G, ns, rest):
+    _springs_a(X, F, fs, sa, sb, L, K, G, 0, ns, rest)
     for s in range(ns):
         b = sb[s]
         F[b, 0] += fs[s, 0]
@@ -73,21 +79,7 @@ def _springs_vector(X, F, fs, sa, sb, L, K, G, ns, rest):
             springs4_rest(X, F, fs, sa, sb, L, K, G, s)
         else:
             springs4(X, F, fs, sa, sb, L, K, G, s)
-    for s in range(n4, ns):
-        a = sa[s]
-        b = sb[s]
-        vx = X[a, 0] - X[b, 0]
-        vy = X[a, 1] - X[b, 1]
-        d = math.sqrt(vx * vx + vy * vy)
-        if rest:
-            L[s] = d + (G[s] - d) * 0.006
-        m = (d - L[s]) * K[s] / d
-        fx = vx * m
-        fy = vy * m
-        fs[s, 0] = fx
-        fs[s, 1] = fy
-        F[a, 0] -= fx
-        F[a, 1] -= fy
+    _springs_a(X, F, fs, sa, sb, L, K, G, n4, ns, rest)  # the last ns % 4 springs, scalar
     for s in range(ns):
         add_pair(F, fs, sb, s)
 
