@@ -9,6 +9,7 @@ springs: 0 / 0, NaN and inf positions). Whole trajectories are pinned in test_en
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -371,3 +372,31 @@ def test_voxel_aabb_matches_scalar() -> None:
 
 def test_constants_agree_with_the_kernel() -> None:
     assert CONVERGENCE == kernels.CONVERGENCE
+
+
+def test_cached_kernels_are_dropped_when_simd_changes(tmp_path):
+    """numba keys the kernels' disk cache on kernels.py's contents; a changed simd.py (compiled
+    into them) must drop them, an unchanged one must keep them."""
+    from morphdistill.sim.engine.kernels import drop_stale_cache
+
+    def fake_cache():
+        for name in ("kernels.step_batch-1204.py311.nbi", "kernels.step_batch-1204.py311.1.nbc"):
+            (tmp_path / name).write_bytes(b"x")
+
+    other = tmp_path / "observe.global_views-38.py311.nbi"
+    other.write_bytes(b"y")
+    fake_cache()
+    assert drop_stale_cache([tmp_path], "aaa")  # no stamp yet: dropped
+    assert not list(tmp_path.glob("kernels.*.nb*")) and other.exists()
+    assert (tmp_path / "kernels.simd-sha256").read_text() == "aaa"
+    fake_cache()
+    assert not drop_stale_cache([tmp_path], "aaa")  # built with this simd.py: kept
+    assert len(list(tmp_path.glob("kernels.*.nb*"))) == 2
+    assert drop_stale_cache([tmp_path, str(tmp_path)], "bbb")  # simd.py changed
+    assert not list(tmp_path.glob("kernels.*.nb*")) and other.exists()
+    assert (tmp_path / "kernels.simd-sha256").read_text() == "bbb"
+    # the real module stamps its own cache folder with the simd.py it runs
+    from morphdistill.sim.engine import kernels
+
+    stamps = [Path(d) / "kernels.simd-sha256" for d in set(kernels._cache_dirs())]
+    assert stamps and all(s.read_text() == kernels._simd_digest() for s in stamps)

@@ -13,6 +13,7 @@ of evogym's bounding-box-tree traversal (last-bit differences on points with 3+ 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit, prange
@@ -1387,3 +1388,57 @@ def set_goals(active, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal)
             if ag_a1[b, m] >= 0:
                 g = g + actions[b, ag_a1[b, m]]
             goal[b, ag_edge[b, m]] = g * ag_fac[b, m]
+
+
+def drop_stale_cache(cache_dirs, digest: str) -> bool:
+    """Delete this module's cached kernels in `cache_dirs` unless they were compiled with the
+    simd.py whose sha256 is `digest`; True if anything was dropped.
+
+    numba keys a disk cache on the contents of the file that defines the kernel (kernels.py)
+    alone, but simd.py's intrinsics are compiled into the kernels: after an edit or an upgrade
+    that changes simd.py only, numba would load kernels built from the old simd.py. A stamp file
+    beside the cache records the simd.py they were built from. Unwritable folders are left alone
+    (numba then compiles in memory or uses its own user-wide folder, covered by the same call).
+    """
+    from pathlib import Path
+
+    dropped = False
+    for folder in {Path(d) for d in cache_dirs}:
+        stamp = folder / "kernels.simd-sha256"
+        try:
+            if stamp.read_text() == digest:
+                continue
+        except OSError:
+            pass
+        try:
+            for f in folder.glob("kernels.*.nb[ci]"):
+                f.unlink(missing_ok=True)
+                dropped = True
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = folder / f"kernels.simd-sha256.{os.getpid()}"
+            tmp.write_text(digest)
+            os.replace(tmp, stamp)
+        except OSError:
+            pass
+    return dropped
+
+
+def _cache_dirs() -> list[str]:
+    out = []
+    for obj in list(globals().values()):
+        cache = getattr(obj, "_cache", None)
+        path = getattr(cache, "_cache_path", None)
+        if path:
+            out.append(path)
+    return out
+
+
+def _simd_digest() -> str:
+    import hashlib
+    from pathlib import Path
+
+    return hashlib.sha256((Path(__file__).with_name("simd.py")).read_bytes()).hexdigest()
+
+
+# Before any kernel is first called (numba loads its cache at the first call).
+drop_stale_cache(_cache_dirs(), _simd_digest())

@@ -9,8 +9,9 @@ the results are the scalar loop's, bit for bit (NaN payloads aside, which LLVM d
 even in scalar code). Arrays must be C-contiguous; point-indexed arrays (positions, forces) and
 the force rows fs have shape (n, 2), so a point's (x, y) is one 16-byte pair.
 
-numba's on-disk cache of the kernels (`cache=True`) is keyed on kernels.py alone: after editing
-this file, touch kernels.py (or delete its `__pycache__` entries) so that the kernels recompile.
+numba's on-disk cache of the kernels (`cache=True`) is keyed on the contents of kernels.py alone
+(a hash, so touching the file does nothing); kernels.py therefore drops its cached kernels when
+this file's sha256 differs from the one they were built with (`kernels.drop_stale_cache`).
 """
 
 from __future__ import annotations
@@ -383,6 +384,22 @@ def _corner_bits(builder, xd, vd, bd, width, mv, rv):
     return builder.or_(zero, builder.not_(out))
 
 
+def _check_voxel_args(name, X, vox, box):
+    _check(
+        name,
+        [("X", X, 2, types.float64), ("vox", vox, 2, types.int64), ("box", box, 2, types.float64)],
+    )
+
+
+def _voxel_args(context, builder, sig, args):
+    """Data pointers of (X, vox, box) = args[:3], and vox's row width."""
+    xd = _data(context, builder, sig.args[0], args[0])
+    vd = _data(context, builder, sig.args[1], args[1])
+    bd = _data(context, builder, sig.args[2], args[2])
+    vox_arr = context.make_array(sig.args[1])(context, builder, args[1])
+    return xd, vd, bd, builder.extract_value(vox_arr.shape, 1)
+
+
 @intrinsic
 def pair_candidates(typingctx, X, vox, box, vi, vj):
     """Bit 8: the AABBs box[vi], box[vj] are apart (kernels._resolve_pairs' test, NaN is not
@@ -393,17 +410,10 @@ def pair_candidates(typingctx, X, vox, box, vi, vj):
     superset of the corners the scalar test in kernels._resolve_pairs accepts, which re-tests
     each candidate itself. Shapes: X (n, 2), vox (m, >= 4), box (m, 4).
     """
-    _check(
-        "pair_candidates",
-        [("X", X, 2, types.float64), ("vox", vox, 2, types.int64), ("box", box, 2, types.float64)],
-    )
+    _check_voxel_args("pair_candidates", X, vox, box)
 
     def codegen(context, builder, sig, args):
-        xd = _data(context, builder, sig.args[0], args[0])
-        vd = _data(context, builder, sig.args[1], args[1])
-        bd = _data(context, builder, sig.args[2], args[2])
-        vox_arr = context.make_array(sig.args[1])(context, builder, args[1])
-        width = builder.extract_value(vox_arr.shape, 1)
+        xd, vd, bd, width = _voxel_args(context, builder, sig, args)
         vi, vj = args[3], args[4]
         lo = _corner_bits(builder, xd, vd, bd, width, vi, vj)
         hi = _corner_bits(builder, xd, vd, bd, width, vj, vi)
@@ -433,17 +443,11 @@ def voxel_aabb(typingctx, X, vox, box, v):
     order (start from corner 0, then `if x < xmin: xmin = x` etc. for corners 1-3: the first of
     equal values is kept, NaN never replaces), x and y as one pair. Shapes: X (n, 2),
     vox (m, >= 4), box (m, 4)."""
-    _check(
-        "voxel_aabb",
-        [("X", X, 2, types.float64), ("vox", vox, 2, types.int64), ("box", box, 2, types.float64)],
-    )
+    _check_voxel_args("voxel_aabb", X, vox, box)
 
     def codegen(context, builder, sig, args):
-        xd = _data(context, builder, sig.args[0], args[0])
-        vd = _data(context, builder, sig.args[1], args[1])
-        bd = _data(context, builder, sig.args[2], args[2])
-        vox_arr = context.make_array(sig.args[1])(context, builder, args[1])
-        row = builder.mul(args[3], builder.extract_value(vox_arr.shape, 1))
+        xd, vd, bd, width = _voxel_args(context, builder, sig, args)
+        row = builder.mul(args[3], width)
         lo = hi = None
         for k in range(4):
             p = builder.load(builder.gep(vd, [builder.add(row, ir.Constant(_I64, k))]))
