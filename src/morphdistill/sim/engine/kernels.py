@@ -314,40 +314,26 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
     same operations as evogym's separate loops.
     """
     n4 = ns - ns % 4  # springs 0 .. n4 - 1 four at a time (simd.py), the rest scalar
-    if stage == 0:
-        for s in range(0, n4, 4):
+    for s in range(0, n4, 4):
+        if stage == 0:
             springs4_rest(X, F, fs, sa, sb, L, K, G, s)
-        for s in range(n4, ns):
-            a = np.uint64(sa[s])
-            b = np.uint64(sb[s])
-            vx = X[a, 0] - X[b, 0]
-            vy = X[a, 1] - X[b, 1]
-            d = math.sqrt(vx * vx + vy * vy)
-            rest = d + (G[s] - d) * CONVERGENCE
-            L[s] = rest
-            m = (d - rest) * K[s] / d
-            fx = vx * m
-            fy = vy * m
-            fs[s, 0] = fx
-            fs[s, 1] = fy
-            F[a, 0] -= fx
-            F[a, 1] -= fy
-    else:
-        for s in range(0, n4, 4):
+        else:
             springs4(X, F, fs, sa, sb, L, K, G, s)
-        for s in range(n4, ns):
-            a = np.uint64(sa[s])
-            b = np.uint64(sb[s])
-            vx = X[a, 0] - X[b, 0]
-            vy = X[a, 1] - X[b, 1]
-            d = math.sqrt(vx * vx + vy * vy)
-            m = (d - L[s]) * K[s] / d
-            fx = vx * m
-            fy = vy * m
-            fs[s, 0] = fx
-            fs[s, 1] = fy
-            F[a, 0] -= fx
-            F[a, 1] -= fy
+    for s in range(n4, ns):
+        a = np.uint64(sa[s])
+        b = np.uint64(sb[s])
+        vx = X[a, 0] - X[b, 0]
+        vy = X[a, 1] - X[b, 1]
+        d = math.sqrt(vx * vx + vy * vy)
+        if stage == 0:
+            L[s] = d + (G[s] - d) * CONVERGENCE
+        m = (d - L[s]) * K[s] / d
+        fx = vx * m
+        fy = vy * m
+        fs[s, 0] = fx
+        fs[s, 1] = fy
+        F[a, 0] -= fx
+        F[a, 1] -= fy
     for s in range(ns):
         add_pair(F, fs, sb, s)  # F[sb[s]] += fs[s]
     for i in range(nd):
