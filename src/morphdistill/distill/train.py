@@ -194,14 +194,12 @@ class _Batches:
         if self.tx is not None:
             from morphdistill.distill.tx_backward import tokens_from_rows, tx_backward
 
-            rows = self.rows.index_select(0, torch.from_numpy(idx).to(self.device))
-            a, b = self.cols
-            m = None if self.mask is None else rows[:, b:]
-            x = tokens_from_rows(rows[:, :a])
+            x, y, m = self._row_batch(idx)
+            x = tokens_from_rows(x)
             if self.tx_threads == 1:
-                return tx_backward(self.tx, x, rows[:, a:b], m)
+                return tx_backward(self.tx, x, y, m)
             with torch_threads(1):  # a block of the batch per thread, one torch thread each
-                return tx_backward(self.tx, x, rows[:, a:b], m, threads=self.tx_threads)
+                return tx_backward(self.tx, x, y, m, threads=self.tx_threads)
         if self.layers is None:
             with self.attention():
                 loss = self.loss(model, idx)
@@ -209,17 +207,23 @@ class _Batches:
             loss.backward()
             return loss.detach()
 
-        it = torch.from_numpy(idx).to(self.device)
         if self.rows is not None:
-            rows = self.rows.index_select(0, it)
-            a, b = self.cols
-            x, y, m = rows[:, :a], rows[:, a:b], (None if self.mask is None else rows[:, b:])
-        else:  # modular: local views assembled in numpy
-            xn, yn = self.data.batch(idx)
-            x = torch.from_numpy(xn).to(self.device, self.dtype)
-            y = torch.from_numpy(yn).to(self.device, self.dtype)
-            m = None if self.mask is None else self.mask.index_select(0, it)
+            return mlp_backward(self.layers, *self._row_batch(idx))
+        # modular: local views assembled in numpy
+        xn, yn = self.data.batch(idx)
+        x = torch.from_numpy(xn).to(self.device, self.dtype)
+        y = torch.from_numpy(yn).to(self.device, self.dtype)
+        it = torch.from_numpy(idx).to(self.device)
+        m = None if self.mask is None else self.mask.index_select(0, it)
         return mlp_backward(self.layers, x, y, m)
+
+    def _row_batch(self, idx: np.ndarray):
+        """(inputs, targets, mask or None) of batch `idx`, gathered from the packed rows."""
+        import torch
+
+        rows = self.rows.index_select(0, torch.from_numpy(idx).to(self.device))
+        a, b = self.cols
+        return rows[:, :a], rows[:, a:b], (None if self.mask is None else rows[:, b:])
 
     def attention(self):
         """The attention kernel of a step: the paper's path keeps torch's choice; a float32
