@@ -261,6 +261,19 @@ def tx_predict(p: TxParams, tokens, chunk: int = 256):
         return torch.cat(out) if len(out) != 1 else out[0]
 
 
+def _layer_norm_backward(dy, lp, sv, which: str, d: int, put):
+    """LayerNorm `ln{which}` of a layer: its input's gradient from its output's, the weight and
+    bias gradients handed to `put` (from the input r{which}, mean{which}, rstd{which} saved by the
+    forward)."""
+    g, c, _ = lp["ln" + which]
+    dr, dg, dc = torch.ops.aten.native_layer_norm_backward(
+        dy, sv["r" + which], (d,), sv["mean" + which], sv["rstd" + which], g, c, (True, True, True)
+    )
+    put(g, dg)
+    put(c, dc)
+    return dr
+
+
 def _pass(p: TxParams, part: int, tokens, y, mask, norm):
     """Forward and backward of the rows `tokens` (b, 25, 9) of a batch: returns their share of
     the loss (squared errors, masked, over `norm`: the whole batch's element count or mask sum)
@@ -298,12 +311,7 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
         torch.sum(gz, 0, out=gbuf(bh))
         dx = torch.mm(gz, wh, out=ws.dx)  # (m, d)
         for lp, sv, x in zip(reversed(p.layers), reversed(ws.saved), reversed(inputs), strict=True):
-            g2, c2, _ = lp["ln2"]
-            dr2, dg2, dc2 = aten.native_layer_norm_backward(
-                dx, sv["r2"], (d,), sv["mean2"], sv["rstd2"], g2, c2, (True, True, True)
-            )
-            put(g2, dg2)
-            put(c2, dc2)
+            dr2 = _layer_norm_backward(dx, lp, sv, "2", d, put)
             w2, b2 = lp["ff2"]
             f1 = sv["f1"]
             torch.mm(dr2.t(), f1, out=gbuf(w2))
@@ -314,12 +322,7 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             torch.mm(df1.t(), sv["y1"], out=gbuf(w1))
             torch.mv(df1.t(), ws.ones, out=gbuf(b1))
             dy1 = torch.addmm(dr2, df1, w1, out=ws.dy1)
-            g1, c1, _ = lp["ln1"]
-            dr1, dg1, dc1 = aten.native_layer_norm_backward(
-                dy1, sv["r1"], (d,), sv["mean1"], sv["rstd1"], g1, c1, (True, True, True)
-            )
-            put(g1, dg1)
-            put(c1, dc1)
+            dr1 = _layer_norm_backward(dy1, lp, sv, "1", d, put)
             w_o, b_o = lp["out"]
             torch.mm(dr1.t(), sv["a"], out=gbuf(w_o))
             torch.mv(dr1.t(), ws.ones, out=gbuf(b_o))
