@@ -245,23 +245,23 @@ def test_point_stages_match_scalar(stage: int) -> None:
 
 
 @njit(cache=False, error_model="numpy")
-def _true_vel_both(X, PL, VT, Xs, PL2, VT2, Xs2, n):
-    for p in range(0, n - n % 2, 2):
-        true_vel2(X, PL, VT, Xs, p, DT)
-    for p in range(n - n % 2, n):
+def _true_vel_scalar(X, PL, VT, Xs, lo, hi):
+    """The session-3 true-velocity loop over points lo .. hi - 1."""
+    for p in range(lo, hi):
         VT[p, 0] = (X[p, 0] - PL[p, 0]) / DT
         VT[p, 1] = (X[p, 1] - PL[p, 1]) / DT
         PL[p, 0] = X[p, 0]
         PL[p, 1] = X[p, 1]
         Xs[p, 0] = X[p, 0]
         Xs[p, 1] = X[p, 1]
-    for p in range(n):
-        VT2[p, 0] = (X[p, 0] - PL2[p, 0]) / DT
-        VT2[p, 1] = (X[p, 1] - PL2[p, 1]) / DT
-        PL2[p, 0] = X[p, 0]
-        PL2[p, 1] = X[p, 1]
-        Xs2[p, 0] = X[p, 0]
-        Xs2[p, 1] = X[p, 1]
+
+
+@njit(cache=False, error_model="numpy")
+def _true_vel_both(X, PL, VT, Xs, PL2, VT2, Xs2, n):
+    for p in range(0, n - n % 2, 2):
+        true_vel2(X, PL, VT, Xs, p, DT)
+    _true_vel_scalar(X, PL, VT, Xs, n - n % 2, n)
+    _true_vel_scalar(X, PL2, VT2, Xs2, 0, n)
 
 
 def test_true_velocity_matches_scalar() -> None:
