@@ -6,11 +6,15 @@
 evogym is timed as `sim.set_action` + `sim.step` (its C++ only, the baseline the engine issue
 quotes), one robot after another in this process (per core) and in 2 processes at once (2 cores).
 The engine is timed through `EngineBatch.step` (actions, physics and evogym's reward), on a batch
-of the same bodies, with numba on 1 and on 2 threads. The JIT is warmed up (and cached on
-disk) before timing. Body sets: `random_body` samples, MAP-Elites-like mutants, and with `--map`
-a grown map's elites. evogym (per core), the engine on 1 and on 2 threads are measured in turn
-`--rounds` times (default 3); each ratio is taken within a round and the median over rounds is
-printed, as `...: 21.3x`, with the range; `--json` writes the `make bench` rows.
+of the same bodies (8 copies each with --quick: batch 64), with numba on 1 and on 2 threads. The
+JIT is warmed up (and cached on disk) before timing. Body sets: `random_body` samples,
+MAP-Elites-like mutants, and with `--map` a grown map's elites.
+
+This VM runs the same code up to 1.6x slower for spells of seconds, so one long measurement per
+variant says little. evogym, the engine on 1 thread and on 2 threads instead take turns in short
+rounds (about `--slice` s of evogym each) over the same steps of the same action plans, for
+`--seconds` per body set and task; each ratio is taken within a round, and the median over the
+rounds is printed, as `...: 21.3x`, with its quartiles; `--json` writes the `make bench` rows.
 """
 
 from __future__ import annotations
@@ -74,27 +78,114 @@ def _evogym_rate(args: tuple) -> tuple[int, float]:
     return steps, total
 
 
-def _engine_rate(env_id: str, bodies: list[np.ndarray], n_steps: int, threads: int) -> float:
-    import numba
+class _EvogymSlices:
+    """evogym envs of `bodies`, stepped `k` env steps at a time from a shared phase t."""
 
-    from morphdistill.sim.engine import EngineBatch
+    def __init__(self, env_id: str, bodies: list[np.ndarray], horizon: int):
+        import evogym
+        import evogym.envs
+        import gymnasium as gym
 
-    numba.set_num_threads(threads)
-    batch = EngineBatch(env_id, bodies)
-    acts = [
-        [np.clip(_actions(int(batch.n_actuators[b]), t, b), 0.6, 1.6) for b in range(batch.n)]
-        for t in range(n_steps)
-    ]
-    batch.step(acts[0])  # warm-up (JIT from the disk cache)
-    batch.reset()
-    live = np.ones(batch.n, dtype=bool)
-    steps = 0
-    t0 = time.perf_counter()
-    for t in range(n_steps):
-        res = batch.step([a if live[b] else None for b, a in enumerate(acts[t])])
-        steps += int(live.sum())
-        live &= ~(res.unstable | res.goal)
-    return steps / (time.perf_counter() - t0)
+        self.envs, self.plans = [], []
+        for i, body in enumerate(bodies):
+            env = gym.make(env_id, body=body, connections=evogym.get_full_connectivity(body))
+            env.reset()
+            n_act = env.unwrapped.sim.get_actuator_indices("robot").size
+            self.envs.append(env)
+            self.plans.append([np.clip(_actions(n_act, t, i), 0.6, 1.6) for t in range(horizon)])
+        self.live = [True] * len(bodies)
+
+    def reset(self) -> None:
+        for env in self.envs:
+            env.reset()
+        self.live = [True] * len(self.envs)
+
+    def run(self, t0: int, k: int) -> float:
+        """env steps/s of steps t0 .. t0 + k - 1 of every live body."""
+        steps = 0
+        start = time.perf_counter()
+        for i, env in enumerate(self.envs):
+            if not self.live[i]:
+                continue
+            sim, acts = env.unwrapped.sim, self.plans[i]
+            for t in range(t0, t0 + k):
+                sim.set_action("robot", acts[t])
+                steps += 1
+                if sim.step():
+                    self.live[i] = False
+                    break
+        return steps / max(time.perf_counter() - start, 1e-9)
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class _EngineSlices:
+    """An EngineBatch of `bodies`, stepped `k` env steps at a time on a given thread count."""
+
+    def __init__(self, env_id: str, bodies: list[np.ndarray], horizon: int):
+        from morphdistill.sim.engine import EngineBatch
+
+        self.batch = EngineBatch(env_id, bodies)
+        n_act = self.batch.n_actuators
+        self.plans = [
+            [np.clip(_actions(int(n_act[b]), t, b), 0.6, 1.6) for b in range(self.batch.n)]
+            for t in range(horizon)
+        ]
+        self.batch.step(self.plans[0])  # warm-up (JIT from the disk cache)
+        self.reset()
+
+    def reset(self) -> None:
+        self.batch.reset()
+        self.live = np.ones(self.batch.n, dtype=bool)
+
+    def run(self, t0: int, k: int, threads: int) -> float:
+        import numba
+
+        numba.set_num_threads(threads)
+        steps = 0
+        start = time.perf_counter()
+        for t in range(t0, t0 + k):
+            acts = [a if self.live[b] else None for b, a in enumerate(self.plans[t])]
+            res = self.batch.step(acts)
+            steps += int(self.live.sum())
+            self.live &= ~(res.unstable | res.goal)
+        return steps / max(time.perf_counter() - start, 1e-9)
+
+
+def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):
+    """Per-round (evogym per core, engine 1 thread, engine 2 threads) env steps/s.
+
+    The three run in turn on the same k steps of the same phase of the bodies' action plans,
+    each for about `slice_s` seconds, round after round until `seconds` have passed. A round
+    is a fraction of a second, shorter than the spells in which this VM runs 1.6x slower, so a
+    ratio taken within a round compares like with like; the median over rounds is reported.
+    """
+    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")
+        evo = _EvogymSlices(env_id, bodies, horizon)
+    eng = [_EngineSlices(env_id, eng_bodies, horizon), _EngineSlices(env_id, eng_bodies, horizon)]
+    k = max(1, min(horizon, round(slice_s * evo.run(0, 2) / len(bodies))))
+    evo.reset()
+    rounds, t0 = [], 0
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline or len(rounds) < 5:
+        if t0 + k > horizon:
+            evo.reset()
+            for e in eng:
+                e.reset()
+            t0 = 0
+        # the order turns with each round, so no variant always runs first after a reset
+        order = [(0, None), (1, 1), (2, 2)]
+        r = len(rounds) % 3
+        rates = [0.0, 0.0, 0.0]
+        for i, threads in order[r:] + order[:r]:
+            rates[i] = evo.run(t0, k) if threads is None else eng[i - 1].run(t0, k, threads)
+        rounds.append(tuple(rates))
+        t0 += k
+    evo.close()
+    return rounds, k
 
 
 def _body_sets(args, rng: np.random.Generator, n: int) -> dict[str, list[np.ndarray]]:
@@ -137,7 +228,12 @@ def main() -> None:
     parser.add_argument("--map", help="also a grown explore run's elite bodies (a run folder)")
     parser.add_argument("--tasks", default=",".join(TASKS), help="comma list of env ids")
     parser.add_argument(
-        "--rounds", type=int, default=3, help="evogym / engine measurements in turn (median)"
+        "--seconds",
+        type=float,
+        help="seconds of alternating rounds per body set and task (default 15, full run 60)",
+    )
+    parser.add_argument(
+        "--slice", type=float, default=0.1, help="seconds of evogym per round (about)"
     )
     parser.add_argument("--json", help="write the table rows here (benchmarks/table.py)")
     args = parser.parse_args()
@@ -145,16 +241,14 @@ def main() -> None:
     rng = np.random.default_rng(2024)
     n_bodies = 8 if args.quick else 32
     sets = _body_sets(args, rng, n_bodies)
-    evo_steps = {
-        "Walker-v0": 60 if args.quick else 300,
-        "BridgeWalker-v0": 40 if args.quick else 200,
+    # the action plans' length: bodies go back to their start after it (untimed)
+    horizon = {
+        "Walker-v0": 100 if args.quick else 300,
+        "BridgeWalker-v0": 60 if args.quick else 200,
     }
-    eng_steps = {
-        "Walker-v0": 60 if args.quick else 200,
-        "BridgeWalker-v0": 30 if args.quick else 100,
-    }
+    seconds = args.seconds or (15.0 if args.quick else 60.0)
     cores = os.cpu_count() or 1
-    rep = 4 if args.quick else 2
+    rep = 8 if args.quick else 2  # engine batch of 64 (a MAP-Elites generation is 80 robots)
     print(f"{n_bodies} bodies per set; engine batch {n_bodies * rep}; machine: {cores} cores")
     goals = {"Walker-v0": 20.0, "BridgeWalker-v0": 5.0}
     rows = []
@@ -168,31 +262,31 @@ def main() -> None:
                 parts = pool.map(
                     _evogym_rate,
                     [
-                        (env_id, bodies[:half], evo_steps[env_id], start_at),
-                        (env_id, bodies[half:], evo_steps[env_id], start_at),
+                        (env_id, bodies[:half], horizon[env_id], start_at),
+                        (env_id, bodies[half:], horizon[env_id], start_at),
                     ],
                 )
                 evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
-            # evogym, engine on 1 thread and on 2 threads in turn, `rounds` times: each ratio is
-            # taken within a round (seconds apart), and the median over rounds is reported, so
-            # a slow spell of the machine moves one round, not the figure.
-            per_round = []
-            for _ in range(args.rounds):
-                s, t = _evogym_rate((env_id, bodies, evo_steps[env_id], None))
-                e1 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 1)
-                e2 = _engine_rate(env_id, eng_bodies, eng_steps[env_id], 2)
-                per_round.append((s / t, e1, e2))
-            evo1, eng1, eng2 = (statistics.median(r[i] for r in per_round) for i in range(3))
-            ratios = [r[1] / r[0] for r in per_round]
-            core = statistics.median(ratios)
-            par = statistics.median(r[2] / r[1] for r in per_round)
-            spread = f"{min(ratios):.1f}-{max(ratios):.1f}x over {args.rounds} rounds"
+            rounds, k = _sliced_rates(
+                env_id, bodies, eng_bodies, horizon[env_id], seconds, args.slice
+            )
+            evo1, eng1, eng2 = (statistics.median(r[i] for r in rounds) for i in range(3))
+            ratios = np.array([r[1] / r[0] for r in rounds])
+            core = float(np.median(ratios))
+            par_r = np.array([r[2] / r[1] for r in rounds])
+            par = float(np.median(par_r))
+            q1, q3 = np.percentile(ratios, [25, 75])
+            p1, p3 = np.percentile(par_r, [25, 75])
+            spread = f"quartiles {q1:.1f}-{q3:.1f}x over {len(rounds)} rounds of {k} steps"
             tag = f"{env_id} ({set_name})" if set_name != "sampled" else env_id
             print(f"{tag} evogym: {evo1:.0f} env steps/s per core, {evo2:.0f} on 2 processes")
             print(f"{tag} engine: {eng1:.0f} env steps/s on 1 thread, {eng2:.0f} on 2 threads")
             print(f"{tag} engine/evogym per core: {core:.1f}x (median; {spread})")
             print(f"{tag} engine/evogym on 2 cores: {eng2 / evo2:.1f}x")
-            print(f"{tag} engine 2 threads/1 thread: {par:.2f}x (median over {args.rounds} rounds)")
+            print(
+                f"{tag} engine 2 threads/1 thread: {par:.2f}x "
+                f"(median; quartiles {p1:.2f}-{p3:.2f}x over {len(rounds)} rounds)"
+            )
             note = (
                 f"{set_name} bodies ({n_bodies}, batch {len(eng_bodies)}): evogym {evo1:.0f}, "
                 f"engine {eng1:.0f} env steps/s per core (medians); ratios {spread}"
@@ -215,8 +309,8 @@ def main() -> None:
                     "unit": "x",
                     "goal": ">= 1.9x",
                     "met": bool(par >= 1.9),
-                    "note": f"{eng2:.0f} vs {eng1:.0f} env steps/s, medians over {args.rounds} "
-                    "rounds (needs an idle machine)",
+                    "note": f"{eng2:.0f} vs {eng1:.0f} env steps/s (medians); quartiles "
+                    f"{p1:.2f}-{p3:.2f}x over {len(rounds)} rounds (needs an idle machine)",
                 }
             )
     if args.json:
