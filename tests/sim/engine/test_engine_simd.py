@@ -170,9 +170,13 @@ def _stage_scalar(X, V, F, cf, X0, V0, kc, k1, k2, k3, fixed, n, stage):
         fx = fx / 1.0
         fy = fy / 1.0
         if stage == 3:
+            cf[p, 0] = 0.0  # stage 3 leaves the next update's start: cf = 0, (X, V) = (X0, V0)
+            cf[p, 1] = 0.0
             if fixed[p]:
                 X[p, 0] = X0[p, 0]
                 X[p, 1] = X0[p, 1]
+                V[p, 0] = V0[p, 0]
+                V[p, 1] = V0[p, 1]
                 continue
             u0 = (((k1[p, 0] + 2 * k2[p, 0]) + 2 * k3[p, 0]) + V[p, 0] * DT) / 6
             u1 = (((k1[p, 1] + 2 * k2[p, 1]) + 2 * k3[p, 1]) + V[p, 1] * DT) / 6
@@ -184,6 +188,8 @@ def _stage_scalar(X, V, F, cf, X0, V0, kc, k1, k2, k3, fixed, n, stage):
             V0[p, 1] += u3
             X[p, 0] = X0[p, 0]
             X[p, 1] = X0[p, 1]
+            V[p, 0] = V0[p, 0]
+            V[p, 1] = V0[p, 1]
             continue
         c0 = V[p, 0] * DT
         c1 = V[p, 1] * DT
@@ -212,8 +218,12 @@ def _stage_vector(X, V, F, cf, X0, V0, kc, k1, k2, k3, fixed, n, stage):
             if fixed[p]:
                 X[p, 0] = X0[p, 0]
                 X[p, 1] = X0[p, 1]
+                V[p, 0] = V0[p, 0]
+                V[p, 1] = V0[p, 1]
                 F[p, 0] = 0.0
                 F[p, 1] = 0.0
+                cf[p, 0] = 0.0
+                cf[p, 1] = 0.0
             else:
                 COMBINE(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
         elif stage == 2:

@@ -311,29 +311,16 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
     write their k (kc, one of k1 / k2 / k3) and the next stage's X, V from (X0, V0) = the
     update's start; stage 3 combines ((k1 + 2 k2) + 2 k3 + k4) / 6 into (X0, V0), fixed points
     untouched. A point's update reads only its own stage values, all read before written: the
-    same operations as evogym's separate loops.
+    same operations as evogym's separate loops. Stage 3 also leaves (X, V) = (X0, V0) and
+    cf = 0 for the next update (the values the update's start would copy / zero).
+    The spring tables (sa, sb, L, K, G) hold ns springs, ns % 4 == 0: the caller pads them with
+    springs of zero force between two scratch rows of X and F (see `_robot_env`).
     """
-    n4 = ns - ns % 4  # springs 0 .. n4 - 1 four at a time (simd.py), the rest scalar
-    for s in range(0, n4, 4):
+    for s in range(0, ns, 4):  # four springs at a time (simd.py); ns % 4 == 0 (padded)
         if stage == 0:
             springs4_rest(X, F, fs, sa, sb, L, K, G, s)
         else:
             springs4(X, F, fs, sa, sb, L, K, G, s)
-    for s in range(n4, ns):
-        a = np.uint64(sa[s])
-        b = np.uint64(sb[s])
-        vx = X[a, 0] - X[b, 0]
-        vy = X[a, 1] - X[b, 1]
-        d = math.sqrt(vx * vx + vy * vy)
-        if stage == 0:
-            L[s] = d + (G[s] - d) * CONVERGENCE
-        m = (d - L[s]) * K[s] / d
-        fx = vx * m
-        fy = vy * m
-        fs[s, 0] = fx
-        fs[s, 1] = fy
-        F[a, 0] -= fx
-        F[a, 1] -= fy
     for s in range(ns):
         add_pair(F, fs, sb, s)  # F[sb[s]] += fs[s]
     for i in range(nd):
@@ -343,8 +330,12 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
                 if fixed[p]:
                     X[p, 0] = X0[p, 0]
                     X[p, 1] = X0[p, 1]
+                    V[p, 0] = V0[p, 0]
+                    V[p, 1] = V0[p, 1]
                     F[p, 0] = 0.0
                     F[p, 1] = 0.0
+                    cf[p, 0] = 0.0
+                    cf[p, 1] = 0.0
                 else:
                     _point_combine(X, V, F, cf, X0, V0, kc, k1, k2, k3, p)
             elif stage == 2:
@@ -359,6 +350,9 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
         fy = fy + 1.0 * (-GRAVITY)
         fx = fx + cf[p, 0]
         fy = fy + cf[p, 1]
+        if stage == 3:
+            cf[p, 0] = 0.0  # the next update's contact forces start from 0
+            cf[p, 1] = 0.0
         y = X[p, 1]
         if y < 0:
             n = y * (-K_GROUND)
@@ -370,6 +364,8 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
             if fixed[p]:
                 X[p, 0] = X0[p, 0]
                 X[p, 1] = X0[p, 1]
+                V[p, 0] = V0[p, 0]
+                V[p, 1] = V0[p, 1]
                 continue
             u0 = (((k1[p, 0] + 2 * k2[p, 0]) + 2 * k3[p, 0]) + V[p, 0] * DT) / 6
             u1 = (((k1[p, 1] + 2 * k2[p, 1]) + 2 * k3[p, 1]) + V[p, 1] * DT) / 6
@@ -381,6 +377,8 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
             V0[p, 1] += u3
             X[p, 0] = X0[p, 0]
             X[p, 1] = X0[p, 1]
+            V[p, 0] = V0[p, 0]
+            V[p, 1] = V0[p, 1]
             continue
         c0 = V[p, 0] * DT
         c1 = V[p, 1] * DT
@@ -815,13 +813,32 @@ def _robot_env(
     surf = e_surf[b]
     G = goal[b]
 
-    L = np.empty(ns)
+    # the force pass's spring tables, padded to a multiple of 4 with springs of zero force
+    # between the scratch rows P, P + 1 of Xs and F (at (0, 0) and (1, 0), rest length 1, K = 0:
+    # d = 1, L = 1 + (1 - 1) * 0.006 = 1, f = 0; rows never read)
+    ns4 = (ns + 3) // 4 * 4
+    sa4 = np.full(max(ns4, 4), P, dtype=np.int64)
+    sb4 = np.full(max(ns4, 4), P + 1, dtype=np.int64)
+    K4 = np.zeros(max(ns4, 4))
+    G4 = np.ones(max(ns4, 4))
+    for s in range(ns):
+        sa4[s] = sa[s]
+        sb4[s] = sb[s]
+        K4[s] = K[s]
+        G4[s] = G[s]
+    L = np.empty(max(ns4, 4))
     active_corr = np.empty(max(ns, 1), dtype=np.int64)
-    fs = np.empty((max(ns, 1), 2))
+    fs = np.empty((max(ns4, 4), 2))
     cf = np.zeros((P, 2))
-    F = np.zeros((P, 2))
-    Xs = X[:P].copy()
+    F = np.zeros((P + 2, 2))
+    Xs = np.zeros((P + 2, 2))
     Vs = np.zeros((P, 2))
+    for p in range(P):
+        Xs[p, 0] = X[p, 0]
+        Xs[p, 1] = X[p, 1]
+        Vs[p, 0] = Vv[p, 0]
+        Vs[p, 1] = Vv[p, 1]
+    Xs[P + 1, 0] = 1.0
     k1 = np.zeros((P, 4))
     k2 = np.zeros((P, 4))
     k3 = np.zeros((P, 4))
@@ -866,10 +883,8 @@ def _robot_env(
                     smin,
                     ty,
                 )
-            for i in range(nd):  # cf rows of other points are scratch (never read)
-                p = np.uint64(dy[i])
-                cf[p, 0] = 0.0
-                cf[p, 1] = 0.0
+            # cf rows of integrated points are 0 here (zeros, then each update's stage 3); the
+            # other rows are scratch (never read)
             nh = 0
             # robot self-contacts: each unordered overlapping pair is visited twice by evogym's
             # tree traversal, each visit testing both directions -> every force counted twice.
@@ -935,19 +950,15 @@ def _robot_env(
                 _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
             # ---- update_actuators (rest lengths toward the goals): in RK4 stage 1's spring loop
-            # ---- step_rk4 (contacts frozen; fixed points move inside the stages)
-            for i in range(nd):
-                p = np.uint64(dy[i])
-                Xs[p, 0] = X[p, 0]
-                Xs[p, 1] = X[p, 1]
-                Vs[p, 0] = Vv[p, 0]
-                Vs[p, 1] = Vv[p, 1]
+            # ---- step_rk4 (contacts frozen; fixed points move inside the stages). The stage
+            # state (Xs, Vs) of integrated points is (X, Vv) here: copied at the start, then
+            # left so by the last update's stage 3 and `update_true_vel` (Xs = X).
             fx_ = fixed[b]
             for stage in range(4):
                 kc = k1 if stage == 0 else (k2 if stage == 1 else k3)
                 _slope(
-                    Xs, Vs, F, fs, cf, dy, nd, sa, sb, L, K, ns, G, stage, X, Vv, k1, k2, k3,
-                    kc, fx_,
+                    Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, stage, X, Vv, k1, k2,
+                    k3, kc, fx_,
                 )  # fmt: skip
 
             # ---- resolve_edge_constraints: Jacobi +-25 % on all springs, then rigid +-3 %

@@ -226,6 +226,8 @@ def _point_codegen(mode: int, drag: float, gravity: float, dt: float):
             _vstore(builder, x0, X0, p2)
             _vstore(builder, v0, V0, p2)
             _vstore(builder, x0, X, p2)
+            _vstore(builder, v0, V, p2)  # the next update's stage state (X, V) = (X0, V0)
+            _vstore(builder, ir.Constant(_V2, [0.0, 0.0]), cf, p2)  # and its cf = 0
             return context.get_dummy_value()
         _vstore(builder, c, kc, p4)
         if mode == 0:
@@ -255,7 +257,8 @@ def point_stages(drag: float, gravity: float, dt: float):
     f = ((F[p] + V[p] * -drag) + (-0.0, -gravity)) + cf[p] and c = (V[p] * dt, f * dt), then
     F[p] = 0 (the next stage's start); half: kc[p] = c, X[p] = X0[p] + c[:2] * 0.5,
     V[p] = V0[p] + c[2:] * 0.5; full: the same without * 0.5; combine:
-    u = (((k1[p] + 2 k2[p]) + 2 k3[p]) + c) / 6, X0[p] += u[:2], V0[p] += u[2:], X[p] = X0[p].
+    u = (((k1[p] + 2 k2[p]) + 2 k3[p]) + c) / 6, X0[p] += u[:2], V0[p] += u[2:], then
+    X[p] = X0[p], V[p] = V0[p] and cf[p] = 0 (the next update's start).
     Shapes: (n, 2), kc and k1-k3 (n, 4).
     """
 
