@@ -288,9 +288,9 @@ def test_true_velocity_matches_scalar() -> None:
 
 
 @njit(cache=False, error_model="numpy")
-def _candidates(pos, vox, box, pairs, out):
+def _candidates(cxy, box, pairs, out):
     for w in range(pairs.shape[0]):
-        out[w] = pair_candidates(pos, vox, box, pairs[w, 0], pairs[w, 1])
+        out[w] = pair_candidates(cxy, box, pairs[w, 0], pairs[w, 1])
 
 
 def _scalar_accepts(pos, vox, box, mv, rv, k) -> bool:
@@ -320,12 +320,14 @@ def test_pair_candidates_are_the_scalar_aabb_and_corner_tests() -> None:
     pos[6] = [0.2, -0.1]  # on the diagonal's line outside the AABB (c == 0)
     pos[7] = [0.1 + 5e-10, 0.03]  # inside the widened AABB
     box = np.empty((n_vox, 4))
+    cxy = np.empty((n_vox, 8))  # the corner table voxel_aabb writes (tested below)
     for v in range(n_vox):
         c = pos[vox[v, :4]]
         box[v] = [c[:, 0].min(), c[:, 1].min(), c[:, 0].max(), c[:, 1].max()]
+        cxy[v] = np.concatenate([c[:, 0], c[:, 1]])
     pairs = np.array([(i, j) for i in range(n_vox) for j in range(n_vox) if i != j])
     out = np.zeros(len(pairs), dtype=np.int64)
-    _candidates(pos, vox, box, pairs, out)
+    _candidates(cxy, box, pairs, out)
     for w, (i, j) in enumerate(pairs):
         apart = box[i, 0] > box[j, 2] or box[i, 2] < box[j, 0]
         apart = apart or box[i, 1] > box[j, 3] or box[i, 3] < box[j, 1]
@@ -339,9 +341,9 @@ def test_pair_candidates_are_the_scalar_aabb_and_corner_tests() -> None:
 
 
 @njit(cache=False, error_model="numpy")
-def _aabbs_both(pos, vox, box, box2):
+def _aabbs_both(pos, vox, box, box2, cxy):
     for v in range(vox.shape[0]):
-        voxel_aabb(pos, vox, box, v)
+        voxel_aabb(pos, vox, box, cxy, v)
         p = vox[v, 0]
         x0 = pos[p, 0]
         x1 = x0
@@ -376,8 +378,12 @@ def test_voxel_aabb_matches_scalar() -> None:
     vox[:, :4] = rng.integers(0, 12, (n_vox, 4))  # mostly the special points
     vox[::3, :4] = rng.integers(0, n_pts, (len(vox[::3]), 4))
     box, box2 = np.zeros((n_vox, 4)), np.ones((n_vox, 4))
-    _aabbs_both(pos, vox, box, box2)
+    cxy = np.zeros((n_vox, 8))
+    _aabbs_both(pos, vox, box, box2, cxy)
     assert box.tobytes() == box2.tobytes()
+    # the corner table: x of corners 0-3, then y (the positions themselves, bit for bit)
+    ref = np.concatenate([pos[vox[:, :4], 0], pos[vox[:, :4], 1]], axis=1)
+    assert cxy.tobytes() == ref.tobytes()
 
 
 def test_constants_agree_with_the_kernel() -> None:

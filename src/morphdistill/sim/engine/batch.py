@@ -75,6 +75,7 @@ class EngineBatch:
         self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
         self.sl_valid[:] = 0  # and so are the robots' self-pair lists
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
+        self.corners = np.zeros((self.n, p.vox.shape[1], 8))  # kernels: corner table rows
         self.colb = np.zeros((self.n, 5, max(2, p.col_start.shape[1])))
         kernels.init_static(
             self.pos,
@@ -86,6 +87,7 @@ class EngineBatch:
             p.col_vox,
             p.n_cols,
             self.boxes,
+            self.corners,
             self.colb,
         )
 
@@ -342,6 +344,7 @@ class EngineBatch:
                 self.sl_n,
                 self.sl_ref,
                 self.sl_valid,
+                self.corners,
             )
             short = active[steps[active] < n_steps]
             for b in short:  # stopped (instability, goal): stale COM from then on, as evogym's

@@ -254,37 +254,12 @@ def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, h
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _aabb(pos, vox, b, i, box):
-    """Boxel::get_bounding_box of voxel i into box[i] = (xmin, ymin, xmax, ymax)."""
-    p = vox[b, i, 0]
-    x0 = pos[p, 0]
-    x1 = x0
-    y0 = pos[p, 1]
-    y1 = y0
-    for j in range(1, 4):
-        p = vox[b, i, j]
-        x = pos[p, 0]
-        y = pos[p, 1]
-        if x < x0:
-            x0 = x
-        if x > x1:
-            x1 = x
-        if y < y0:
-            y0 = y
-        if y > y1:
-            y1 = y
-    box[i, 0] = x0
-    box[i, 1] = y0
-    box[i, 2] = x1
-    box[i, 3] = y1
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _aabbs(pos, vox, b, lst, n, box):
-    """`_aabb` of the voxels lst[:n], x and y as one pair (simd.voxel_aabb)."""
+def _aabbs(pos, vox, b, lst, n, box, cxy):
+    """Boxel::get_bounding_box of the voxels lst[:n] into box[v] = (xmin, ymin, xmax, ymax),
+    and their corner table rows cxy[v] (simd.voxel_aabb)."""
     voxb = vox[b]
     for q in range(n):
-        voxel_aabb(pos, voxb, box, lst[q])
+        voxel_aabb(pos, voxb, box, cxy, lst[q])
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -542,7 +517,7 @@ def _verlet_ready(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
+def _resolve_pairs(pv, pm, n, times, vox, b, box, cxy, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
     """resolve_boxel_collisions both ways for the listed voxel pairs whose AABBs overlap, in
     list order: main pv[w, 0] / ref pv[w, 1], then the converse (`_resolve_boxels` twice).
 
@@ -553,12 +528,11 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
     overlapping pairs with bit 8).
     """
     count = 0
-    voxb = vox[b]
     for w in range(n):
         vi = np.uint64(pv[w, 0])
         vj = np.uint64(pv[w, 1])
         # the AABB test and the corners that can pass the test below, in one (simd.py)
-        cand = pair_candidates(pos, voxb, box, vi, vj)
+        cand = pair_candidates(cxy, box, vi, vj)
         if cand >> 8:
             continue  # AABBs apart
         mk = pm[w]
@@ -607,7 +581,7 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, pos, vt, e_a, e_b, e_surf, cf,
 @njit(cache=True, inline="always", error_model="numpy")
 def _terrain_pairs(
     b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols, cmin, cmax, pmax,
-    smin, tp, tm, vox, pos, vt, e_a, e_b, e_surf, cf, hits, nh,
+    smin, tp, tm, vox, cxy, pos, vt, e_a, e_b, e_surf, cf, hits, nh,
 ):  # fmt: skip
     """Robot-terrain contacts: every (robot surface voxel, terrain surface voxel) pair whose AABBs
     overlap, found by `_scan_columns`' exact column scan in its order, collected in tp and
@@ -642,7 +616,22 @@ def _terrain_pairs(
                             continue
                         if n == cap:
                             nh, _ = _resolve_pairs(
-                                tp, tm, n, 1, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh
+                                tp,
+                                tm,
+                                n,
+                                1,
+                                vox,
+                                b,
+                                box,
+                                cxy,
+                                pos,
+                                vt,
+                                e_a,
+                                e_b,
+                                e_surf,
+                                cf,
+                                hits,
+                                nh,
                             )
                             n = 0
                         tp[n, 0] = vi
@@ -650,7 +639,9 @@ def _terrain_pairs(
                         n += 1
                 c = c - 1 if side == 0 else c + 1
     if n > 0:
-        nh, _ = _resolve_pairs(tp, tm, n, 1, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh)
+        nh, _ = _resolve_pairs(
+            tp, tm, n, 1, vox, b, box, cxy, pos, vt, e_a, e_b, e_surf, cf, hits, nh
+        )
     return nh
 
 
@@ -787,6 +778,7 @@ def _robot_env(
     sl_n,
     sl_ref,
     sl_valid,
+    corners,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability, and after the
     step whose centre of mass passes goal_x; np.inf never stops).
@@ -843,6 +835,7 @@ def _robot_env(
     k2 = np.zeros((P, 4))
     k3 = np.zeros((P, 4))
     box = boxes[b]
+    cxy = corners[b]
     corr = np.zeros((max(ns, 1), 2))
     hits = np.empty((1024, 5), dtype=np.int64)
     tp = np.empty((256, 2), dtype=np.int64)
@@ -867,9 +860,9 @@ def _robot_env(
     for step in range(n_steps):
         for _update in range(UPDATES_PER_STEP):
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
-            _aabbs(X, vox, b, rs[b], nrs, box)
+            _aabbs(X, vox, b, rs[b], nrs, box, cxy)
             if any_moving[b]:
-                _aabbs(X, vox, b, tmov, ntmov, box)
+                _aabbs(X, vox, b, tmov, ntmov, box, cxy)
                 _column_bounds(
                     box,
                     ts[b],
@@ -895,14 +888,14 @@ def _robot_env(
                 b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_ref, sl_valid
             )
             nh, cnt = _resolve_pairs(
-                sl_pv[b], sl_pm[b], sl_n[b], 2, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh
+                sl_pv[b], sl_pm[b], sl_n[b], 2, vox, b, box, cxy, X, VT, sa, sb, surf, cf, hits, nh
             )
             count = 2 * cnt
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
                 nh = _terrain_pairs(
                     b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols,
-                    cmin, cmax, pmax, smin, tp, tm, vox, X, VT, sa, sb, surf, cf, hits, nh,
+                    cmin, cmax, pmax, smin, tp, tm, vox, cxy, X, VT, sa, sb, surf, cf, hits, nh,
                 )  # fmt: skip
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
@@ -912,8 +905,8 @@ def _robot_env(
                 ):  # fmt: skip
                     # the candidate list holds every pair the column scan can find, in its order
                     nh, _ = _resolve_pairs(
-                        vl_pv[b], vl_pm[b], vl_meta[b, 2], 2, vox, b, box, X, VT, sa, sb, surf,
-                        cf, hits, nh,
+                        vl_pv[b], vl_pm[b], vl_meta[b, 2], 2, vox, b, box, cxy, X, VT, sa, sb,
+                        surf, cf, hits, nh,
                     )  # fmt: skip
                 else:
                     for q in range(nts):
@@ -1267,6 +1260,7 @@ def step_batch(
     sl_n,
     sl_ref,
     sl_valid,
+    corners,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel
     (a robot stops at instability and after the step that takes its COM past goal_x)."""
@@ -1338,15 +1332,16 @@ def step_batch(
             sl_n,
             sl_ref,
             sl_valid,
+            corners,
         )
 
 
 @njit(cache=True, error_model="numpy")
-def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, colb):
-    """Terrain voxel AABBs and column bounds from the current positions (after reset)."""
+def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, corners, colb):
+    """Terrain voxel AABBs, corner table rows and column bounds from the current positions
+    (after reset)."""
     for b in range(pos.shape[0]):
-        for q in range(n_ts[b]):
-            _aabb(pos[b], vox, b, ts[b, q], boxes[b])
+        _aabbs(pos[b], vox, b, ts[b], n_ts[b], boxes[b], corners[b])
         _column_bounds(
             boxes[b],
             ts[b],

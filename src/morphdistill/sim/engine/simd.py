@@ -341,52 +341,6 @@ def _splat2(builder, x):
     return builder.insert_element(v, x, ir.Constant(_I32, 1))
 
 
-def _corner_bits(builder, xd, vd, bd, width, mv, rv):
-    """<4 x i1>: the candidate corners of voxel mv against voxel rv (see `pair_candidates`)."""
-    row_m = builder.mul(mv, width)
-    row_r = builder.mul(rv, width)
-    pts = []
-    for k in range(4):
-        p = builder.load(builder.gep(vd, [builder.add(row_m, ir.Constant(_I64, k))]))
-        pts.append(_vload(builder, xd, builder.mul(p, _TWO), _V2))
-    px = _shuf(
-        builder, _shuf(builder, pts[0], pts[1], [0, 2]), _shuf(builder, pts[2], pts[3], [0, 2]),
-        [0, 1, 2, 3],
-    )  # fmt: skip
-    py = _shuf(
-        builder, _shuf(builder, pts[0], pts[1], [1, 3]), _shuf(builder, pts[2], pts[3], [1, 3]),
-        [0, 1, 2, 3],
-    )  # fmt: skip
-    r0 = builder.load(builder.gep(vd, [row_r]))
-    r2 = builder.load(builder.gep(vd, [builder.add(row_r, _TWO)]))
-    x0 = _vload(builder, xd, builder.mul(r0, _TWO), _V2)
-    x2 = _vload(builder, xd, builder.mul(r2, _TWO), _V2)
-
-    def bcast(v, lane):
-        return _shuf(builder, v, v, [lane] * 4)
-
-    c = builder.fsub(
-        builder.fmul(builder.fsub(bcast(x2, 0), px), builder.fsub(bcast(x0, 1), py)),
-        builder.fmul(builder.fsub(bcast(x2, 1), py), builder.fsub(bcast(x0, 0), px)),
-    )
-    bx = _vload(builder, bd, builder.mul(rv, ir.Constant(_I64, 4)), _V4)
-    eps = ir.Constant(_V4, [1e-9] * 4)
-    lo = builder.fsub(bx, eps)
-    hi = builder.fadd(bx, eps)
-    out = builder.or_(
-        builder.or_(
-            builder.fcmp_ordered("<", px, bcast(lo, 0)),
-            builder.fcmp_ordered(">", px, bcast(hi, 2)),
-        ),
-        builder.or_(
-            builder.fcmp_ordered("<", py, bcast(lo, 1)),
-            builder.fcmp_ordered(">", py, bcast(hi, 3)),
-        ),
-    )
-    zero = builder.fcmp_ordered("==", c, ir.Constant(_V4, [0.0] * 4))
-    return builder.or_(zero, builder.not_(out))
-
-
 def _check_voxel_args(name, X, vox, box):
     _check(
         name,
@@ -403,30 +357,78 @@ def _voxel_args(context, builder, sig, args):
     return xd, vd, bd, builder.extract_value(vox_arr.shape, 1)
 
 
+_V8 = ir.VectorType(_F64, 8)
+
+
+def _table_row(builder, td, v):
+    """Voxel v's corners from the corner table: (x of corners 0-3, y of corners 0-3)."""
+    row = builder.mul(v, ir.Constant(_I64, 8))
+    return (
+        _vload(builder, td, row, _V4),
+        _vload(builder, td, builder.add(row, ir.Constant(_I64, 4)), _V4),
+    )
+
+
 @intrinsic
-def pair_candidates(typingctx, X, vox, box, vi, vj):
+def pair_candidates(typingctx, cxy, box, vi, vj):
     """Bit 8: the AABBs box[vi], box[vj] are apart (kernels._resolve_pairs' test, NaN is not
-    apart). Bits 0-3: the corners k of voxel vi (points vox[vi, k]) that might collide with
-    voxel vj, bits 4-7: the converse. A corner p of mv might collide with rv if the cross product
-    c = (X[r2] - p).x * (X[r0] - p).y - (X[r2] - p).y * (X[r0] - p).x (r0, r2 = vox[rv, 0],
-    vox[rv, 2]) is 0, or p is not outside rv's AABB box[rv] widened by 1e-9 (NaN included): a
-    superset of the corners the scalar test in kernels._resolve_pairs accepts, which re-tests
-    each candidate itself. Shapes: X (n, 2), vox (m, >= 4), box (m, 4).
+    apart). Bits 0-3: the corners k of voxel vi that might collide with voxel vj, bits 4-7: the
+    converse, all eight in one 8-lane test. A corner p of mv might collide with rv if the cross
+    product c = (r2 - p).x * (r0 - p).y - (r2 - p).y * (r0 - p).x (r0, r2: rv's corners 0 and 2)
+    is 0, or p is not outside rv's AABB box[rv] widened by 1e-9 (NaN included): a superset of
+    the corners the scalar test in kernels._resolve_pairs accepts, which re-tests each
+    candidate itself. Corners come from the corner table cxy[v] = (x of corners 0-3, y of
+    corners 0-3) that `voxel_aabb` writes (the positions X[vox[v, k]] themselves).
+    Shapes: cxy (m, 8), box (m, 4).
     """
-    _check_voxel_args("pair_candidates", X, vox, box)
+    _check("pair_candidates", [("cxy", cxy, 2, types.float64), ("box", box, 2, types.float64)])
 
     def codegen(context, builder, sig, args):
-        xd, vd, bd, width = _voxel_args(context, builder, sig, args)
-        vi, vj = args[3], args[4]
-        lo = _corner_bits(builder, xd, vd, bd, width, vi, vj)
-        hi = _corner_bits(builder, xd, vd, bd, width, vj, vi)
-        both = builder.shuffle_vector(lo, hi, ir.Constant(ir.VectorType(_I32, 8), list(range(8))))
-        bits = builder.zext(builder.bitcast(both, ir.IntType(8)), _I64)
-        # bit 8: the AABBs are apart, box[vi].x0 > box[vj].x2 or box[vi].x2 < box[vj].x0 or the
-        # same in y (NaN: not apart), the scalar code's test
+        td = _data(context, builder, sig.args[0], args[0])
+        bd = _data(context, builder, sig.args[1], args[1])
+        vi, vj = args[2], args[3]
+        xi, yi = _table_row(builder, td, vi)
+        xj, yj = _table_row(builder, td, vj)
+        # lanes 0-3: corners of vi against ref vj; lanes 4-7: corners of vj against ref vi
+        px = _shuf(builder, xi, xj, list(range(8)))
+        py = _shuf(builder, yi, yj, list(range(8)))
+        r0 = [0, 0, 0, 0, 4, 4, 4, 4]  # lanes of (ref's corners 0-3 | the other's)
+        r2 = [2, 2, 2, 2, 6, 6, 6, 6]
+        c = builder.fsub(
+            builder.fmul(
+                builder.fsub(_shuf(builder, xj, xi, r2), px),
+                builder.fsub(_shuf(builder, yj, yi, r0), py),
+            ),
+            builder.fmul(
+                builder.fsub(_shuf(builder, yj, yi, r2), py),
+                builder.fsub(_shuf(builder, xj, xi, r0), px),
+            ),
+        )
         four = ir.Constant(_I64, 4)
         bi = _vload(builder, bd, builder.mul(vi, four), _V4)
         bj = _vload(builder, bd, builder.mul(vj, four), _V4)
+        eps = ir.Constant(_V4, [1e-9] * 4)
+        lo_i, lo_j = builder.fsub(bi, eps), builder.fsub(bj, eps)
+        hi_i, hi_j = builder.fadd(bi, eps), builder.fadd(bj, eps)
+
+        def ref(a_j, a_i, lane):  # ref's box entry `lane` in lanes 0-3 (vj) and 4-7 (vi)
+            return _shuf(builder, a_j, a_i, [lane] * 4 + [4 + lane] * 4)
+
+        out = builder.or_(
+            builder.or_(
+                builder.fcmp_ordered("<", px, ref(lo_j, lo_i, 0)),
+                builder.fcmp_ordered(">", px, ref(hi_j, hi_i, 2)),
+            ),
+            builder.or_(
+                builder.fcmp_ordered("<", py, ref(lo_j, lo_i, 1)),
+                builder.fcmp_ordered(">", py, ref(hi_j, hi_i, 3)),
+            ),
+        )
+        zero = builder.fcmp_ordered("==", c, ir.Constant(_V8, [0.0] * 8))
+        cand = builder.or_(zero, builder.not_(out))
+        bits = builder.zext(builder.bitcast(cand, ir.IntType(8)), _I64)
+        # bit 8: the AABBs are apart, box[vi].x0 > box[vj].x2 or box[vi].x2 < box[vj].x0 or the
+        # same in y (NaN: not apart), the scalar code's test
         gt = builder.fcmp_ordered(
             ">", _shuf(builder, bi, bi, [0, 1]), _shuf(builder, bj, bj, [2, 3])
         )  # x0 > x2', y0 > y3'
@@ -437,31 +439,50 @@ def pair_candidates(typingctx, X, vox, box, vi, vj):
         apart = builder.icmp_unsigned("!=", apart, ir.Constant(ir.IntType(2), 0))
         return builder.or_(bits, builder.shl(builder.zext(apart, _I64), ir.Constant(_I64, 8)))
 
-    return types.int64(X, vox, box, types.int64, types.int64), codegen
+    return types.int64(cxy, box, types.int64, types.int64), codegen
 
 
 @intrinsic
-def voxel_aabb(typingctx, X, vox, box, v):
+def voxel_aabb(typingctx, X, vox, box, cxy, v):
     """box[v] = (xmin, ymin, xmax, ymax) over the corners X[vox[v, 0..3]], in the scalar code's
     order (start from corner 0, then `if x < xmin: xmin = x` etc. for corners 1-3: the first of
-    equal values is kept, NaN never replaces), x and y as one pair. Shapes: X (n, 2),
-    vox (m, >= 4), box (m, 4)."""
+    equal values is kept, NaN never replaces), x and y as one pair; and the corner table row
+    cxy[v] = (x of corners 0-3, y of corners 0-3) (`pair_candidates`). Shapes: X (n, 2),
+    vox (m, >= 4), box (m, 4), cxy (m, 8)."""
     _check_voxel_args("voxel_aabb", X, vox, box)
+    _check("voxel_aabb", [("cxy", cxy, 2, types.float64)])
 
     def codegen(context, builder, sig, args):
         xd, vd, bd, width = _voxel_args(context, builder, sig, args)
-        row = builder.mul(args[3], width)
+        td = _data(context, builder, sig.args[3], args[3])
+        v = args[4]
+        row = builder.mul(v, width)
         lo = hi = None
+        qs = []
         for k in range(4):
             p = builder.load(builder.gep(vd, [builder.add(row, ir.Constant(_I64, k))]))
             q = _vload(builder, xd, builder.mul(p, _TWO), _V2)
+            qs.append(q)
             if k == 0:
                 lo = hi = q
                 continue
             lo = builder.select(builder.fcmp_ordered("<", q, lo), q, lo)
             hi = builder.select(builder.fcmp_ordered(">", q, hi), q, hi)
         out = _shuf(builder, lo, hi, [0, 1, 2, 3])
-        _vstore(builder, out, bd, builder.mul(args[3], ir.Constant(_I64, 4)))
+        _vstore(builder, out, bd, builder.mul(v, ir.Constant(_I64, 4)))
+        for half, lanes in ((0, [0, 2]), (4, [1, 3])):  # x of the 4 corners, then y
+            c4 = _shuf(
+                builder,
+                _shuf(builder, qs[0], qs[1], lanes),
+                _shuf(builder, qs[2], qs[3], lanes),
+                [0, 1, 2, 3],
+            )
+            _vstore(
+                builder,
+                c4,
+                td,
+                builder.add(builder.mul(v, ir.Constant(_I64, 8)), ir.Constant(_I64, half)),
+            )
         return context.get_dummy_value()
 
-    return types.void(X, vox, box, types.int64), codegen
+    return types.void(X, vox, box, cxy, types.int64), codegen
