@@ -31,6 +31,52 @@ import math
 import torch
 
 _FUSED_LINEAR_RELU = True  # the feed-forward's first linear and ReLU as one oneDNN op
+_NUMBA_COPIES = True  # the head-major copies as numba loops (CPU)
+_INPLACE_ADDMM = True  # the backward's residual products accumulate into the residual's gradient
+_KERNELS = None
+
+
+def _kernels():
+    """The numba copies between the token-major rows and the head-major blocks (compiled, cached,
+    on first use). torch's strided copy moves these 8-value runs at about half the speed of a
+    plain copy; a loop over the runs moves them at about a plain copy's (measured on one core)."""
+    global _KERNELS
+    if _KERNELS is None:
+        import numba as nb
+
+        opts = {"nogil": True, "cache": True, "boundscheck": False}
+
+        @nb.njit(**opts)
+        def qkv_to_blocks(src, dst):  # (b, t, 3, h, e) -> (3, b, h, t, e)
+            nb_, nt, nj, nh, ne = src.shape
+            for b in range(nb_):
+                for t in range(nt):
+                    for j in range(nj):
+                        for h in range(nh):
+                            for e in range(ne):
+                                dst[j, b, h, t, e] = src[b, t, j, h, e]
+
+        @nb.njit(**opts)
+        def blocks_to_qkv(src, dst):  # (3, b, h, t, e) -> (b, t, 3, h, e)
+            nj, nb_, nh, nt, ne = src.shape
+            for b in range(nb_):
+                for t in range(nt):
+                    for j in range(nj):
+                        for h in range(nh):
+                            for e in range(ne):
+                                dst[b, t, j, h, e] = src[j, b, h, t, e]
+
+        @nb.njit(**opts)
+        def swap12(src, dst):  # (b, x, y, e) -> (b, y, x, e)
+            nb_, nx, ny, ne = src.shape
+            for b in range(nb_):
+                for y in range(ny):
+                    for x in range(nx):
+                        for e in range(ne):
+                            dst[b, y, x, e] = src[b, x, y, e]
+
+        _KERNELS = {"to_blocks": qkv_to_blocks, "from_blocks": blocks_to_qkv, "swap12": swap12}
+    return _KERNELS
 
 
 class TxParams:
@@ -144,6 +190,7 @@ class _Workspace:
             and like.device.type == "cpu"
             and torch.backends.mkldnn.is_available()
         )
+        self.kernels = _kernels() if _NUMBA_COPIES and like.device.type == "cpu" else None
 
     def grad(self, param):
         """This block's gradient buffer of `param` (created on first use)."""
@@ -199,7 +246,12 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         blocks = sv["blocks"]
         if ws.fused:
             qkv = torch.ops.mkldnn._linear_pointwise(x, w_in, b_in, "none", [], "")
-            blocks.view(3, b, h, t, hd).copy_(qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4))
+            if ws.kernels is not None and qkv.is_contiguous():
+                ws.kernels["to_blocks"](
+                    qkv.numpy().reshape(b, t, 3, h, hd), blocks.numpy().reshape(3, b, h, t, hd)
+                )
+            else:
+                blocks.view(3, b, h, t, hd).copy_(qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4))
         else:
             qkv = torch.mm(x, w_in.t(), out=ws.qkv)
             torch.add(
@@ -215,7 +267,10 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
             aten._softmax.out(att.clone(), -1, False, out=att)
         torch.bmm(att, v, out=ws.o)  # (b * heads, t, hd)
         a = sv["a"]
-        a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
+        if ws.kernels is not None:
+            ws.kernels["swap12"](ws.o.numpy().reshape(b, h, t, hd), a.numpy().reshape(b, t, h, hd))
+        else:
+            a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
         w_o, b_o = lp["out"]
         if ws.fused:
             r1 = sv["r1"] = torch.ops.mkldnn._linear_pointwise.binary(a, x, w_o, b_o, "add")
@@ -321,14 +376,18 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             w1, b1 = lp["ff1"]
             torch.mm(df1.t(), sv["y1"], out=gbuf(w1))
             torch.mv(df1.t(), ws.ones, out=gbuf(b1))
-            dy1 = torch.addmm(dr2, df1, w1, out=ws.dy1)
+            dy1 = torch.addmm(dr2, df1, w1, out=dr2 if _INPLACE_ADDMM else ws.dy1)
             dr1 = _layer_norm_backward(dy1, lp, sv, "1", d, put)
             w_o, b_o = lp["out"]
             torch.mm(dr1.t(), sv["a"], out=gbuf(w_o))
             torch.mv(dr1.t(), ws.ones, out=gbuf(b_o))
             da = torch.mm(dr1, w_o, out=ws.da)  # (m, d)
             do = ws.do
-            do.view(b, h, t, hd).copy_(da.view(b, t, h, hd).transpose(1, 2))
+            if ws.kernels is not None:
+                rows, heads = da.numpy().reshape(b, t, h, hd), do.numpy().reshape(b, h, t, hd)
+                ws.kernels["swap12"](rows, heads)
+            else:
+                do.view(b, h, t, hd).copy_(da.view(b, t, h, hd).transpose(1, 2))
             blocks, att, dblocks = sv["blocks"], sv["att"], ws.dblocks
             q, k, v = blocks[0], blocks[1], blocks[2]
             torch.bmm(att.transpose(1, 2), do, out=dblocks[2])  # dV
@@ -337,11 +396,16 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             torch.baddbmm(dblocks[0], ds, k, beta=0.0, alpha=scale, out=dblocks[0])  # dQ
             torch.baddbmm(dblocks[1], ds.transpose(1, 2), q, beta=0.0, alpha=scale, out=dblocks[1])
             dqkv = ws.dqkv
-            dqkv.view(b, t, 3, h, hd).copy_(dblocks.view(3, b, h, t, hd).permute(1, 3, 0, 2, 4))
+            if ws.kernels is not None:
+                ws.kernels["from_blocks"](
+                    dblocks.numpy().reshape(3, b, h, t, hd), dqkv.numpy().reshape(b, t, 3, h, hd)
+                )
+            else:
+                dqkv.view(b, t, 3, h, hd).copy_(dblocks.view(3, b, h, t, hd).permute(1, 3, 0, 2, 4))
             w_in, b_in = lp["in"]
             torch.mm(dqkv.t(), x, out=gbuf(w_in))
             torch.mv(dqkv.t(), ws.ones, out=gbuf(b_in))
-            dx = torch.addmm(dr1, dqkv, w_in, out=ws.dx)
+            dx = torch.addmm(dr1, dqkv, w_in, out=dr1 if _INPLACE_ADDMM else ws.dx)
         de = dx.mul_(math.sqrt(d))
         torch.mm(de.t(), tok, out=gbuf(we))
         torch.mv(de.t(), ws.ones, out=gbuf(be))
