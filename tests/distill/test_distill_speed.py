@@ -20,6 +20,7 @@ from morphdistill.distill.train import (
     checkpoint_path,
     mlp_layers,
     read_metrics,
+    torch_threads,
     train,
 )
 
@@ -165,6 +166,10 @@ def test_tx_predict_equals_the_model(dataset):
         got = tx_predict(p, x, chunk=chunk)
         assert got.shape == ref.shape == (300, 25)
         assert float((got - ref).abs().max()) <= 1e-5
+    with torch_threads(1):  # each chunk on one torch thread, as on the split's threads
+        one = tx_predict(p, x, chunk=64)
+    for threads in (2, 3):  # chunks handed out to threads in turn: the same values
+        assert torch.equal(tx_predict(p, x, chunk=64, threads=threads), one)
 
 
 def test_only_the_mlp_students_get_the_closed_form():

@@ -535,7 +535,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
 
         from morphdistill.distill.tx_backward import tx_predict
 
-        vkw["predict"] = partial(tx_predict, batches.tx)
+        vkw["predict"] = partial(tx_predict, batches.tx, threads=batches.tx_threads)
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(BATCH_KEY,)))
     step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
 

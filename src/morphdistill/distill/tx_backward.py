@@ -33,6 +33,8 @@ import torch
 _FUSED_LINEAR_RELU = True  # the feed-forward's first linear and ReLU as one oneDNN op
 _NUMBA_COPIES = True  # the head-major copies as numba loops (CPU)
 _INPLACE_ADDMM = True  # the backward's residual products accumulate into the residual's gradient
+_EMBED_FROM_QKV = True  # the embedding's gradient without the first layer's input gradient
+_MM_FORWARD = True  # the forward's products as MKL's on transposed weights, numba epilogues
 _KERNELS = None
 
 
@@ -57,6 +59,31 @@ def _kernels():
                                 dst[j, b, h, t, e] = src[b, t, j, h, e]
 
         @nb.njit(**opts)
+        def qkv_bias_to_blocks(src, bias, dst):  # (b, t, 3, h, e) + (3, h, e) -> (3, b, h, t, e)
+            nb_, nt, nj, nh, ne = src.shape
+            for b in range(nb_):
+                for t in range(nt):
+                    for j in range(nj):
+                        for h in range(nh):
+                            for e in range(ne):
+                                dst[j, b, h, t, e] = src[b, t, j, h, e] + bias[j, h, e]
+
+        @nb.njit(**opts)
+        def bias_relu_(x, bias):  # x (m, n) = relu(x + bias), in place
+            m, n = x.shape
+            for r in range(m):
+                for c in range(n):
+                    v = x[r, c] + bias[c]
+                    x[r, c] = v if v > 0 else 0
+
+        @nb.njit(**opts)
+        def bias_residual_(x, bias, res):  # x (m, n) = (x + bias) + res, in place
+            m, n = x.shape
+            for r in range(m):
+                for c in range(n):
+                    x[r, c] = (x[r, c] + bias[c]) + res[r, c]
+
+        @nb.njit(**opts)
         def blocks_to_qkv(src, dst):  # (3, b, h, t, e) -> (b, t, 3, h, e)
             nj, nb_, nh, nt, ne = src.shape
             for b in range(nb_):
@@ -75,7 +102,14 @@ def _kernels():
                         for e in range(ne):
                             dst[b, y, x, e] = src[b, x, y, e]
 
-        _KERNELS = {"to_blocks": qkv_to_blocks, "from_blocks": blocks_to_qkv, "swap12": swap12}
+        _KERNELS = {
+            "to_blocks": qkv_to_blocks,
+            "bias_to_blocks": qkv_bias_to_blocks,
+            "bias_relu_": bias_relu_,
+            "bias_residual_": bias_residual_,
+            "from_blocks": blocks_to_qkv,
+            "swap12": swap12,
+        }
     return _KERNELS
 
 
@@ -105,6 +139,22 @@ class TxParams:
                     "ln2": (layer.norm2.weight, layer.norm2.bias, layer.norm2.eps),
                 }
             )
+        self.transposed = None  # per layer {name: weight.t() contiguous}, set by `refresh`
+
+    def refresh(self) -> None:
+        """Copy each layer's weights transposed (in, out, ff1, ff2: (d_in, d_out) contiguous),
+        before each step: MKL's products with such a right operand ran 10-25% faster on these
+        shapes than with the weight's transposed view (one core, float32)."""
+        with torch.no_grad():
+            if self.transposed is None:
+                self.transposed = [
+                    {k: lp[k][0].t().contiguous() for k in ("in", "out", "ff1", "ff2")}
+                    for lp in self.layers
+                ]
+                return
+            for lt, lp in zip(self.transposed, self.layers, strict=True):
+                for k, w in lt.items():
+                    w.copy_(lp[k][0].t())
 
 
 def tx_params(model) -> TxParams | None:
@@ -244,7 +294,17 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         # (m, 3d): q | k | v, each (heads, hd), copied into head-major blocks (3, b * heads,
         # t, hd): contiguous batched products
         blocks = sv["blocks"]
-        if ws.fused:
+        mmf = ws.kernels is not None and ws.fused and _MM_FORWARD
+        if mmf:
+            kn = ws.kernels
+            lt = p.transposed[i]
+            qkv = torch.mm(x, lt["in"], out=ws.qkv)
+            kn["bias_to_blocks"](
+                qkv.numpy().reshape(b, t, 3, h, hd),
+                b_in.detach().numpy().reshape(3, h, hd),
+                blocks.numpy().reshape(3, b, h, t, hd),
+            )
+        elif ws.fused:
             qkv = torch.ops.mkldnn._linear_pointwise(x, w_in, b_in, "none", [], "")
             if ws.kernels is not None and qkv.is_contiguous():
                 ws.kernels["to_blocks"](
@@ -272,7 +332,10 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         else:
             a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
         w_o, b_o = lp["out"]
-        if ws.fused:
+        if mmf:
+            r1 = torch.mm(a, lt["out"], out=sv["r1"])
+            kn["bias_residual_"](r1.numpy(), b_o.detach().numpy(), x.numpy())
+        elif ws.fused:
             r1 = sv["r1"] = torch.ops.mkldnn._linear_pointwise.binary(a, x, w_o, b_o, "add")
         else:
             r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
@@ -281,12 +344,18 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
         sv["y1"] = y1
         w1, b1 = lp["ff1"]
-        if ws.fused:  # oneDNN's linear with the bias and ReLU in its epilogue: one pass
+        if mmf:
+            f1 = torch.mm(y1, lt["ff1"], out=sv["f1"])
+            kn["bias_relu_"](f1.numpy(), b1.detach().numpy())
+        elif ws.fused:  # oneDNN's linear with the bias and ReLU in its epilogue: one pass
             f1 = sv["f1"] = torch.ops.mkldnn._linear_pointwise(y1, w1, b1, "relu", [], "")
         else:
             f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
         w2, b2 = lp["ff2"]
-        if ws.fused:  # the bias and the residual in oneDNN's epilogue
+        if mmf:
+            r2 = sv["r2"] = torch.mm(f1, lt["ff2"], out=sv["r2"])
+            kn["bias_residual_"](r2.numpy(), b2.detach().numpy(), y1.numpy())
+        elif ws.fused:  # the bias and the residual in oneDNN's epilogue
             r2 = sv["r2"] = torch.ops.mkldnn._linear_pointwise.binary(f1, y1, w2, b2, "add")
         else:
             r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
@@ -296,23 +365,42 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
     return x, inputs
 
 
-def tx_predict(p: TxParams, tokens, chunk: int = 256):
+def tx_predict(p: TxParams, tokens, chunk: int = 256, threads: int = 1):
     """`GlobalTx(tokens)` (B, 25) for tokens (B, 25, 9), by the written-out forward (float32 on the
-    CPU: validation), `chunk` samples at a time (bounded buffers)."""
+    CPU: validation), `chunk` samples at a time (bounded buffers). `threads` > 1 hands the chunks
+    out in turn to that many threads of one torch thread each (as `tx_backward`'s split); each
+    chunk is computed the same way on any thread, so the result does not depend on `threads`."""
     from morphdistill.controllers.models import ACTION_OFFSET
 
-    with torch.no_grad():
-        out = []
-        for s in range(0, len(tokens), chunk):
-            part = tokens[s : s + chunk]
+    def run(k: int) -> None:
+        for c in range(k, len(out), threads):
+            part = tokens[c * chunk : (c + 1) * chunk]
             b, t, _ = part.shape
-            key = ("eval", b)
+            key = ("eval", k, b)
             ws = p.ws.get(key)
             if ws is None or ws.key != (b, t, part.dtype, part.device):
                 ws = p.ws[key] = _Workspace(p, b, t, part, layers=1)
-            x, _ = _forward(p, ws, part, keep=False)
-            wh, bh = p.head
-            out.append(torch.addmm(bh, x, wh.t()).view(b, t).sigmoid_().add_(ACTION_OFFSET))
+            with torch.no_grad():  # (per thread)
+                x, _ = _forward(p, ws, part, keep=False)
+                wh, bh = p.head
+                out[c] = torch.addmm(bh, x, wh.t()).view(b, t).sigmoid_().add_(ACTION_OFFSET)
+
+    with torch.no_grad():
+        p.refresh()
+        out = [None] * -(-len(tokens) // chunk)
+        threads = max(1, min(int(threads), len(out)))
+        if threads == 1:
+            run(0)
+        else:
+            jobs = [_pool(p, threads).submit(run, k) for k in range(1, threads)]
+            before = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                run(0)
+                for job in jobs:
+                    job.result()
+            finally:
+                torch.set_num_threads(before)
         return torch.cat(out) if len(out) != 1 else out[0]
 
 
@@ -365,7 +453,9 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
         torch.mm(gz.t(), x, out=gbuf(wh))
         torch.sum(gz, 0, out=gbuf(bh))
         dx = torch.mm(gz, wh, out=ws.dx)  # (m, d)
-        for lp, sv, x in zip(reversed(p.layers), reversed(ws.saved), reversed(inputs), strict=True):
+        mmf = ws.kernels is not None and ws.fused and _MM_FORWARD
+        for i in reversed(range(len(p.layers))):
+            lp, sv, x = p.layers[i], ws.saved[i], inputs[i]
             dr2 = _layer_norm_backward(dx, lp, sv, "2", d, put)
             w2, b2 = lp["ff2"]
             f1 = sv["f1"]
@@ -404,12 +494,33 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
                 dqkv.view(b, t, 3, h, hd).copy_(dblocks.view(3, b, h, t, hd).permute(1, 3, 0, 2, 4))
             w_in, b_in = lp["in"]
             torch.mm(dqkv.t(), x, out=gbuf(w_in))
-            torch.mv(dqkv.t(), ws.ones, out=gbuf(b_in))
-            dx = torch.addmm(dr1, dqkv, w_in, out=dr1 if _INPLACE_ADDMM else ws.dx)
-        de = dx.mul_(math.sqrt(d))
-        torch.mm(de.t(), tok, out=gbuf(we))
-        torch.mv(de.t(), ws.ones, out=gbuf(be))
+            gb_in = torch.mv(dqkv.t(), ws.ones, out=gbuf(b_in))
+            if _EMBED_FROM_QKV and lp is p.layers[0]:
+                break  # the first layer's input gradient is needed only for the embedding's
+            w_in_ = p.transposed[i]["in"].t() if mmf else w_in  # the same values, faster here
+            dx = torch.addmm(dr1, dqkv, w_in_, out=dr1 if _INPLACE_ADDMM else ws.dx)
+        if _EMBED_FROM_QKV:
+            # embedding: de = sqrt(d) (dr1 + dqkv w_in), so de^T tok = sqrt(d) (dr1^T tok +
+            # w_in^T (dqkv^T tok)): products with 9 columns instead of (m, 3d) x (3d, d)
+            gwe = torch.mm(dr1.t(), tok, out=gbuf(we))
+            gwe.addmm_(w_in.t(), torch.mm(dqkv.t(), tok)).mul_(math.sqrt(d))
+            gbe = torch.mv(dr1.t(), ws.ones, out=gbuf(be))
+            gbe.addmv_(w_in.t(), gb_in).mul_(math.sqrt(d))
+        else:
+            de = dx.mul_(math.sqrt(d))
+            torch.mm(de.t(), tok, out=gbuf(we))
+            torch.mv(de.t(), ws.ones, out=gbuf(be))
     return loss
+
+
+def _pool(p: TxParams, threads: int):
+    """The `threads - 1` helper threads of `p` (one torch thread each), created on first use."""
+    if p.pool is None or p.pool_size != threads:
+        from concurrent.futures import ThreadPoolExecutor
+
+        one = {"initializer": torch.set_num_threads, "initargs": (1,)}
+        p.pool, p.pool_size = ThreadPoolExecutor(threads - 1, **one), threads
+    return p.pool
 
 
 def tx_backward(p: TxParams, tokens, y, mask=None, threads: int = 1):
@@ -422,18 +533,15 @@ def tx_backward(p: TxParams, tokens, y, mask=None, threads: int = 1):
     hand-off per step instead of OpenMP's at every op. The caller keeps torch at one thread."""
     with torch.no_grad():
         norm = y.numel() if mask is None else mask.sum().clamp_min(1.0)
+        p.refresh()
         threads = max(1, min(int(threads), len(tokens)))
         if threads == 1:
             return _pass(p, 0, tokens, y, mask, norm)
-        if p.pool is None or p.pool_size != threads:
-            from concurrent.futures import ThreadPoolExecutor
-
-            one = {"initializer": torch.set_num_threads, "initargs": (1,)}
-            p.pool, p.pool_size = ThreadPoolExecutor(threads - 1, **one), threads
+        pool = _pool(p, threads)
         parts = [torch.tensor_split(a, threads) if a is not None else [None] * threads
                  for a in (tokens, y, mask)]  # fmt: skip
         jobs = [
-            p.pool.submit(_pass, p, k, parts[0][k], parts[1][k], parts[2][k], norm)
+            pool.submit(_pass, p, k, parts[0][k], parts[1][k], parts[2][k], norm)
             for k in range(1, threads)
         ]
         loss = _pass(p, 0, parts[0][0], parts[1][0], parts[2][0], norm)
