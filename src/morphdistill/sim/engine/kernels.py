@@ -254,10 +254,9 @@ def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, h
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _aabbs(pos, vox, b, lst, n, box, cxy):
-    """Boxel::get_bounding_box of the voxels lst[:n] into box[v] = (xmin, ymin, xmax, ymax),
-    and their corner table rows cxy[v] (simd.voxel_aabb)."""
-    voxb = vox[b]
+def _aabbs(pos, voxb, lst, n, box, cxy):
+    """Boxel::get_bounding_box of the voxels lst[:n] (rows of voxb = vox[b]) into
+    box[v] = (xmin, ymin, xmax, ymax), and their corner table rows cxy[v] (simd.voxel_aabb)."""
     for q in range(n):
         voxel_aabb(pos, voxb, box, cxy, lst[q])
 
@@ -516,31 +515,18 @@ def _verlet_ready(
     )  # fmt: skip
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _resolve_pairs(pv, pm, n, times, vox, b, box, cxy, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
-    """resolve_boxel_collisions both ways for the listed voxel pairs whose AABBs overlap, in
-    list order: main pv[w, 0] / ref pv[w, 1], then the converse (`_resolve_boxels` twice).
-
-    pm[w] bits 0-3 / 4-7: the corners of the first / second voxel that are not corners of the
-    other (the corners `_resolve_boxels` tests, in its order); bit 8 marks a pair whose overlap
-    counts for instability. One call per list: numba's inlined helpers cost ~10 ns per call in
-    reference counting, so the per-pair code is written out here. Returns (nh, number of
-    overlapping pairs with bit 8).
-    """
-    count = 0
-    for w in range(n):
-        vi = np.uint64(pv[w, 0])
-        vj = np.uint64(pv[w, 1])
-        # the AABB test and the corners that can pass the test below, in one (simd.py)
-        cand = pair_candidates(cxy, box, vi, vj)
-        if cand >> 8:
-            continue  # AABBs apart
-        mk = pm[w]
-        if mk >> 8:
-            count += 1
-        mk &= cand
-        if mk == 0:
-            continue
+@njit(cache=True, error_model="numpy")
+def _candidate_hits(cand, nc, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
+    """The scalar corner tests of the candidate pairs cand[:nc] = (vi, vj, mk, times) that
+    `_resolve_pairs` recorded, in order: main vi / ref vj for the corners in mk bits 0-3, then
+    the converse for bits 4-7; hits recorded in order (applied by `_apply_hits` when the buffer
+    is full and by the caller after the last list). The tests read positions and AABBs only,
+    which the contact passes do not change, so deferring them changes nothing. Returns nh."""
+    for w in range(nc):
+        vi = np.uint64(cand[w, 0])
+        vj = np.uint64(cand[w, 1])
+        mk = cand[w, 2]
+        times = cand[w, 3]
         for side in range(2):
             if side == 0:
                 mv = vi
@@ -575,18 +561,50 @@ def _resolve_pairs(pv, pm, n, times, vox, b, box, cxy, pos, vt, e_a, e_b, e_surf
                 hits[nh, 3] = rv
                 hits[nh, 4] = times
                 nh += 1
-    return nh, count
+    return nh
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _resolve_pairs(pv, pm, n, times, box, cxy, cand, nc):
+    """resolve_boxel_collisions both ways for the listed voxel pairs whose AABBs overlap, in
+    list order: main pv[w, 0] / ref pv[w, 1], then the converse (`_resolve_boxels` twice).
+
+    pm[w] bits 0-3 / 4-7: the corners of the first / second voxel that are not corners of the
+    other (the corners `_resolve_boxels` tests, in its order); bit 8 marks a pair whose overlap
+    counts for instability. The pairs with a candidate corner (rare) are appended to
+    cand[nc:] as (vi, vj, candidate mask, times) for `_candidate_hits`. Branch-free per pair
+    and without calls: a call (or a slice) in an inlined helper keeps numba's reference counts
+    of its array arguments (atomic, ~100 ns per helper call), which LLVM prunes otherwise.
+    Returns (nc, number of overlapping pairs with bit 8).
+    """
+    count = 0
+    for w in range(n):
+        vi = pv[w, 0]
+        vj = pv[w, 1]
+        # the AABB test and the corners that can pass the scalar test, in one (simd.py)
+        c = pair_candidates(cxy, box, np.uint64(vi), np.uint64(vj))
+        ov = 1 - (c >> 8)  # 1: the AABBs overlap
+        mk = pm[w]
+        count += ov & (mk >> 8)
+        mk &= c & -ov  # candidate corners among those tested; none if apart
+        if mk & 255:
+            cand[nc, 0] = vi
+            cand[nc, 1] = vj
+            cand[nc, 2] = mk
+            cand[nc, 3] = times
+            nc += 1
+    return nc, count
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _terrain_pairs(
     b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols, cmin, cmax, pmax,
-    smin, tp, tm, vox, cxy, pos, vt, e_a, e_b, e_surf, cf, hits, nh,
+    smin, tp, tm, cxy, cand, nc,
 ):  # fmt: skip
     """Robot-terrain contacts: every (robot surface voxel, terrain surface voxel) pair whose AABBs
     overlap, found by `_scan_columns`' exact column scan in its order, collected in tp and
     resolved in that order by `_resolve_pairs` (robot and terrain share no points: all corners
-    tested, tm = 255). Returns nh."""
+    tested, tm = 255), candidates appended to cand[nc:]. Returns nc."""
     n = 0
     cap = tp.shape[0]
     for q in range(nrs):
@@ -615,34 +633,15 @@ def _terrain_pairs(
                         if y0 > box[vj, 3] or y1 < box[vj, 1]:
                             continue
                         if n == cap:
-                            nh, _ = _resolve_pairs(
-                                tp,
-                                tm,
-                                n,
-                                1,
-                                vox,
-                                b,
-                                box,
-                                cxy,
-                                pos,
-                                vt,
-                                e_a,
-                                e_b,
-                                e_surf,
-                                cf,
-                                hits,
-                                nh,
-                            )
+                            nc, _ = _resolve_pairs(tp, tm, n, 1, box, cxy, cand, nc)
                             n = 0
                         tp[n, 0] = vi
                         tp[n, 1] = vj
                         n += 1
                 c = c - 1 if side == 0 else c + 1
     if n > 0:
-        nh, _ = _resolve_pairs(
-            tp, tm, n, 1, vox, b, box, cxy, pos, vt, e_a, e_b, e_surf, cf, hits, nh
-        )
-    return nh
+        nc, _ = _resolve_pairs(tp, tm, n, 1, box, cxy, cand, nc)
+    return nc
 
 
 # Robot self-contact pairs: the table of every unordered pair of robot surface voxels (in the
@@ -855,20 +854,37 @@ def _robot_env(
     pmax = colb[b, 2]
     smin = colb[b, 3]
     ty = colb[b, 4]
+    # candidate pairs of one update (`_resolve_pairs`): at most every self pair, every
+    # (robot, terrain) surface voxel pair and the whole terrain list
+    cand = np.empty((n_sp[b] + nrs * nts + vl_pv.shape[1] + 1, 4), dtype=np.int64)
+    # the views the update loop uses, made once (a view made in the loop costs reference counts)
+    voxb = vox[b]
+    rsb = rs[b]
+    tsb = ts[b]
+    csb = col_start[b]
+    clb = col_len[b]
+    cvb = col_vox[b]
+    slpv = sl_pv[b]
+    slpm = sl_pm[b]
+    vlpv = vl_pv[b]
+    vlpm = vl_pm[b]
+    fx_ = fixed[b]
+    lo2b = lo2[b]
+    hi2b = hi2[b]
 
     n_steps = n_updates // UPDATES_PER_STEP
     for step in range(n_steps):
         for _update in range(UPDATES_PER_STEP):
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
-            _aabbs(X, vox, b, rs[b], nrs, box, cxy)
+            _aabbs(X, voxb, rsb, nrs, box, cxy)
             if any_moving[b]:
-                _aabbs(X, vox, b, tmov, ntmov, box, cxy)
+                _aabbs(X, voxb, tmov, ntmov, box, cxy)
                 _column_bounds(
                     box,
-                    ts[b],
-                    col_start[b],
-                    col_len[b],
-                    col_vox[b],
+                    tsb,
+                    csb,
+                    clb,
+                    cvb,
                     ncols,
                     cmin,
                     cmax,
@@ -877,8 +893,11 @@ def _robot_env(
                     ty,
                 )
             # cf rows of integrated points are 0 here (zeros, then each update's stage 3); the
-            # other rows are scratch (never read)
+            # other rows are scratch (never read). The pair passes record the pairs with a
+            # candidate corner (rare) in cand, in order; `_candidate_hits` tests them after the
+            # last list and records the hits, `_apply_hits` resolves them in that order.
             nh = 0
+            ncand = 0
             # robot self-contacts: each unordered overlapping pair is visited twice by evogym's
             # tree traversal, each visit testing both directions -> every force counted twice.
             # The same pass counts evogym's instability test (is_any_robot_self_colliding):
@@ -887,15 +906,13 @@ def _robot_env(
             _self_list_ready(
                 b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_ref, sl_valid
             )
-            nh, cnt = _resolve_pairs(
-                sl_pv[b], sl_pm[b], sl_n[b], 2, vox, b, box, cxy, X, VT, sa, sb, surf, cf, hits, nh
-            )
+            ncand, cnt = _resolve_pairs(slpv, slpm, sl_n[b], 2, box, cxy, cand, ncand)
             count = 2 * cnt
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
             if ncols > 0:
-                nh = _terrain_pairs(
+                ncand = _terrain_pairs(
                     b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols,
-                    cmin, cmax, pmax, smin, tp, tm, vox, cxy, X, VT, sa, sb, surf, cf, hits, nh,
+                    cmin, cmax, pmax, smin, tp, tm, cxy, cand, ncand,
                 )  # fmt: skip
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
@@ -904,11 +921,13 @@ def _robot_env(
                     ncols, vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
                 ):  # fmt: skip
                     # the candidate list holds every pair the column scan can find, in its order
-                    nh, _ = _resolve_pairs(
-                        vl_pv[b], vl_pm[b], vl_meta[b, 2], 2, vox, b, box, cxy, X, VT, sa, sb,
-                        surf, cf, hits, nh,
-                    )  # fmt: skip
+                    ncand, _ = _resolve_pairs(vlpv, vlpm, vl_meta[b, 2], 2, box, cxy, cand, ncand)
                 else:
+                    # the column scan records hits directly: the earlier lists' first
+                    nh = _candidate_hits(
+                        cand, ncand, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh
+                    )
+                    ncand = 0
                     for q in range(nts):
                         if t_relevant[b, q]:
                             nh = _scan_columns(
@@ -939,6 +958,8 @@ def _robot_env(
                                 nh,
                             )
 
+            if ncand > 0:
+                nh = _candidate_hits(cand, ncand, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh)
             if nh > 0:
                 _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
 
@@ -946,20 +967,25 @@ def _robot_env(
             # ---- step_rk4 (contacts frozen; fixed points move inside the stages). The stage
             # state (Xs, Vs) of integrated points is (X, Vv) here: copied at the start, then
             # left so by the last update's stage 3 and `update_true_vel` (Xs = X).
-            fx_ = fixed[b]
-            for stage in range(4):
-                kc = k1 if stage == 0 else (k2 if stage == 1 else k3)
-                _slope(
-                    Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, stage, X, Vv, k1, k2,
-                    k3, kc, fx_,
-                )  # fmt: skip
+            # four stages written out: constant stages, no array chosen per stage (which
+            # costs reference counts)
+            _slope(
+                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 0, X, Vv, k1, k2, k3, k1, fx_
+            )
+            _slope(
+                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 1, X, Vv, k1, k2, k3, k2, fx_
+            )
+            _slope(
+                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 2, X, Vv, k1, k2, k3, k3, fx_
+            )
+            _slope(
+                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 3, X, Vv, k1, k2, k3, k3, fx_
+            )
 
             # ---- resolve_edge_constraints: Jacobi +-25 % on all springs, then rigid +-3 %
             # (exact shortcut: d^2 well inside the band cannot give a stress past a threshold;
             # zero corrections are skipped, x - 0.0 == x)
             nc = 0
-            lo2b = lo2[b]
-            hi2b = hi2[b]
             for s0 in range(0, ns, 4):
                 # four springs' d^2 band test at a time (simd.py); the rest as before
                 outside = 15
@@ -1341,7 +1367,7 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
     """Terrain voxel AABBs, corner table rows and column bounds from the current positions
     (after reset)."""
     for b in range(pos.shape[0]):
-        _aabbs(pos[b], vox, b, ts[b], n_ts[b], boxes[b], corners[b])
+        _aabbs(pos[b], vox[b], ts[b], n_ts[b], boxes[b], corners[b])
         _column_bounds(
             boxes[b],
             ts[b],

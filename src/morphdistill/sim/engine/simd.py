@@ -357,29 +357,71 @@ def _voxel_args(context, builder, sig, args):
     return xd, vd, bd, builder.extract_value(vox_arr.shape, 1)
 
 
-_V8 = ir.VectorType(_F64, 8)
+TABLE_WIDTH = 12  # corner table row: x of corners 0-3, y of corners 0-3, the widened AABB
+WIDEN = 1e-9  # the corner pre-test's slack (kernels._resolve_pairs)
 
 
-def _table_row(builder, td, v):
-    """Voxel v's corners from the corner table: (x of corners 0-3, y of corners 0-3)."""
-    row = builder.mul(v, ir.Constant(_I64, 8))
-    return (
-        _vload(builder, td, row, _V4),
-        _vload(builder, td, builder.add(row, ir.Constant(_I64, 4)), _V4),
+def _bcast(builder, base, idx):
+    """The double base[idx] in all 4 lanes (one broadcast load)."""
+    x = builder.load(builder.gep(base, [idx]), align=8)
+    v = builder.insert_element(ir.Constant(_V4, ir.Undefined), x, ir.Constant(_I32, 0))
+    return _shuf(builder, v, v, [0, 0, 0, 0])
+
+
+def _corner_side(builder, td, mv, rv):
+    """<4 x i1>: the candidate corners of voxel mv against voxel rv (see `pair_candidates`)."""
+    w = ir.Constant(_I64, TABLE_WIDTH)
+    m = builder.mul(mv, w)
+    r = builder.mul(rv, w)
+
+    def at(row, j):
+        return builder.add(row, ir.Constant(_I64, j))
+
+    px = _vload(builder, td, m, _V4)
+    py = _vload(builder, td, at(m, 4), _V4)
+    # c = (r2 - p).x * (r0 - p).y - (r2 - p).y * (r0 - p).x
+    c = builder.fsub(
+        builder.fmul(
+            builder.fsub(_bcast(builder, td, at(r, 2)), px),
+            builder.fsub(_bcast(builder, td, at(r, 4)), py),
+        ),
+        builder.fmul(
+            builder.fsub(_bcast(builder, td, at(r, 6)), py),
+            builder.fsub(_bcast(builder, td, r), px),
+        ),
     )
+    out = builder.or_(
+        builder.or_(
+            builder.fcmp_ordered("<", px, _bcast(builder, td, at(r, 8))),
+            builder.fcmp_ordered(">", px, _bcast(builder, td, at(r, 10))),
+        ),
+        builder.or_(
+            builder.fcmp_ordered("<", py, _bcast(builder, td, at(r, 9))),
+            builder.fcmp_ordered(">", py, _bcast(builder, td, at(r, 11))),
+        ),
+    )
+    zero = builder.fcmp_ordered("==", c, ir.Constant(_V4, [0.0] * 4))
+    return builder.or_(zero, builder.not_(out))
+
+
+def _opaque(builder, x):
+    """x (i64) through an empty inline asm: LLVM cannot see where it came from, so it does not
+    merge the two sides' 4-lane tests into 8-lane vectors assembled by lane shuffles (which the
+    x86 backend does otherwise, and which is slower: the shuffles all run on one port)."""
+    fnty = ir.FunctionType(_I64, [_I64])
+    return builder.asm(fnty, "", "=r,0", [x], side_effect=False)
 
 
 @intrinsic
 def pair_candidates(typingctx, cxy, box, vi, vj):
     """Bit 8: the AABBs box[vi], box[vj] are apart (kernels._resolve_pairs' test, NaN is not
     apart). Bits 0-3: the corners k of voxel vi that might collide with voxel vj, bits 4-7: the
-    converse, all eight in one 8-lane test. A corner p of mv might collide with rv if the cross
-    product c = (r2 - p).x * (r0 - p).y - (r2 - p).y * (r0 - p).x (r0, r2: rv's corners 0 and 2)
-    is 0, or p is not outside rv's AABB box[rv] widened by 1e-9 (NaN included): a superset of
-    the corners the scalar test in kernels._resolve_pairs accepts, which re-tests each
-    candidate itself. Corners come from the corner table cxy[v] = (x of corners 0-3, y of
-    corners 0-3) that `voxel_aabb` writes (the positions X[vox[v, k]] themselves).
-    Shapes: cxy (m, 8), box (m, 4).
+    converse. A corner p of mv might collide with rv if the cross product
+    c = (r2 - p).x * (r0 - p).y - (r2 - p).y * (r0 - p).x (r0, r2: rv's corners 0 and 2) is 0,
+    or p is not outside rv's AABB box[rv] widened by 1e-9 (NaN included): a superset of the
+    corners the scalar test in kernels._resolve_pairs accepts, which re-tests each candidate
+    itself. Corners and widened AABBs come from the corner table cxy that `voxel_aabb` writes.
+    Shapes: cxy (m, 12), box (m, 4).
     """
     _check("pair_candidates", [("cxy", cxy, 2, types.float64), ("box", box, 2, types.float64)])
 
@@ -387,53 +429,26 @@ def pair_candidates(typingctx, cxy, box, vi, vj):
         td = _data(context, builder, sig.args[0], args[0])
         bd = _data(context, builder, sig.args[1], args[1])
         vi, vj = args[2], args[3]
-        xi, yi = _table_row(builder, td, vi)
-        xj, yj = _table_row(builder, td, vj)
-        # lanes 0-3: corners of vi against ref vj; lanes 4-7: corners of vj against ref vi
-        px = _shuf(builder, xi, xj, list(range(8)))
-        py = _shuf(builder, yi, yj, list(range(8)))
-        r0 = [0, 0, 0, 0, 4, 4, 4, 4]  # lanes of (ref's corners 0-3 | the other's)
-        r2 = [2, 2, 2, 2, 6, 6, 6, 6]
-        c = builder.fsub(
-            builder.fmul(
-                builder.fsub(_shuf(builder, xj, xi, r2), px),
-                builder.fsub(_shuf(builder, yj, yi, r0), py),
-            ),
-            builder.fmul(
-                builder.fsub(_shuf(builder, yj, yi, r2), py),
-                builder.fsub(_shuf(builder, xj, xi, r0), px),
+        # the two sides' masks joined as integers (a vector shuffle of the masks lets LLVM merge
+        # the sides into 8-lane vectors built by lane shuffles, which is slower)
+        lo = _corner_side(builder, td, vi, vj)
+        hi = _corner_side(builder, td, vj, vi)
+        bits = builder.or_(
+            _opaque(builder, builder.zext(builder.bitcast(lo, ir.IntType(4)), _I64)),
+            builder.shl(
+                builder.zext(builder.bitcast(hi, ir.IntType(4)), _I64), ir.Constant(_I64, 4)
             ),
         )
-        four = ir.Constant(_I64, 4)
-        bi = _vload(builder, bd, builder.mul(vi, four), _V4)
-        bj = _vload(builder, bd, builder.mul(vj, four), _V4)
-        eps = ir.Constant(_V4, [1e-9] * 4)
-        lo_i, lo_j = builder.fsub(bi, eps), builder.fsub(bj, eps)
-        hi_i, hi_j = builder.fadd(bi, eps), builder.fadd(bj, eps)
-
-        def ref(a_j, a_i, lane):  # ref's box entry `lane` in lanes 0-3 (vj) and 4-7 (vi)
-            return _shuf(builder, a_j, a_i, [lane] * 4 + [4 + lane] * 4)
-
-        out = builder.or_(
-            builder.or_(
-                builder.fcmp_ordered("<", px, ref(lo_j, lo_i, 0)),
-                builder.fcmp_ordered(">", px, ref(hi_j, hi_i, 2)),
-            ),
-            builder.or_(
-                builder.fcmp_ordered("<", py, ref(lo_j, lo_i, 1)),
-                builder.fcmp_ordered(">", py, ref(hi_j, hi_i, 3)),
-            ),
-        )
-        zero = builder.fcmp_ordered("==", c, ir.Constant(_V8, [0.0] * 8))
-        cand = builder.or_(zero, builder.not_(out))
-        bits = builder.zext(builder.bitcast(cand, ir.IntType(8)), _I64)
         # bit 8: the AABBs are apart, box[vi].x0 > box[vj].x2 or box[vi].x2 < box[vj].x0 or the
         # same in y (NaN: not apart), the scalar code's test
+        four = ir.Constant(_I64, 4)
+        i4 = builder.mul(vi, four)
+        j4 = builder.mul(vj, four)
         gt = builder.fcmp_ordered(
-            ">", _shuf(builder, bi, bi, [0, 1]), _shuf(builder, bj, bj, [2, 3])
+            ">", _vload(builder, bd, i4, _V2), _vload(builder, bd, builder.add(j4, _TWO), _V2)
         )  # x0 > x2', y0 > y3'
         lt = builder.fcmp_ordered(
-            "<", _shuf(builder, bi, bi, [2, 3]), _shuf(builder, bj, bj, [0, 1])
+            "<", _vload(builder, bd, builder.add(i4, _TWO), _V2), _vload(builder, bd, j4, _V2)
         )  # x2 < x0', y3 < y1'
         apart = builder.bitcast(builder.or_(gt, lt), ir.IntType(2))
         apart = builder.icmp_unsigned("!=", apart, ir.Constant(ir.IntType(2), 0))
@@ -447,8 +462,9 @@ def voxel_aabb(typingctx, X, vox, box, cxy, v):
     """box[v] = (xmin, ymin, xmax, ymax) over the corners X[vox[v, 0..3]], in the scalar code's
     order (start from corner 0, then `if x < xmin: xmin = x` etc. for corners 1-3: the first of
     equal values is kept, NaN never replaces), x and y as one pair; and the corner table row
-    cxy[v] = (x of corners 0-3, y of corners 0-3) (`pair_candidates`). Shapes: X (n, 2),
-    vox (m, >= 4), box (m, 4), cxy (m, 8)."""
+    cxy[v] = (x of corners 0-3, y of corners 0-3, xmin - 1e-9, ymin - 1e-9, xmax + 1e-9,
+    ymax + 1e-9) (`pair_candidates`). Shapes: X (n, 2), vox (m, >= 4), box (m, 4), cxy (m, 12).
+    """
     _check_voxel_args("voxel_aabb", X, vox, box)
     _check("voxel_aabb", [("cxy", cxy, 2, types.float64)])
 
@@ -470,6 +486,7 @@ def voxel_aabb(typingctx, X, vox, box, cxy, v):
             hi = builder.select(builder.fcmp_ordered(">", q, hi), q, hi)
         out = _shuf(builder, lo, hi, [0, 1, 2, 3])
         _vstore(builder, out, bd, builder.mul(v, ir.Constant(_I64, 4)))
+        row = builder.mul(v, ir.Constant(_I64, TABLE_WIDTH))
         for half, lanes in ((0, [0, 2]), (4, [1, 3])):  # x of the 4 corners, then y
             c4 = _shuf(
                 builder,
@@ -477,12 +494,10 @@ def voxel_aabb(typingctx, X, vox, box, cxy, v):
                 _shuf(builder, qs[2], qs[3], lanes),
                 [0, 1, 2, 3],
             )
-            _vstore(
-                builder,
-                c4,
-                td,
-                builder.add(builder.mul(v, ir.Constant(_I64, 8)), ir.Constant(_I64, half)),
-            )
+            _vstore(builder, c4, td, builder.add(row, ir.Constant(_I64, half)))
+        eps = ir.Constant(_V2, [WIDEN, WIDEN])
+        wide = _shuf(builder, builder.fsub(lo, eps), builder.fadd(hi, eps), [0, 1, 2, 3])
+        _vstore(builder, wide, td, builder.add(row, ir.Constant(_I64, 8)))
         return context.get_dummy_value()
 
     return types.void(X, vox, box, cxy, types.int64), codegen
