@@ -15,7 +15,9 @@ For each student (Global FC, Modular FC, Global Tx) on one synthetic dataset of 
 * `together x12`: 12 Global FC students trained at once (`distill.together.train_together`),
   reported per student-step;
 * Global Tx only: `distill float32, autograd`: float32 with autograd's step (the path before
-  `distill.tx_backward`), and `distill float32, 2 threads`: the written-out step with
+  `distill.tx_backward`), `distill float32, session 4 step`: the written-out step with session
+  5's changes switched off (`tx_backward`'s `_MM_FORWARD`, `_NUMBA_COPIES`, `_INPLACE_ADDMM`,
+  `_EMBED_FROM_QKV`), and `distill float32, 2 threads`: the written-out step with
   `torch_threads = 2`.
 
 `OMP_WAIT_POLICY` is set to PASSIVE for this process unless given (`--omp-wait`; it is read when
@@ -28,7 +30,9 @@ torch thread (the config default) unless named, so the ratios are measured side 
 times are projected from the measured rate. Each variant's `cpu` column is the process's CPU time
 over its wall time: below 1 for a one-thread variant, the machine gave this process only that
 share of a core (other jobs), and `per cpu-s` (steps/s divided by it) is what a core of its own
-would have done. Rows for `make bench` go to `--json` (see /tmp/team/bench_api.md).
+would have done. The written-out Tx step's numba loops are compiled (or loaded from numba's
+cache) by a 2-step run before the timed ones. Rows for `make bench` go to `--json` (see
+/tmp/team/bench_api.md).
 """
 
 from __future__ import annotations
@@ -150,6 +154,21 @@ def autograd_tx(fn, *a, **kw):
         tx_backward.tx_params = keep
 
 
+def session4_tx(fn, *a, **kw):
+    """`fn(*a, **kw)` with `distill.tx_backward`'s session-5 switches off (session 4's step)."""
+    from morphdistill.distill import tx_backward
+
+    names = ("_MM_FORWARD", "_NUMBA_COPIES", "_INPLACE_ADDMM", "_EMBED_FROM_QKV")
+    keep = {n: getattr(tx_backward, n) for n in names}
+    for n in names:
+        setattr(tx_backward, n, False)
+    try:
+        return fn(*a, **kw)
+    finally:
+        for n, v in keep.items():
+            setattr(tx_backward, n, v)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer steps (a few minutes)")
@@ -200,6 +219,8 @@ def main(argv: list[str] | None = None) -> int:
             share[kind, name] = (time.process_time() - c0) / (time.perf_counter() - t0)
 
         for kind, n in steps.items():
+            if kind == "global_tx":  # numba compiles (or loads) the step's loops once: not timed
+                distill_rate(base, folder, kind, 2, "-warm", dtype="float32")
             measure(kind, "plain torch", plain_loop, kind, data.obs_train, data.act_train, n)
             measure(kind, "distill float64", distill_rate, base, folder, kind, n)
             measure(kind, "distill float32", distill_rate, base, folder, kind, n, dtype="float32")
@@ -219,6 +240,14 @@ def main(argv: list[str] | None = None) -> int:
                 autograd_tx,
                 distill_rate,
                 *(base, folder, "global_tx", steps["global_tx"], "-autograd"),
+                dtype="float32",
+            )
+            measure(
+                "global_tx",
+                "distill float32, session 4 step",
+                session4_tx,
+                distill_rate,
+                *(base, folder, "global_tx", steps["global_tx"], "-s4"),
                 dtype="float32",
             )
             measure(
@@ -329,7 +358,9 @@ def _tx_row(rates, share, cores, device, steps) -> dict:
         f"{tx_key}, projected from {steps} steps, {cores}; 1 thread on a core of its own "
         f"(per cpu-s) {tx_core:.2f} h; 2 threads got {share['global_tx', two]:.2f} cores "
         f"(OMP_WAIT_POLICY {os.environ.get('OMP_WAIT_POLICY', 'unset')}), both cores at their "
-        f"rate per cpu-s {tx_two:.2f} h (a bound where that is < 2); autograd float32 (before) "
+        f"rate per cpu-s {tx_two:.2f} h (a bound where that is < 2); 1 thread, session 4's step "
+        f"{1e5 / tx_rates['distill float32, session 4 step'] / 3600:.2f} h against "
+        f"{1e5 / tx_rates['distill float32'] / 3600:.2f} h; autograd float32 (before) "
         f"{1e5 / tx_rates['distill float32, autograd'] / 3600:.1f} h; plain torch loop "
         f"{1e5 / tx_rates['plain torch'] / 3600:.1f} h",
     )

@@ -6,15 +6,21 @@ the linear layers (the attention's per-op copies, the masked-row checks of its s
 graph node per small op). `tx_backward` computes the same loss and writes the same gradient into
 each parameter's `.grad` (tested against autograd to float32 rounding) with few, large ops:
 
-* each layer's Q, K, V as one (B*25, 64) x (64, 192) product (with the bias), then one copy into
-  head-major (3, B*8, 25, 8) blocks, so every attention product is one contiguous batched product
-  (the scale 1/sqrt(8) folded into it);
+* each layer's Q, K, V as one (B*25, 64) x (64, 192) product, then one copy into head-major
+  (3, B*8, 25, 8) blocks (the bias added in the copy), so every attention product is one
+  contiguous batched product (the scale 1/sqrt(8) folded into it);
 * softmax as exp / row sum (`_softmax_`: no row max, with a fallback to the safe kernel), its
   backward, LayerNorm and its backward as torch's own kernels;
-* the feed-forward's first linear, bias and ReLU as one oneDNN op, and the attention output's and
-  the feed-forward's last linear with bias and residual as one (float32 on the CPU);
-* per weight one product for its gradient and one for the input gradient, as `mlp_backward`; the
-  bias gradients as products with a ones vector;
+* float32 on the CPU: the forward's products as MKL's with each weight transposed once per step
+  (`TxParams.refresh`: a (d_in, d_out) right operand ran 10-25% faster than the weight's
+  transposed view), their bias, ReLU and residual in one numba pass each, and the copies between
+  token-major rows and head-major blocks as numba loops (`_kernels`: about twice torch's
+  strided copy of these 8-value runs); float64 (the tests' reference) keeps torch's ops, and
+  session 4's oneDNN ops stay behind `_MM_FORWARD = False`;
+* per weight one product for its gradient and one for the input gradient, as `mlp_backward`
+  (the residual's gradient accumulated in place); the bias gradients as products with a ones
+  vector; the embedding's gradient from the first layer's Q, K, V gradient (products with 9
+  columns) instead of that layer's input gradient;
 * every large intermediate in buffers reused from step to step (`_Workspace`).
 
 `threads` > 1 splits the batch into row blocks stepped at once on that many threads.
@@ -30,7 +36,8 @@ import math
 
 import torch
 
-_FUSED_LINEAR_RELU = True  # the feed-forward's first linear and ReLU as one oneDNN op
+# switches of the float32 CPU path (each False: session 4's way; kept to measure them against it)
+_FUSED_LINEAR_RELU = True  # (without _MM_FORWARD) the forward's linears with bias etc. by oneDNN
 _NUMBA_COPIES = True  # the head-major copies as numba loops (CPU)
 _INPLACE_ADDMM = True  # the backward's residual products accumulate into the residual's gradient
 _EMBED_FROM_QKV = True  # the embedding's gradient without the first layer's input gradient
@@ -39,9 +46,11 @@ _KERNELS = None
 
 
 def _kernels():
-    """The numba copies between the token-major rows and the head-major blocks (compiled, cached,
-    on first use). torch's strided copy moves these 8-value runs at about half the speed of a
-    plain copy; a loop over the runs moves them at about a plain copy's (measured on one core)."""
+    """The numba loops of the CPU path (compiled, cached, on first use; they release the GIL, for
+    the split batch's threads): the copies between the token-major rows and the head-major blocks
+    (torch's strided copy moves these 8-value runs at about half the speed of a plain copy; a
+    loop over the runs at about a plain copy's, measured on one core), and the forward products'
+    epilogues (bias, ReLU, residual: one pass each, as oneDNN's fused ops)."""
     global _KERNELS
     if _KERNELS is None:
         import numba as nb
