@@ -158,7 +158,7 @@ def session4_tx(fn, *a, **kw):
     """`fn(*a, **kw)` with `distill.tx_backward`'s session-5 switches off (session 4's step)."""
     from morphdistill.distill import tx_backward
 
-    names = ("_MM_FORWARD", "_NUMBA_COPIES", "_INPLACE_ADDMM", "_EMBED_FROM_QKV")
+    names = ("_MM_FORWARD", "_NUMBA_COPIES", "_INPLACE_ADDMM", "_EMBED_FROM_QKV", "_NUMBA_SOFTMAX")
     keep = {n: getattr(tx_backward, n) for n in names}
     for n in names:
         setattr(tx_backward, n, False)

@@ -42,6 +42,7 @@ _NUMBA_COPIES = True  # the head-major copies as numba loops (CPU)
 _INPLACE_ADDMM = True  # the backward's residual products accumulate into the residual's gradient
 _EMBED_FROM_QKV = True  # the embedding's gradient without the first layer's input gradient
 _MM_FORWARD = True  # the forward's products as MKL's on transposed weights, numba epilogues
+_NUMBA_SOFTMAX = True  # the softmax's row sums and division as one numba pass (float32, CPU)
 _KERNELS = None
 
 
@@ -54,6 +55,7 @@ def _kernels():
     global _KERNELS
     if _KERNELS is None:
         import numba as nb
+        import numpy as np
 
         opts = {"nogil": True, "cache": True, "boundscheck": False}
 
@@ -93,6 +95,40 @@ def _kernels():
                     x[r, c] = (x[r, c] + bias[c]) + res[r, c]
 
         @nb.njit(**opts)
+        def relu_backward_(df, f, colsum, part):  # df *= f > 0; colsum = df's column sums
+            m, n = df.shape  # (partial sums of 25 rows in df's type, added up in float64)
+            total = np.zeros(n)
+            for r0 in range(0, m, 25):
+                part[:] = 0
+                for r in range(r0, min(m, r0 + 25)):
+                    for c in range(n):
+                        v = df[r, c] if f[r, c] > 0 else df.dtype.type(0)
+                        df[r, c] = v
+                        part[c] += v
+                for c in range(n):
+                    total[c] += part[c]
+            for c in range(n):
+                colsum[c] = total[c]
+
+        # the row sum over 25 values in any order (vectorized): the only reassociation here
+        sums = {**opts, "fastmath": {"reassoc", "contract", "nsz"}, "error_model": "numpy"}
+
+        @nb.njit(**sums)
+        def normalize_rows_(s):  # s (n, t, u) /= its row sums; False where a sum is out of range
+            n, t, u = s.shape
+            ok = True
+            for i in range(n):
+                for r in range(t):
+                    acc = s[i, r, 0]
+                    for j in range(1, u):
+                        acc += s[i, r, j]
+                    ok &= acc > 1e-30 and acc < 1e30
+                    inv = 1 / acc
+                    for j in range(u):
+                        s[i, r, j] *= inv
+            return ok
+
+        @nb.njit(**opts)
         def blocks_to_qkv(src, dst):  # (3, b, h, t, e) -> (b, t, 3, h, e)
             nj, nb_, nh, nt, ne = src.shape
             for b in range(nb_):
@@ -117,6 +153,8 @@ def _kernels():
             "bias_relu_": bias_relu_,
             "bias_residual_": bias_residual_,
             "from_blocks": blocks_to_qkv,
+            "relu_backward_": relu_backward_,
+            "normalize_rows_": normalize_rows_,
             "swap12": swap12,
         }
     return _KERNELS
@@ -237,6 +275,7 @@ class _Workspace:
             )
         self.dx, self.dy1, self.da = (new(m, d) for _ in range(3))
         self.df1 = new(m, ff)
+        self.colsum = new(ff)
         self.do = new(bh, t, hd)
         self.dblocks = new(3, bh, t, hd)
         self.datt, self.ds = new(bh, t, t), new(bh, t, t)
@@ -274,6 +313,9 @@ def _softmax_(s, rs):
     each row's max (the max costs as much as the rest of this 25-wide softmax); where a row sum
     over- or underflows (scores beyond about +-80), the whole tensor is redone the safe way."""
     torch.exp(s, out=s)
+    if _NUMBA_SOFTMAX and s.dtype == torch.float32 and s.device.type == "cpu":
+        # the row sums, their range check and the division in one pass (torch: 3 and a sync)
+        return s if _kernels()["normalize_rows_"](s.numpy()) else None
     torch.sum(s, -1, keepdim=True, out=rs)
     lo, hi = torch.aminmax(rs)
     if float(lo) > 1e-30 and float(hi) < 1e30:
@@ -471,10 +513,15 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             torch.mm(dr2.t(), f1, out=gbuf(w2))
             torch.mv(dr2.t(), ws.ones, out=gbuf(b2))
             df1 = torch.mm(dr2, w2, out=ws.df1)
-            aten.threshold_backward.grad_input(df1, f1, 0.0, grad_input=df1)
             w1, b1 = lp["ff1"]
+            if mmf:  # the ReLU's mask and the bias gradient (column sums) in one pass
+                ws.kernels["relu_backward_"](
+                    df1.numpy(), f1.numpy(), gbuf(b1).numpy(), ws.colsum.numpy()
+                )
+            else:
+                aten.threshold_backward.grad_input(df1, f1, 0.0, grad_input=df1)
+                torch.mv(df1.t(), ws.ones, out=gbuf(b1))
             torch.mm(df1.t(), sv["y1"], out=gbuf(w1))
-            torch.mv(df1.t(), ws.ones, out=gbuf(b1))
             dy1 = torch.addmm(dr2, df1, w1, out=dr2 if _INPLACE_ADDMM else ws.dy1)
             dr1 = _layer_norm_backward(dy1, lp, sv, "1", d, put)
             w_o, b_o = lp["out"]
