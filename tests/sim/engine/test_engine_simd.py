@@ -320,11 +320,11 @@ def test_pair_candidates_are_the_scalar_aabb_and_corner_tests() -> None:
     pos[6] = [0.2, -0.1]  # on the diagonal's line outside the AABB (c == 0)
     pos[7] = [0.1 + 5e-10, 0.03]  # inside the widened AABB
     box = np.empty((n_vox, 4))
-    cxy = np.empty((n_vox, 8))  # the corner table voxel_aabb writes (tested below)
+    cxy = np.empty((n_vox, 12))  # the corner table voxel_aabb writes (tested below)
     for v in range(n_vox):
         c = pos[vox[v, :4]]
         box[v] = [c[:, 0].min(), c[:, 1].min(), c[:, 0].max(), c[:, 1].max()]
-        cxy[v] = np.concatenate([c[:, 0], c[:, 1]])
+        cxy[v] = np.concatenate([c[:, 0], c[:, 1], box[v, :2] - 1e-9, box[v, 2:] + 1e-9])
     pairs = np.array([(i, j) for i in range(n_vox) for j in range(n_vox) if i != j])
     out = np.zeros(len(pairs), dtype=np.int64)
     _candidates(cxy, box, pairs, out)
@@ -378,11 +378,14 @@ def test_voxel_aabb_matches_scalar() -> None:
     vox[:, :4] = rng.integers(0, 12, (n_vox, 4))  # mostly the special points
     vox[::3, :4] = rng.integers(0, n_pts, (len(vox[::3]), 4))
     box, box2 = np.zeros((n_vox, 4)), np.ones((n_vox, 4))
-    cxy = np.zeros((n_vox, 8))
+    cxy = np.zeros((n_vox, 12))
     _aabbs_both(pos, vox, box, box2, cxy)
     assert box.tobytes() == box2.tobytes()
-    # the corner table: x of corners 0-3, then y (the positions themselves, bit for bit)
-    ref = np.concatenate([pos[vox[:, :4], 0], pos[vox[:, :4], 1]], axis=1)
+    # the corner table: x of corners 0-3, then y (the positions themselves, bit for bit), then
+    # the AABB widened by 1e-9
+    ref = np.concatenate(
+        [pos[vox[:, :4], 0], pos[vox[:, :4], 1], box2[:, :2] - 1e-9, box2[:, 2:] + 1e-9], axis=1
+    )
     assert cxy.tobytes() == ref.tobytes()
 
 

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from morphdistill.bodies import validate
-from morphdistill.sim.engine import kernels
+from morphdistill.sim.engine import kernels, simd
 from morphdistill.sim.engine.layout import Packed, pack_from_rows, pack_rows
 from morphdistill.sim.engine.observe import cell_tables, global_views
 from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
@@ -75,7 +75,8 @@ class EngineBatch:
         self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
         self.sl_valid[:] = 0  # and so are the robots' self-pair lists
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
-        self.corners = np.zeros((self.n, p.vox.shape[1], 8))  # kernels: corner table rows
+        # the kernels' corner table (simd.voxel_aabb)
+        self.corners = np.zeros((self.n, p.vox.shape[1], simd.TABLE_WIDTH))
         self.colb = np.zeros((self.n, 5, max(2, p.col_start.shape[1])))
         kernels.init_static(
             self.pos,

@@ -693,21 +693,27 @@ def _self_list_ready(b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_
             if not (abs(dx) <= SELF_MARGIN and abs(dy) <= SELF_MARGIN):
                 sl_valid[b] = 0
                 break
-    if sl_valid[b] == 1:
-        return
-    g = 2.0 * SELF_MARGIN + 1e-9
-    n = 0
-    for m in range(n_sp[b]):
-        if _gap_ok(box, sp_v[b, m, 0], sp_v[b, m, 1], g):
-            sl_pv[b, n, 0] = sp_v[b, m, 0]
-            sl_pv[b, n, 1] = sp_v[b, m, 1]
-            sl_pm[b, n] = sp_mask[b, m]
-            n += 1
-    sl_n[b] = n
-    for i in range(nr):
-        sl_ref[b, i, 0] = X[i, 0]
-        sl_ref[b, i, 1] = X[i, 1]
-    sl_valid[b] = 1
+    if sl_valid[b] == 0:  # (one exit: an early return keeps the arguments' reference counts)
+        g = 2.0 * SELF_MARGIN + 1e-9
+        n = 0
+        for m in range(n_sp[b]):
+            i = sp_v[b, m, 0]  # _gap_ok written out (a nested helper keeps reference counts)
+            j = sp_v[b, m, 1]
+            if not (
+                box[i, 0] - box[j, 2] > g
+                or box[j, 0] - box[i, 2] > g
+                or box[i, 1] - box[j, 3] > g
+                or box[j, 1] - box[i, 3] > g
+            ):
+                sl_pv[b, n, 0] = sp_v[b, m, 0]
+                sl_pv[b, n, 1] = sp_v[b, m, 1]
+                sl_pm[b, n] = sp_mask[b, m]
+                n += 1
+        sl_n[b] = n
+        for i in range(nr):
+            sl_ref[b, i, 0] = X[i, 0]
+            sl_ref[b, i, 1] = X[i, 1]
+        sl_valid[b] = 1
 
 
 @njit(cache=True, error_model="numpy")
