@@ -404,7 +404,7 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
             f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
         w2, b2 = lp["ff2"]
         if mmf:
-            r2 = sv["r2"] = torch.mm(f1, lt["ff2"], out=sv["r2"])
+            r2 = torch.mm(f1, lt["ff2"], out=sv["r2"])
             kn["bias_residual_"](r2.numpy(), b2.detach().numpy(), y1.numpy())
         elif ws.fused:  # the bias and the residual in oneDNN's epilogue
             r2 = sv["r2"] = torch.ops.mkldnn._linear_pointwise.binary(f1, y1, w2, b2, "add")
