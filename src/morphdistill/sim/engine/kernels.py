@@ -680,42 +680,6 @@ def init_self_pairs(vox, v_gx, v_gy, rs, n_rs, sp_v, sp_mask, n_sp):
         n_sp[b] = m
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _self_list_ready(b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_ref, sl_valid):
-    """Rebuild robot b's self-pair Verlet list if a robot point moved too far (see above)."""
-    if sl_valid[b] == 1:
-        tx = X[0, 0] - sl_ref[b, 0, 0]
-        ty = X[0, 1] - sl_ref[b, 0, 1]
-        for i0 in range(nr):
-            i = np.uint64(i0)
-            dx = (X[i, 0] - sl_ref[b, i, 0]) - tx
-            dy = (X[i, 1] - sl_ref[b, i, 1]) - ty
-            if not (abs(dx) <= SELF_MARGIN and abs(dy) <= SELF_MARGIN):
-                sl_valid[b] = 0
-                break
-    if sl_valid[b] == 0:  # (one exit: an early return keeps the arguments' reference counts)
-        g = 2.0 * SELF_MARGIN + 1e-9
-        n = 0
-        for m in range(n_sp[b]):
-            i = sp_v[b, m, 0]  # _gap_ok written out (a nested helper keeps reference counts)
-            j = sp_v[b, m, 1]
-            if not (
-                box[i, 0] - box[j, 2] > g
-                or box[j, 0] - box[i, 2] > g
-                or box[i, 1] - box[j, 3] > g
-                or box[j, 1] - box[i, 3] > g
-            ):
-                sl_pv[b, n, 0] = sp_v[b, m, 0]
-                sl_pv[b, n, 1] = sp_v[b, m, 1]
-                sl_pm[b, n] = sp_mask[b, m]
-                n += 1
-        sl_n[b] = n
-        for i in range(nr):
-            sl_ref[b, i, 0] = X[i, 0]
-            sl_ref[b, i, 1] = X[i, 1]
-        sl_valid[b] = 1
-
-
 @njit(cache=True, error_model="numpy")
 def _robot_env(
     b,
@@ -909,9 +873,39 @@ def _robot_env(
             # The same pass counts evogym's instability test (is_any_robot_self_colliding):
             # ordered pairs of overlapping surface voxels that are not grid neighbours.
             # Pairs from the Verlet list (every pair the full q < r loop finds, in its order).
-            _self_list_ready(
-                b, X, nr, box, sp_v, sp_mask, n_sp, sl_pv, sl_pm, sl_n, sl_ref, sl_valid
-            )
+            # the Verlet list of robot b's self pairs, rebuilt if a robot point moved too far
+            # (see above; written out here: as a helper it kept reference counts)
+            if sl_valid[b] == 1:
+                sl_tx = X[0, 0] - sl_ref[b, 0, 0]
+                sl_ty = X[0, 1] - sl_ref[b, 0, 1]
+                for i0 in range(nr):
+                    si = np.uint64(i0)
+                    sdx = (X[si, 0] - sl_ref[b, si, 0]) - sl_tx
+                    sdy = (X[si, 1] - sl_ref[b, si, 1]) - sl_ty
+                    if not (abs(sdx) <= SELF_MARGIN and abs(sdy) <= SELF_MARGIN):
+                        sl_valid[b] = 0
+                        break
+            if sl_valid[b] == 0:
+                sg = 2.0 * SELF_MARGIN + 1e-9
+                sn = 0
+                for sm in range(n_sp[b]):
+                    svi = sp_v[b, sm, 0]  # _gap_ok written out
+                    svj = sp_v[b, sm, 1]
+                    if not (
+                        box[svi, 0] - box[svj, 2] > sg
+                        or box[svj, 0] - box[svi, 2] > sg
+                        or box[svi, 1] - box[svj, 3] > sg
+                        or box[svj, 1] - box[svi, 3] > sg
+                    ):
+                        sl_pv[b, sn, 0] = svi
+                        sl_pv[b, sn, 1] = svj
+                        sl_pm[b, sn] = sp_mask[b, sm]
+                        sn += 1
+                sl_n[b] = sn
+                for i0 in range(nr):
+                    sl_ref[b, i0, 0] = X[i0, 0]
+                    sl_ref[b, i0, 1] = X[i0, 1]
+                sl_valid[b] = 1
             ncand, cnt = _resolve_pairs(slpv, slpm, sl_n[b], 2, box, cxy, cand, ncand)
             count = 2 * cnt
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
