@@ -19,6 +19,7 @@ from morphdistill.sim.engine import kernels
 from morphdistill.sim.engine.simd import (
     CONVERGENCE,
     add_pair,
+    moved2,
     outside_band4,
     pair_candidates,
     springs4,
@@ -419,3 +420,32 @@ def test_cached_kernels_are_dropped_when_simd_changes(tmp_path):
 
     stamps = [Path(d) / "kernels.simd-sha256" for d in set(kernels._cache_dirs())]
     assert stamps and all(s.read_text() == kernels._simd_digest() for s in stamps)
+
+
+@njit(cache=False, error_model="numpy")
+def _moved_both(X, ref, tx, ty, margin, out):
+    for i in range(0, X.shape[0] - 1, 2):
+        out[i, 0] = moved2(X, ref, tx, ty, i, margin)
+        m = 0
+        for k in range(i, i + 2):  # the scalar check in kernels._robot_env
+            dx = (X[k, 0] - ref[k, 0]) - tx
+            dy = (X[k, 1] - ref[k, 1]) - ty
+            if not (abs(dx) <= margin and abs(dy) <= margin):
+                m = 1
+        out[i, 1] = m
+
+
+def test_moved_matches_scalar() -> None:
+    rng = np.random.default_rng(6)
+    n = 400
+    ref = rng.normal(size=(n, 2))
+    tx, ty = 0.3, -0.2
+    X = ref + np.array([tx, ty]) + rng.choice([0.0, -0.0, 0.005, -0.01, 0.01, 0.0100001], (n, 2))
+    X[5, 0] = np.nan
+    X[9, 1] = np.inf
+    ref[13, 0] = -np.inf
+    X[13, 0] = -np.inf  # inf - inf: NaN, moved
+    out = np.zeros((n, 2), dtype=np.int64)
+    _moved_both(X, ref, tx, ty, 0.01, out)
+    assert np.array_equal(out[::2, 0], out[::2, 1])
+    assert 0 < out[::2, 0].sum() < n // 2

@@ -20,6 +20,7 @@ from numba import njit, prange
 
 from morphdistill.sim.engine.simd import (
     add_pair,
+    moved2,
     outside_band4,
     pair_candidates,
     point_stages,
@@ -835,6 +836,7 @@ def _robot_env(
     clb = col_len[b]
     cvb = col_vox[b]
     slpv = sl_pv[b]
+    slref = sl_ref[b]
     slpm = sl_pm[b]
     vlpv = vl_pv[b]
     vlpm = vl_pm[b]
@@ -878,13 +880,16 @@ def _robot_env(
             if sl_valid[b] == 1:
                 sl_tx = X[0, 0] - sl_ref[b, 0, 0]
                 sl_ty = X[0, 1] - sl_ref[b, 0, 1]
-                for i0 in range(nr):
+                for i0 in range(0, nr - nr % 2, 2):  # two points at a time (simd.py)
+                    if moved2(X, slref, sl_tx, sl_ty, i0, SELF_MARGIN):
+                        sl_valid[b] = 0
+                        break
+                for i0 in range(nr - nr % 2, nr):
                     si = np.uint64(i0)
                     sdx = (X[si, 0] - sl_ref[b, si, 0]) - sl_tx
                     sdy = (X[si, 1] - sl_ref[b, si, 1]) - sl_ty
                     if not (abs(sdx) <= SELF_MARGIN and abs(sdy) <= SELF_MARGIN):
                         sl_valid[b] = 0
-                        break
             if sl_valid[b] == 0:
                 sg = 2.0 * SELF_MARGIN + 1e-9
                 sn = 0

@@ -501,3 +501,36 @@ def voxel_aabb(typingctx, X, vox, box, cxy, v):
         return context.get_dummy_value()
 
     return types.void(X, vox, box, cxy, types.int64), codegen
+
+
+@intrinsic
+def moved2(typingctx, X, ref, tx, ty, i, margin):
+    """1 if point i or i + 1 moved more than margin on an axis relative to a common shift:
+    not (|(X[k, 0] - ref[k, 0]) - tx| <= margin and |(X[k, 1] - ref[k, 1]) - ty| <= margin)
+    for k = i or i + 1 (NaN: moved), else 0; the scalar check of kernels' self-pair Verlet
+    list, two points at a time. Shapes: X, ref (n, 2)."""
+    _check("moved2", [("X", X, 2, types.float64), ("ref", ref, 2, types.float64)])
+
+    def codegen(context, builder, sig, args):
+        xd = _data(context, builder, sig.args[0], args[0])
+        rd = _data(context, builder, sig.args[1], args[1])
+        tx, ty, i, margin = args[2], args[3], args[4], args[5]
+        i2 = builder.mul(i, _TWO)
+        t = builder.insert_element(ir.Constant(_V4, ir.Undefined), tx, ir.Constant(_I32, 0))
+        t = builder.insert_element(t, ty, ir.Constant(_I32, 1))
+        t = _shuf(builder, t, t, [0, 1, 0, 1])
+        d = builder.fsub(
+            builder.fsub(_vload(builder, xd, i2, _V4), _vload(builder, rd, i2, _V4)), t
+        )
+        mod = builder.module
+        fn = mod.globals.get("llvm.fabs.v4f64")
+        if fn is None:
+            fn = ir.Function(mod, ir.FunctionType(_V4, [_V4]), name="llvm.fabs.v4f64")
+        m = builder.insert_element(ir.Constant(_V4, ir.Undefined), margin, ir.Constant(_I32, 0))
+        m = _shuf(builder, m, m, [0, 0, 0, 0])
+        ok = builder.fcmp_ordered("<=", builder.call(fn, [d]), m)
+        bits = builder.bitcast(builder.not_(ok), ir.IntType(4))
+        moved = builder.icmp_unsigned("!=", bits, ir.Constant(ir.IntType(4), 0))
+        return builder.zext(moved, _I64)
+
+    return types.int64(X, ref, types.float64, types.float64, types.int64, types.float64), codegen
