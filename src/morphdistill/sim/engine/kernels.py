@@ -492,30 +492,6 @@ def _verlet_build(
     return True
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _verlet_ready(
-    b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
-    vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
-):  # fmt: skip
-    """True when the candidate list is valid for this update (rebuilt if a point moved too far)."""
-    if vl_meta[b, 0] == 1:
-        for i0 in range(vl_meta[b, 1]):
-            i = np.uint64(i0)
-            p = np.uint64(vl_pts[b, i])
-            if (
-                abs(X[p, 0] - vl_ref[b, i, 0]) > VL_MARGIN
-                or abs(X[p, 1] - vl_ref[b, i, 1]) > VL_MARGIN
-            ):
-                vl_meta[b, 0] = 0
-                break
-    if vl_meta[b, 0] == 1:
-        return True
-    return _verlet_build(
-        b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox, ncols,
-        vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
-    )  # fmt: skip
-
-
 @njit(cache=True, error_model="numpy")
 def _candidate_hits(cand, nc, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
     """The scalar corner tests of the candidate pairs cand[:nc] = (vi, vj, mk, times) that
@@ -921,10 +897,26 @@ def _robot_env(
                 )  # fmt: skip
             # terrain self-contacts that can move an integrated point (doubled, as the robot's)
             if any_moving[b]:
-                if _verlet_ready(
-                    b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox,
-                    ncols, vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
-                ):  # fmt: skip
+                # the candidate list valid for this update? Rebuilt if a point moved too far
+                # (written out here: as an inlined helper around the build call, its array
+                # arguments kept reference counts)
+                if vl_meta[b, 0] == 1:
+                    for i0 in range(vl_meta[b, 1]):
+                        vi0 = np.uint64(i0)
+                        vp0 = np.uint64(vl_pts[b, vi0])
+                        if (
+                            abs(X[vp0, 0] - vl_ref[b, vi0, 0]) > VL_MARGIN
+                            or abs(X[vp0, 1] - vl_ref[b, vi0, 1]) > VL_MARGIN
+                        ):
+                            vl_meta[b, 0] = 0
+                            break
+                vl_ok = vl_meta[b, 0] == 1
+                if not vl_ok:
+                    vl_ok = _verlet_build(
+                        b, X, box, vox, ts, nts, t_relevant, t_col, col_start, col_len, col_vox,
+                        ncols, vl_ref, vl_meta, vl_pts, vl_pv, vl_pm,
+                    )  # fmt: skip
+                if vl_ok:
                     # the candidate list holds every pair the column scan can find, in its order
                     ncand, _ = _resolve_pairs(vlpv, vlpm, vl_meta[b, 2], 2, box, cxy, cand, ncand)
                 else:
