@@ -8,14 +8,18 @@ checkpoints) with the paper's budget per generation (16 children x 5 episodes x 
 decisions of 5 env steps). With `--map RUN` the search continues from that run's map (a grown
 map: the bodies MAP-Elites evaluates later on), else it starts a fresh map (generation 1 is 16
 random bodies). The first generation of every timed call is a warm-up (pool start, JIT cache)
-and is not counted; the loop rate is env steps over the wall time of the other generations.
+and is not counted.
 
-The raw engine rate: the same generations evaluated again with `record=True`, then their noisy
-actions replayed through `EngineBatch.decide` on one batch of all the generation's episodes,
-numba on `--workers` threads, timing only the engine calls. The replay must take exactly the
-loop's env steps and give bit-identical returns (checked). Loop and raw are measured in turn,
-`--rounds` times, in one run. Prints the ratio and the projection
-"paper map (20,000 generations) on this machine: N h".
+The raw engine rate: right after each generation's `evaluate` (inside the stand-in that
+run_search calls), the same call is evaluated again with `record=True`, then its noisy actions
+are replayed through `EngineBatch.decide` on one batch of all the generation's episodes, numba
+on `--workers` threads, timing only the engine calls. The replay must take exactly the loop's
+env steps and give bit-identical returns (checked). Its time is taken out of the generation's
+wall time, so a generation's loop rate is its env steps over the rest of its wall time (ask,
+evaluate, tell, metrics, checkpoint). This VM runs the same code up to 1.6x slower for spells
+of seconds: loop and raw rates of one generation are measured seconds apart, and the median of
+the per-generation ratios over `--rounds` x `--generations` is printed, with its quartiles, and
+the projection "paper map (20,000 generations) on this machine: N h" (median generation time).
 """
 
 from __future__ import annotations
@@ -37,19 +41,24 @@ GOAL_HOURS = 12.0
 
 
 class _Recorder:
-    """Stands in for `evaluate` in run_search: calls the real one and keeps its inputs."""
+    """Stands in for `evaluate` in run_search: calls the real one, then at once replays the call
+    on the raw engine (`_raw`), so that each generation's loop and raw rates are measured seconds
+    apart; the replay's time is kept apart and taken out of the generation's wall time."""
 
-    def __init__(self) -> None:
+    def __init__(self, threads: int) -> None:
         from morphdistill.evaluation import evaluate
 
         self.evaluate = evaluate
-        self.calls: list[dict] = []
+        self.threads = threads
+        self.raw: list[tuple[float, int, bool]] = []  # per call: raw env steps/s, steps, same
+        self.spent: list[float] = []  # per call: seconds of the replay (not the loop's)
 
     def __call__(self, task, bodies, params, **kw):
         res = self.evaluate(task, bodies, params, **kw)
-        self.calls.append(
-            {"task": task, "bodies": list(bodies), "params": np.array(params), "kw": kw, "res": res}
-        )
+        t0 = time.monotonic()
+        call = {"task": task, "bodies": list(bodies), "params": np.array(params), "kw": kw}
+        self.raw.append(_raw(call, res, self.threads))
+        self.spent.append(time.monotonic() - t0)
         return res
 
 
@@ -63,8 +72,9 @@ def _paper_config_dict(run: Path) -> None:
     path.write_text(json.dumps(doc, indent=2))
 
 
-def _loop(args, work: Path, executor: str, round_i: int) -> tuple[float, float, int, list[dict]]:
-    """Run warm-up + N generations; (env steps/s, s per generation, env steps, recorded calls)."""
+def _loop(args, work: Path, executor: str, round_i: int) -> list[dict]:
+    """Run warm-up + N generations; per timed generation: loop env steps/s, its seconds, env
+    steps, and the raw engine's env steps/s on the same episodes (replayed right after it)."""
     from morphdistill.search.config import ExploreConfig
     from morphdistill.search.runner import run_search
 
@@ -84,7 +94,7 @@ def _loop(args, work: Path, executor: str, round_i: int) -> tuple[float, float, 
             task=args.task, generations=total, seed=args.seed, repeats=5, max_decisions=0
         )
         kw = dict(config=cfg)
-    rec = _Recorder()
+    rec = _Recorder(args.workers)
     workers = args.workers if executor != "serial" else None
     run_search(
         "explore",
@@ -98,15 +108,27 @@ def _loop(args, work: Path, executor: str, round_i: int) -> tuple[float, float, 
     )
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     lines = [x for x in lines if x["generation"] > start]
-    a, b = lines[0], lines[-1]  # a: the warm-up generation
-    steps = b["env_steps"] - a["env_steps"]
-    wall = b["wall_time"] - a["wall_time"]
     shutil.rmtree(run, ignore_errors=True)
-    return steps / wall, wall / (len(lines) - 1), steps, rec.calls[1:]
+    if len(lines) != len(rec.raw):
+        raise SystemExit(f"{len(lines)} generations but {len(rec.raw)} evaluate calls")
+    out = []
+    for g in range(1, len(lines)):  # generation 0 of the list: the warm-up
+        a, b = lines[g - 1], lines[g]
+        steps = b["env_steps"] - a["env_steps"]
+        wall = b["wall_time"] - a["wall_time"] - rec.spent[g]
+        raw, raw_steps, same = rec.raw[g]
+        if not same or raw_steps != steps:
+            raise SystemExit("the replay did not reproduce the loop's episodes")
+        out.append({"loop": steps / wall, "gen_s": wall, "steps": steps, "raw": raw})
+    return out
 
 
-def _raw(calls: list[dict], threads: int) -> tuple[float, int, bool]:
-    """Replay the generations' recorded actions on the engine: (env steps/s, steps, identical)."""
+def _raw(call: dict, loop_res, threads: int) -> tuple[float, int, bool]:
+    """Replay one evaluate call's episodes on the engine: (env steps/s, env steps, identical).
+
+    The call is evaluated again with `record=True` (untimed), then its noisy actions go through
+    `EngineBatch.decide` on one batch of all its episodes, numba on `threads` threads, timing
+    only the engine calls; steps and returns must equal the loop's (`loop_res`)."""
     import numba
 
     from morphdistill.evaluation import evaluate
@@ -114,48 +136,45 @@ def _raw(calls: list[dict], threads: int) -> tuple[float, int, bool]:
     from morphdistill.sim.engine import EngineBatch
 
     numba.set_num_threads(threads)
-    total_steps, total_time, same = 0, 0.0, True
-    for c in calls:
-        kw = dict(c["kw"])
-        kw.pop("executor", None)
-        res = evaluate(c["task"], c["bodies"], c["params"], record=True, **kw)
-        spec = get_task(c["task"])
-        reps = res.returns.shape[1]
-        items = [(b, r) for b in range(len(c["bodies"])) for r in range(reps)]
-        acts = [res.transitions[b][r][1] for b, r in items]
-        sim = EngineBatch(spec.env_id, [c["bodies"][b] for b, _ in items])
-        n = len(items)
-        returns = np.zeros(n)
-        steps = 0
-        t0 = time.perf_counter()
-        for k in range(max(a.shape[0] for a in acts)):
-            rows = np.array([j for j in range(n) if acts[j].shape[0] > k], dtype=np.int64)
-            reward, taken, _, _ = sim.decide(rows, np.stack([acts[j][k] for j in rows]), 5)
-            steps += int(taken.sum())
-            for r in range(spec.action_repeat):
-                m = taken > r
-                returns[rows[m]] += reward[m, r]
-            returns[rows] -= spec.decision_penalty
-        total_time += time.perf_counter() - t0
-        total_steps += steps
-        same &= steps == res.env_steps == c["res"].env_steps
-        same &= bool(np.array_equal(returns.reshape(res.returns.shape), c["res"].returns))
-    return total_steps / total_time, total_steps, same
+    kw = dict(call["kw"])
+    kw.pop("executor", None)
+    res = evaluate(call["task"], call["bodies"], call["params"], record=True, **kw)
+    spec = get_task(call["task"])
+    reps = res.returns.shape[1]
+    items = [(b, r) for b in range(len(call["bodies"])) for r in range(reps)]
+    acts = [res.transitions[b][r][1] for b, r in items]
+    sim = EngineBatch(spec.env_id, [call["bodies"][b] for b, _ in items])
+    n = len(items)
+    returns = np.zeros(n)
+    steps = 0
+    t0 = time.perf_counter()
+    for k in range(max(a.shape[0] for a in acts)):
+        rows = np.array([j for j in range(n) if acts[j].shape[0] > k], dtype=np.int64)
+        reward, taken, _, _ = sim.decide(rows, np.stack([acts[j][k] for j in rows]), 5)
+        steps += int(taken.sum())
+        for r in range(spec.action_repeat):
+            m = taken > r
+            returns[rows[m]] += reward[m, r]
+        returns[rows] -= spec.decision_penalty
+    seconds = time.perf_counter() - t0
+    same = steps == res.env_steps == loop_res.env_steps
+    same &= bool(np.array_equal(returns.reshape(res.returns.shape), loop_res.returns))
+    return steps / seconds, steps, same
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="1 timed generation per round, 2 rounds")
+    ap.add_argument("--quick", action="store_true", help="4 timed generations per round, 2 rounds")
     ap.add_argument("--task", default="walker")
     ap.add_argument("--map", help="a grown explore run folder to continue from (not modified)")
-    ap.add_argument("--generations", type=int, help="timed generations per round (default 4)")
+    ap.add_argument("--generations", type=int, help="timed generations per round (6; --quick 4)")
     ap.add_argument("--rounds", type=int, help="loop/raw measurement rounds (default 3)")
     ap.add_argument("--executor", default="serial,process", help="comma list: serial, process")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the table rows here (benchmarks/table.py)")
     args = ap.parse_args()
-    args.generations = args.generations or (1 if args.quick else 4)
+    args.generations = args.generations or (4 if args.quick else 6)
     args.rounds = args.rounds or (2 if args.quick else 3)
     executors = [e.strip() for e in args.executor.split(",") if e.strip()]
 
@@ -164,35 +183,34 @@ def main() -> None:
         f"16 children x 5 episodes x 100 decisions; "
         f"{'map ' + args.map if args.map else 'fresh map'}; {os.cpu_count()} cores"
     )
-    results: dict[str, dict[str, list[float]]] = {}
+    results: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory(prefix="explore-bench-") as tmp:
         for i in range(args.rounds):
             for ex in executors:
-                rate, per_gen, steps, calls = _loop(args, Path(tmp), ex, i)
-                raw, _, same = _raw(calls, args.workers)
-                r = results.setdefault(ex, {"loop": [], "raw": [], "gen_s": [], "ratio": []})
-                r["loop"].append(rate)
-                r["raw"].append(raw)
-                r["gen_s"].append(per_gen)
-                r["ratio"].append(rate / raw)
-                print(
-                    f"  round {i + 1} {ex:>7}: loop {rate:7.0f} env steps/s ({per_gen:.2f} s/gen,"
-                    f" {steps} steps), raw engine {raw:7.0f} env steps/s on {args.workers} "
-                    f"threads: {rate / raw:.0%}; replay identical: {'yes' if same else 'NO'}"
-                )
-                if not same:
-                    raise SystemExit("the replay did not reproduce the loop's episodes")
+                gens = _loop(args, Path(tmp), ex, i)
+                results.setdefault(ex, []).extend(gens)
+                for g in gens:
+                    print(
+                        f"  round {i + 1} {ex:>7}: loop {g['loop']:7.0f} env steps/s "
+                        f"({g['gen_s']:.2f} s/gen, {g['steps']} steps), raw engine "
+                        f"{g['raw']:7.0f} env steps/s on {args.workers} threads: "
+                        f"{g['loop'] / g['raw']:.0%}; replay identical: yes"
+                    )
     rows = []
     best = None
-    for ex, r in results.items():
-        ratio = statistics.median(r["ratio"])
-        gen_s = statistics.median(r["gen_s"])
+    for ex, gens in results.items():
+        ratios = np.array([g["loop"] / g["raw"] for g in gens])
+        ratio = float(np.median(ratios))
+        gen_s = statistics.median(g["gen_s"] for g in gens)
+        loop = statistics.median(g["loop"] for g in gens)
+        raw = statistics.median(g["raw"] for g in gens)
         hours = PAPER_GENERATIONS * gen_s / 3600
         label = ex if ex == "serial" else f"{ex}({args.workers})"
-        spread = f"ratios {min(r['ratio']):.0%}-{max(r['ratio']):.0%} over {args.rounds} rounds"
+        q1, q3 = np.percentile(ratios, [25, 75])
+        spread = f"quartiles {q1:.0%}-{q3:.0%} over {len(gens)} generations"
         print(
-            f"{args.task} explore loop, {label}: {statistics.median(r['loop']):.0f} env steps/s, "
-            f"raw engine {statistics.median(r['raw']):.0f}: {ratio:.0%} of raw ({spread})"
+            f"{args.task} explore loop, {label}: {loop:.0f} env steps/s, "
+            f"raw engine {raw:.0f}: {ratio:.0%} of raw (median of per-generation ratios; {spread})"
         )
         print(f"paper map (20,000 generations) on this machine, {label}: {hours:.1f} h")
         rows.append(
@@ -202,7 +220,7 @@ def main() -> None:
                 "unit": "%",
                 "goal": ">= 85%",
                 "met": bool(ratio >= GOAL_RATIO),
-                "note": f"loop {statistics.median(r['loop']):.0f} env steps/s, {spread}",
+                "note": f"loop {loop:.0f} env steps/s, {spread}",
             }
         )
         if best is None or hours < best[0]:
