@@ -23,7 +23,13 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ("engine_vs_evogym", "explore_throughput", "distill_throughput", "td3_throughput")
+SCRIPTS = (
+    "engine_vs_evogym",
+    "vcpu_spells",
+    "explore_throughput",
+    "distill_throughput",
+    "td3_throughput",
+)
 KEYS = ("figure", "value", "unit", "goal", "met", "note")
 
 
