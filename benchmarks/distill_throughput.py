@@ -48,6 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from table import write_rows  # benchmarks/ is on sys.path when a script runs
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "distill"))
@@ -332,10 +333,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{'' if r['met'] is None else ('met' if r['met'] else 'NOT met')}"
         )
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(rows, f, indent=1)
-        os.replace(tmp, args.json)
+        write_rows(args.json, rows)
     return 0
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import json
 import multiprocessing
 import os
 import statistics
@@ -30,6 +29,7 @@ import time
 import warnings
 
 import numpy as np
+from table import write_rows  # benchmarks/ is on sys.path when a script runs
 
 from morphdistill.bodies import random_body
 
@@ -314,10 +314,7 @@ def main() -> None:
                 }
             )
     if args.json:
-        tmp = f"{args.json}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(rows, f, indent=1)
-        os.replace(tmp, args.json)
+        write_rows(args.json, rows)
 
 
 if __name__ == "__main__":

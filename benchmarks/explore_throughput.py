@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from table import write_rows  # benchmarks/ is on sys.path when a script runs
 
 PAPER_GENERATIONS = 20000
 GOAL_RATIO = 0.85
@@ -239,10 +240,7 @@ def main() -> None:
         }
     )
     if args.json:
-        tmp = f"{args.json}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(rows, f, indent=1)
-        os.replace(tmp, args.json)
+        write_rows(args.json, rows)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,14 @@ SCRIPTS = (
 KEYS = ("figure", "value", "unit", "goal", "met", "note")
 
 
+def write_rows(path: str, rows: list[dict]) -> None:
+    """Write a script's rows for this table (a temporary file first: never half a file)."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(rows, f, indent=1)
+    os.replace(tmp, path)
+
+
 def run_script(name: str, full: bool, tmp: Path) -> tuple[list[dict], str | None, float]:
     """(rows, error or None, seconds) of one benchmark script."""
     path = HERE / f"{name}.py"

@@ -15,11 +15,11 @@ counted.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
 import numpy as np
+from table import write_rows  # benchmarks/ is on sys.path when a script runs
 
 from morphdistill.bodies import random_body
 
@@ -101,10 +101,7 @@ def main() -> None:
                 f"ratio quartiles {q1:.2f}-{q3:.2f}",
             }
         ]
-        tmp = f"{args.json}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(rows, f, indent=1)
-        os.replace(tmp, args.json)
+        write_rows(args.json, rows)
 
 
 if __name__ == "__main__":
