@@ -61,3 +61,20 @@ def test_one_student_on_many_bodies_travels_once_per_chunk():
     assert not np.array_equal(res.returns[0], res.returns[2])  # the controllers differ
     single = evaluate("walker", bodies, params, repeats=3, seed=4, max_decisions=3)
     np.testing.assert_array_equal(res.returns, single.returns)
+
+
+def test_global_fc_policy_reads_its_item_rows_bit_for_bit_as_a_fresh_gather():
+    from morphdistill.controllers import global_fc_forward
+    from morphdistill.evaluation.policies import GlobalFCPolicy
+
+    rng = np.random.default_rng(5)
+    table = rng.normal(0, 0.5, (3, n_params("global_fc")))
+    which = np.array([2, 0, 0, 1, 2, 1, 0])
+    obs = rng.normal(0, 1, (which.size, 201))
+    shared = GlobalFCPolicy(table, which)
+    plain = GlobalFCPolicy(table[which])
+    for rows in (np.arange(which.size), np.array([0, 3, 6]), np.array([4])):
+        want = global_fc_forward(table[which[rows]], obs[rows])
+        for policy in (shared, plain):
+            got = policy(rows, obs[rows])
+            assert got.tobytes() == want.tobytes()

@@ -16,10 +16,16 @@ class GlobalFCPolicy:
     def __init__(self, params: np.ndarray, which: np.ndarray | None = None) -> None:
         self.params = np.asarray(params, dtype=np.float64)
         self.which = which
+        # one parameter row per item, gathered once: while every item is alive the forward
+        # reads it as it is, instead of a fresh (B, 7289) gather per decision (~0.4 ms for a
+        # generation's 80 items); same values in the same layout, so the same einsum bits
+        self._items = self.params if which is None else self.params[np.asarray(which)]
+        self._all = np.arange(self._items.shape[0])
 
     def __call__(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        rows = rows if self.which is None else self.which[rows]
-        return global_fc_forward(self.params[rows], obs)
+        if np.array_equal(rows, self._all):
+            return global_fc_forward(self._items, obs)
+        return global_fc_forward(self._items[rows], obs)
 
 
 class TorchPolicy:
