@@ -166,7 +166,9 @@ def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):
         warnings.simplefilter("ignore")
         evo = _EvogymSlices(env_id, bodies, horizon)
     eng = [_EngineSlices(env_id, eng_bodies, horizon), _EngineSlices(env_id, eng_bodies, horizon)]
-    k = max(1, min(horizon, round(slice_s * evo.run(0, 2) / len(bodies))))
+    # at least 4 steps: the first 2-thread step after a 1-thread or idle stretch costs ~0.35-0.8 ms
+    # more (waking the second core), which a 1-step slice would charge to the 2-thread figure
+    k = max(4, min(horizon, round(slice_s * evo.run(0, 2) / len(bodies))))
     evo.reset()
     rounds, t0 = [], 0
     deadline = time.monotonic() + seconds

@@ -21,18 +21,11 @@ rate, the rest at the loop rate, evaluations at the env rate. It is a projection
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
 import numpy as np
-
-
-def _rows_out(path: str, rows: list[dict]) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(rows, f, indent=2)
-    os.replace(tmp, path)
+from table import write_rows  # benchmarks/ is on sys.path when a script runs
 
 
 def main() -> None:
@@ -157,7 +150,7 @@ def main() -> None:
                 f"above, not run ({hours_cpu:.1f} h of CPU); Fig. 3 left = {fig3_hours:.0f} h",
             },
         ]
-        _rows_out(args.json, rows)
+        write_rows(args.json, rows)
 
 
 if __name__ == "__main__":
