@@ -16,10 +16,7 @@ For each student (Global FC, Modular FC, Global Tx) on one synthetic dataset of 
   reported per student-step;
 * Global Tx only: `distill float32, autograd`: float32 with autograd's step (the path before
   `distill.tx_backward`), and `distill float32, 2 threads`: the written-out step with
-  `torch_threads = 2`; then one line for the bare written-out step (no Adam) against itself
-  with session 5's changes switched off (`session4_tx`), in alternating rounds of 4 steps, the
-  median of the per-round ratios: variants run one after the other cannot show a 5-10%
-  difference on a machine whose speed changes for seconds at a time.
+  `torch_threads = 2`.
 
 `OMP_WAIT_POLICY` is set to PASSIVE for this process unless given (`--omp-wait`; it is read when
 torch loads its OpenMP runtime, so it is set before torch is imported): on a machine shared with
@@ -156,53 +153,6 @@ def autograd_tx(fn, *a, **kw):
         tx_backward.tx_params = keep
 
 
-def session4_tx(fn, *a, **kw):
-    """`fn(*a, **kw)` with `distill.tx_backward`'s session-5 switches off (session 4's step)."""
-    from morphdistill.distill import tx_backward
-
-    names = ("_MM_FORWARD", "_NUMBA_COPIES", "_INPLACE_ADDMM", "_EMBED_FROM_QKV", "_NUMBA_SOFTMAX")
-    keep = {n: getattr(tx_backward, n) for n in names}
-    for n in names:
-        setattr(tx_backward, n, False)
-    try:
-        return fn(*a, **kw)
-    finally:
-        for n, v in keep.items():
-            setattr(tx_backward, n, v)
-
-
-def step_ratio(data, rounds: int) -> tuple[float, float, float]:
-    """(steps/s of the bare float32 Tx step, the same with session 5's changes off, the median of
-    the per-round ratios), alternating rounds of 4 steps on one batch of 128, one thread."""
-    import statistics
-
-    import torch
-
-    from morphdistill.controllers import make_model
-    from morphdistill.distill import tx_backward
-
-    x = tx_backward.tokens_from_rows(torch.from_numpy(data.obs_train[:128]).float()).contiguous()
-    y = torch.from_numpy(data.act_train[:128]).float()
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(0)
-        model = make_model("global_tx").float()
-    p = tx_backward.tx_params(model)
-
-    def run(n):
-        for _ in range(n):
-            tx_backward.tx_backward(p, x, y)
-
-    times = {"now": [], "s4": []}
-    for r in range(rounds + 1):
-        for name in ("now", "s4") if r % 2 == 0 else ("s4", "now"):
-            t0 = time.perf_counter()
-            session4_tx(run, 4) if name == "s4" else run(4)
-            if r:  # round 0 warms both up
-                times[name].append((time.perf_counter() - t0) / 4)
-    ratio = statistics.median(a / b for a, b in zip(times["s4"], times["now"], strict=True))
-    return 1 / statistics.median(times["now"]), 1 / statistics.median(times["s4"]), ratio
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer steps (a few minutes)")
@@ -284,7 +234,6 @@ def main(argv: list[str] | None = None) -> int:
                 dtype="float32",
                 torch_threads=2,
             )
-            now, s4, ratio = step_ratio(data, 10 if args.quick else 30)
         if "global_fc" in steps:
             measure(
                 "global_fc",
@@ -305,11 +254,6 @@ def main(argv: list[str] | None = None) -> int:
                 f"  {kind:<10} {name:<36} {v:9.1f} steps/s  {v / plain:5.2f}x plain  "
                 f"100k steps: {1e5 / v:8.1f} s  cpu {c:4.2f}  per cpu-s {v / c:9.1f}"
             )
-    if "global_tx" in steps:
-        print(
-            f"  global_tx  bare float32 step (no Adam), alternating rounds: {now:.1f} steps/s, "
-            f"session 4's {s4:.1f}; median per-round ratio {ratio:.3f}x"
-        )
     cores = f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
     if "global_fc" in rates:
         rows += _fc_rows(rates, share, cores)

@@ -15,8 +15,8 @@ each parameter's `.grad` (tested against autograd to float32 rounding) with few,
   (`TxParams.refresh`: a (d_in, d_out) right operand ran 10-25% faster than the weight's
   transposed view), their bias, ReLU and residual in one numba pass each, and the copies between
   token-major rows and head-major blocks as numba loops (`_kernels`: about twice torch's
-  strided copy of these 8-value runs); float64 (the tests' reference) keeps torch's ops, and
-  session 4's oneDNN ops stay behind `_MM_FORWARD = False`;
+  strided copy of these 8-value runs); float64 (the tests' reference) and the GPU keep
+  torch's products;
 * per weight one product for its gradient and one for the input gradient, as `mlp_backward`
   (the residual's gradient accumulated in place); the bias gradients as products with a ones
   vector; the embedding's gradient from the first layer's Q, K, V gradient (products with 9
@@ -36,13 +36,6 @@ import math
 
 import torch
 
-# switches of the float32 CPU path (each False: session 4's way; kept to measure them against it)
-_FUSED_LINEAR_RELU = True  # (without _MM_FORWARD) the forward's linears with bias etc. by oneDNN
-_NUMBA_COPIES = True  # the head-major copies as numba loops (CPU)
-_INPLACE_ADDMM = True  # the backward's residual products accumulate into the residual's gradient
-_EMBED_FROM_QKV = True  # the embedding's gradient without the first layer's input gradient
-_MM_FORWARD = True  # the forward's products as MKL's on transposed weights, numba epilogues
-_NUMBA_SOFTMAX = True  # the softmax's row sums and division as one numba pass (float32, CPU)
 _KERNELS = None
 
 
@@ -58,16 +51,6 @@ def _kernels():
         import numpy as np
 
         opts = {"nogil": True, "cache": True, "boundscheck": False}
-
-        @nb.njit(**opts)
-        def qkv_to_blocks(src, dst):  # (b, t, 3, h, e) -> (3, b, h, t, e)
-            nb_, nt, nj, nh, ne = src.shape
-            for b in range(nb_):
-                for t in range(nt):
-                    for j in range(nj):
-                        for h in range(nh):
-                            for e in range(ne):
-                                dst[j, b, h, t, e] = src[b, t, j, h, e]
 
         @nb.njit(**opts)
         def qkv_bias_to_blocks(src, bias, dst):  # (b, t, 3, h, e) + (3, h, e) -> (3, b, h, t, e)
@@ -148,7 +131,6 @@ def _kernels():
                             dst[b, y, x, e] = src[b, x, y, e]
 
         _KERNELS = {
-            "to_blocks": qkv_to_blocks,
             "bias_to_blocks": qkv_bias_to_blocks,
             "bias_relu_": bias_relu_,
             "bias_residual_": bias_residual_,
@@ -273,7 +255,7 @@ class _Workspace:
                     "r2": new(m, d),
                 }
             )
-        self.dx, self.dy1, self.da = (new(m, d) for _ in range(3))
+        self.dx, self.da = new(m, d), new(m, d)
         self.df1 = new(m, ff)
         self.colsum = new(ff)
         self.do = new(bh, t, hd)
@@ -282,13 +264,13 @@ class _Workspace:
         self.dqkv = new(m, 3 * d)
         self.grads = {}  # a block's gradients (parameter -> tensor) when the batch is split
         self.ones = torch.ones(m, dtype=like.dtype, device=like.device)  # bias sums as products
+        self.kernels = _kernels() if like.device.type == "cpu" else None
+        # float32 on the CPU: the products as MKL's on transposed weights, numba epilogues
         self.fused = (
-            _FUSED_LINEAR_RELU
+            self.kernels is not None
             and like.dtype == torch.float32
-            and like.device.type == "cpu"
             and torch.backends.mkldnn.is_available()
         )
-        self.kernels = _kernels() if _NUMBA_COPIES and like.device.type == "cpu" else None
 
     def grad(self, param):
         """This block's gradient buffer of `param` (created on first use)."""
@@ -313,7 +295,7 @@ def _softmax_(s, rs):
     each row's max (the max costs as much as the rest of this 25-wide softmax); where a row sum
     over- or underflows (scores beyond about +-80), the whole tensor is redone the safe way."""
     torch.exp(s, out=s)
-    if _NUMBA_SOFTMAX and s.dtype == torch.float32 and s.device.type == "cpu":
+    if s.dtype == torch.float32 and s.device.type == "cpu":
         # the row sums, their range check and the division in one pass (torch: 3 and a sync)
         return s if _kernels()["normalize_rows_"](s.numpy()) else None
     torch.sum(s, -1, keepdim=True, out=rs)
@@ -345,8 +327,7 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         # (m, 3d): q | k | v, each (heads, hd), copied into head-major blocks (3, b * heads,
         # t, hd): contiguous batched products
         blocks = sv["blocks"]
-        mmf = ws.kernels is not None and ws.fused and _MM_FORWARD
-        if mmf:
+        if ws.fused:
             kn = ws.kernels
             lt = p.transposed[i]
             qkv = torch.mm(x, lt["in"], out=ws.qkv)
@@ -355,14 +336,6 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
                 b_in.detach().numpy().reshape(3, h, hd),
                 blocks.numpy().reshape(3, b, h, t, hd),
             )
-        elif ws.fused:
-            qkv = torch.ops.mkldnn._linear_pointwise(x, w_in, b_in, "none", [], "")
-            if ws.kernels is not None and qkv.is_contiguous():
-                ws.kernels["to_blocks"](
-                    qkv.numpy().reshape(b, t, 3, h, hd), blocks.numpy().reshape(3, b, h, t, hd)
-                )
-            else:
-                blocks.view(3, b, h, t, hd).copy_(qkv.view(b, t, 3, h, hd).permute(2, 0, 3, 1, 4))
         else:
             qkv = torch.mm(x, w_in.t(), out=ws.qkv)
             torch.add(
@@ -383,11 +356,9 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         else:
             a.view(b, t, h, hd).copy_(ws.o.view(b, h, t, hd).transpose(1, 2))
         w_o, b_o = lp["out"]
-        if mmf:
+        if ws.fused:
             r1 = torch.mm(a, lt["out"], out=sv["r1"])
             kn["bias_residual_"](r1.numpy(), b_o.detach().numpy(), x.numpy())
-        elif ws.fused:
-            r1 = sv["r1"] = torch.ops.mkldnn._linear_pointwise.binary(a, x, w_o, b_o, "add")
         else:
             r1 = torch.addmm(b_o, a, w_o.t(), out=sv["r1"]).add_(x)
         g1, c1, eps1 = lp["ln1"]
@@ -395,19 +366,15 @@ def _forward(p: TxParams, ws: _Workspace, tokens, keep: bool):
         y1, sv["mean1"], sv["rstd1"] = aten.native_layer_norm(r1, (d,), g1, c1, eps1)
         sv["y1"] = y1
         w1, b1 = lp["ff1"]
-        if mmf:
+        if ws.fused:
             f1 = torch.mm(y1, lt["ff1"], out=sv["f1"])
             kn["bias_relu_"](f1.numpy(), b1.detach().numpy())
-        elif ws.fused:  # oneDNN's linear with the bias and ReLU in its epilogue: one pass
-            f1 = sv["f1"] = torch.ops.mkldnn._linear_pointwise(y1, w1, b1, "relu", [], "")
         else:
             f1 = torch.addmm(b1, y1, w1.t(), out=sv["f1"]).relu_()
         w2, b2 = lp["ff2"]
-        if mmf:
+        if ws.fused:
             r2 = torch.mm(f1, lt["ff2"], out=sv["r2"])
             kn["bias_residual_"](r2.numpy(), b2.detach().numpy(), y1.numpy())
-        elif ws.fused:  # the bias and the residual in oneDNN's epilogue
-            r2 = sv["r2"] = torch.ops.mkldnn._linear_pointwise.binary(f1, y1, w2, b2, "add")
         else:
             r2 = torch.addmm(b2, f1, w2.t(), out=sv["r2"]).add_(y1)
         g2, c2, eps2 = lp["ln2"]
@@ -504,7 +471,6 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
         torch.mm(gz.t(), x, out=gbuf(wh))
         torch.sum(gz, 0, out=gbuf(bh))
         dx = torch.mm(gz, wh, out=ws.dx)  # (m, d)
-        mmf = ws.kernels is not None and ws.fused and _MM_FORWARD
         for i in reversed(range(len(p.layers))):
             lp, sv, x = p.layers[i], ws.saved[i], inputs[i]
             dr2 = _layer_norm_backward(dx, lp, sv, "2", d, put)
@@ -514,7 +480,7 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             torch.mv(dr2.t(), ws.ones, out=gbuf(b2))
             df1 = torch.mm(dr2, w2, out=ws.df1)
             w1, b1 = lp["ff1"]
-            if mmf:  # the ReLU's mask and the bias gradient (column sums) in one pass
+            if ws.fused:  # the ReLU's mask and the bias gradient (column sums) in one pass
                 ws.kernels["relu_backward_"](
                     df1.numpy(), f1.numpy(), gbuf(b1).numpy(), ws.colsum.numpy()
                 )
@@ -522,7 +488,7 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
                 aten.threshold_backward.grad_input(df1, f1, 0.0, grad_input=df1)
                 torch.mv(df1.t(), ws.ones, out=gbuf(b1))
             torch.mm(df1.t(), sv["y1"], out=gbuf(w1))
-            dy1 = torch.addmm(dr2, df1, w1, out=dr2 if _INPLACE_ADDMM else ws.dy1)
+            dy1 = torch.addmm(dr2, df1, w1, out=dr2)
             dr1 = _layer_norm_backward(dy1, lp, sv, "1", d, put)
             w_o, b_o = lp["out"]
             torch.mm(dr1.t(), sv["a"], out=gbuf(w_o))
@@ -551,21 +517,16 @@ def _pass(p: TxParams, part: int, tokens, y, mask, norm):
             w_in, b_in = lp["in"]
             torch.mm(dqkv.t(), x, out=gbuf(w_in))
             gb_in = torch.mv(dqkv.t(), ws.ones, out=gbuf(b_in))
-            if _EMBED_FROM_QKV and lp is p.layers[0]:
+            if i == 0:
                 break  # the first layer's input gradient is needed only for the embedding's
-            w_in_ = p.transposed[i]["in"].t() if mmf else w_in  # the same values, faster here
-            dx = torch.addmm(dr1, dqkv, w_in_, out=dr1 if _INPLACE_ADDMM else ws.dx)
-        if _EMBED_FROM_QKV:
-            # embedding: de = sqrt(d) (dr1 + dqkv w_in), so de^T tok = sqrt(d) (dr1^T tok +
-            # w_in^T (dqkv^T tok)): products with 9 columns instead of (m, 3d) x (3d, d)
-            gwe = torch.mm(dr1.t(), tok, out=gbuf(we))
-            gwe.addmm_(w_in.t(), torch.mm(dqkv.t(), tok)).mul_(math.sqrt(d))
-            gbe = torch.mv(dr1.t(), ws.ones, out=gbuf(be))
-            gbe.addmv_(w_in.t(), gb_in).mul_(math.sqrt(d))
-        else:
-            de = dx.mul_(math.sqrt(d))
-            torch.mm(de.t(), tok, out=gbuf(we))
-            torch.mv(de.t(), ws.ones, out=gbuf(be))
+            w_in_ = p.transposed[i]["in"].t() if ws.fused else w_in  # the same values, faster
+            dx = torch.addmm(dr1, dqkv, w_in_, out=dr1)
+        # embedding: de = sqrt(d) (dr1 + dqkv w_in), so de^T tok = sqrt(d) (dr1^T tok +
+        # w_in^T (dqkv^T tok)): products with 9 columns instead of (m, 3d) x (3d, d)
+        gwe = torch.mm(dr1.t(), tok, out=gbuf(we))
+        gwe.addmm_(w_in.t(), torch.mm(dqkv.t(), tok)).mul_(math.sqrt(d))
+        gbe = torch.mv(dr1.t(), ws.ones, out=gbuf(be))
+        gbe.addmv_(w_in.t(), gb_in).mul_(math.sqrt(d))
     return loss
 
 
