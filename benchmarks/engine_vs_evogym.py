@@ -121,7 +121,7 @@ class _EvogymSlices:
             env.close()
 
 
-class _EngineSlices:
+class EngineSlices:
     """An EngineBatch of `bodies`, stepped `k` env steps at a time on a given thread count."""
 
     def __init__(self, env_id: str, bodies: list[np.ndarray], horizon: int):
@@ -165,7 +165,7 @@ def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         evo = _EvogymSlices(env_id, bodies, horizon)
-    eng = [_EngineSlices(env_id, eng_bodies, horizon), _EngineSlices(env_id, eng_bodies, horizon)]
+    eng = [EngineSlices(env_id, eng_bodies, horizon), EngineSlices(env_id, eng_bodies, horizon)]
     # at least 4 steps: the first 2-thread step after a 1-thread or idle stretch costs ~0.35-0.8 ms
     # more (waking the second core), which a 1-step slice would charge to the 2-thread figure
     k = max(4, min(horizon, round(slice_s * evo.run(0, 2) / len(bodies))))
@@ -239,6 +239,9 @@ def main() -> None:
     )
     parser.add_argument("--json", help="write the table rows here (benchmarks/table.py)")
     args = parser.parse_args()
+    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    if not tasks or set(tasks) - set(TASKS):
+        parser.error(f"--tasks: a comma list of {', '.join(TASKS)}; got {args.tasks!r}")
 
     rng = np.random.default_rng(2024)
     n_bodies = 8 if args.quick else 32
@@ -257,7 +260,7 @@ def main() -> None:
     ctx = multiprocessing.get_context("spawn")
     for set_name, bodies in sets.items():
         eng_bodies = bodies * rep
-        for env_id in [t.strip() for t in args.tasks.split(",") if t.strip()]:
+        for env_id in tasks:
             half = len(bodies) // 2
             with ctx.Pool(2) as pool:  # both loops start together; rate = steps / the slower loop
                 start_at = time.time() + 5.0

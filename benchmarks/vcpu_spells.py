@@ -19,6 +19,7 @@ import os
 import time
 
 import numpy as np
+from engine_vs_evogym import TASKS, EngineSlices  # benchmarks/ is on sys.path
 from table import write_rows  # benchmarks/ is on sys.path when a script runs
 
 from morphdistill.bodies import random_body
@@ -27,41 +28,26 @@ from morphdistill.bodies import random_body
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=40.0)
-    ap.add_argument("--task", default="Walker-v0")
+    ap.add_argument("--task", default="Walker-v0", choices=TASKS)
     ap.add_argument("--quick", action="store_true", help="15 s")
     ap.add_argument("--json", help="write make-bench rows")
     args = ap.parse_args()
     if not hasattr(os, "sched_setaffinity"):
-        raise SystemExit("needs os.sched_setaffinity (Linux)")
-    import numba
-
-    from morphdistill.sim.engine import EngineBatch
-
+        ap.error("needs os.sched_setaffinity (Linux)")
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
-        raise SystemExit(f"one core available ({cpus}): nothing to compare")
-    numba.set_num_threads(1)
+        ap.error(f"one core available ({cpus}): nothing to compare")
     rng = np.random.default_rng(2024)
     bodies = [random_body(rng) for _ in range(8)] * 8
     # one batch per core, stepped through the same steps of the same plan in each round
-    batches = [EngineBatch(args.task, bodies) for _ in cpus]
-    n_act = batches[0].n_actuators
-    plan = [
-        [
-            np.clip(1.1 + 0.4 * np.sin(0.2 * t + np.arange(int(n_act[b]))), 0.6, 1.6)
-            for b in range(64)
-        ]
-        for t in range(100)
-    ]
-    for batch in batches:
-        batch.step(plan[0])  # warm-up (JIT from the disk cache)
-        batch.reset()
+    horizon = 100
+    batches = [EngineSlices(args.task, bodies, horizon) for _ in cpus]
     seconds = 15.0 if args.quick else args.seconds
     times, t0 = [], 0
     deadline = time.monotonic() + seconds
     try:
         while time.monotonic() < deadline or len(times) < 5:
-            if t0 + 5 > len(plan):
+            if t0 + 5 > horizon:
                 for batch in batches:
                     batch.reset()
                 t0 = 0
@@ -69,15 +55,12 @@ def main() -> None:
             for cpu, batch in zip(cpus, batches, strict=True):
                 os.sched_setaffinity(0, {cpu})
                 time.sleep(0.002)  # let the move happen before timing
-                start = time.perf_counter()
-                for t in range(t0, t0 + 5):
-                    batch.step(plan[t])
-                row.append(time.perf_counter() - start)
+                row.append(1.0 / batch.run(t0, 5, threads=1))  # seconds per robot-step
             times.append(row)
             t0 += 5
     finally:
         os.sched_setaffinity(0, set(cpus))
-    ms = np.array(times) * 1e3 / 5
+    ms = np.array(times) * 1e3 * 64  # ms per env step of the batch
     print(f"{args.task}, batch 64, 1 thread, 5 env steps per core per round, {len(ms)} rounds")
     for j, cpu in enumerate(cpus):
         p10, p50, p90 = np.percentile(ms[:, j], [10, 50, 90])
