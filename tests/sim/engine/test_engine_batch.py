@@ -95,3 +95,34 @@ def test_run_several_steps_per_call_equals_stepping():
     np.testing.assert_array_equal(com.T, np.array(coms))
     np.testing.assert_array_equal(b.pos, a.pos)
     assert (steps == 5).all() and not unstable.any()
+
+
+@needs_world_files
+def test_any_action_form_sets_the_same_goals():
+    """1-D float64 arrays take the batched path; lists, float32, (n, 1) columns and scalars the
+    per-robot one: the same goals either way, and a wrong length is still named."""
+    bodies = parity_bodies(n_random=3, seed=4)
+    ref = EngineBatch("Walker-v0", bodies)
+    n_act = [int(k) for k in ref.n_actuators]
+    acts = [np.float32(action("osc", b, n_act[b], 3)).astype(np.float64) for b in range(ref.n)]
+    ref.set_actions(range(ref.n), acts)
+    forms = {
+        "lists": [a.tolist() for a in acts],
+        "float32": [a.astype(np.float32) for a in acts],
+        "columns": [a[:, None] for a in acts],
+        "mixed": [a[:, None] if b % 2 else a for b, a in enumerate(acts)],
+    }
+    for name, form in forms.items():
+        other = EngineBatch("Walker-v0", bodies)
+        other.set_actions(np.arange(other.n), form)
+        np.testing.assert_array_equal(other.goal, ref.goal, err_msg=name)
+    lone = np.zeros((5, 5), dtype=np.int8)
+    lone[4] = [1, 1, 3, 1, 1]  # one actuator: a scalar action
+    one = EngineBatch("Walker-v0", [lone])
+    one.set_actions([0], [1.2])
+    assert one._actions[0, 0] == 1.2
+    # the right total over the batch, the wrong split: still an error naming the robot
+    assert n_act[0] != n_act[1]
+    swapped = [acts[1], acts[0], *acts[2:]]
+    with pytest.raises(ValueError, match=r"action for robot 0 must have"):
+        EngineBatch("Walker-v0", bodies).set_actions(range(len(bodies)), swapped)

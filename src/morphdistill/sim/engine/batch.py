@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from morphdistill.bodies import validate
-from morphdistill.sim.engine import kernels, simd
+from morphdistill.sim.engine import bookkeeping, kernels, simd
 from morphdistill.sim.engine.layout import Packed, pack_from_rows, pack_rows
 from morphdistill.sim.engine.observe import cell_tables, global_views
 from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
@@ -56,6 +56,8 @@ class EngineBatch:
             cells = active_cells(body)
             self._act_cells[b, : cells.size] = cells
         self._corners, self._mats = cell_tables(self.bodies)
+        self._order_key: tuple | None = None  # _schedule's last (threads, robots) and order
+        self._order = np.zeros(0, dtype=np.int64)
         self._verlet_arrays()
         self._self_pair_arrays()
         self.reset()
@@ -99,22 +101,25 @@ class EngineBatch:
                 f"actions must have one entry per robot ({self.n}); got {len(actions)}"
             )
         active = [b for b, a in enumerate(actions) if a is not None]
-        self.set_actions(active, [actions[b] for b in active])
+        idx = np.array(active, dtype=np.int64)
+        self.set_actions(idx, [actions[b] for b in active])
         com1 = self.com.copy()
-        com2, unstable, _ = self._advance(np.array(active, dtype=np.int64), 1)
+        com2, unstable, _ = self._advance(idx, 1)
         reward = np.full(self.n, np.nan)
         goal = np.zeros(self.n, dtype=bool)
         unst = np.zeros(self.n, dtype=bool)
-        if active:
-            idx = np.array(active)
-            c2 = com2[idx, 0]
-            r = c2 - com1[idx]
-            r[unstable[idx]] -= UNSTABLE_PENALTY
-            g = c2 > self.spec.goal_x
-            r[g] += GOAL_BONUS
-            reward[idx] = r
-            goal[idx] = g
-            unst[idx] = unstable[idx]
+        bookkeeping.step_rewards(
+            idx,
+            com1,
+            com2,
+            unstable,
+            self.spec.goal_x,
+            UNSTABLE_PENALTY,
+            GOAL_BONUS,
+            reward,
+            goal,
+            unst,
+        )
         return StepResult(reward=reward, goal=goal, unstable=unst)
 
     def robot_points(self, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -135,18 +140,22 @@ class EngineBatch:
     def set_actions(self, robots: Sequence[int], actions: Sequence[np.ndarray]) -> None:
         """set_action for several robots at once (clip to [0.6, 1.6], |a| < 1e-8 -> 0)."""
         p = self.packed
-        mat = self._actions
-        for b, a in zip(robots, actions, strict=True):
-            a = np.asarray(a, dtype=np.float64).reshape(-1)
-            if a.shape[0] != p.n_act[b]:
-                raise ValueError(
-                    f"action for robot {b} must have {p.n_act[b]} values (its actuators); "
-                    f"got {a.shape[0]}"
-                )
-            mat[b, : a.shape[0]] = a
+        idx = np.asarray(robots, dtype=np.int64)
+        flat = _flat_actions(actions, p.n_act[idx]) if len(actions) == idx.size else None
+        if flat is not None:
+            bookkeeping.fill_actions(idx, flat, self._actions, p.n_act)
+        else:  # the per-robot path: any shape reshape(-1) takes, and the error for a wrong one
+            for b, a in zip(robots, actions, strict=True):
+                a = np.asarray(a, dtype=np.float64).reshape(-1)
+                if a.shape[0] != p.n_act[b]:
+                    raise ValueError(
+                        f"action for robot {b} must have {p.n_act[b]} values (its actuators); "
+                        f"got {a.shape[0]}"
+                    )
+                self._actions[b, : a.shape[0]] = a
         kernels.set_goals(
-            np.asarray(robots, dtype=np.int64),
-            mat,
+            idx,
+            self._actions,
             p.n_act,
             p.ag_edge,
             p.ag_a0,
@@ -267,10 +276,16 @@ class EngineBatch:
         threads = numba.get_num_threads()
         if threads <= 1 or active.size <= threads:
             return active
-        p = self.packed
-        cost = p.n_springs[active] + 4 * p.n_rs[active]
-        order = active[np.argsort(-cost, kind="stable")]
-        return _interleave(order, threads)
+        # a batch steps the same robots many times in a row: keep the last order (argsort and
+        # interleave are ~6 us, a fair share of a 2-thread step's serial time)
+        key = (threads, active.tobytes())
+        if self._order_key != key:
+            p = self.packed
+            cost = p.n_springs[active] + 4 * p.n_rs[active]
+            order = active[np.argsort(-cost, kind="stable")]
+            self._order = _interleave(order, threads)
+            self._order_key = key
+        return self._order
 
     def _advance(self, active: np.ndarray, n_steps: int, goal_x: float = np.inf):
         p = self.packed
@@ -347,12 +362,7 @@ class EngineBatch:
                 self.sl_valid,
                 self.corners,
             )
-            short = active[steps[active] < n_steps]
-            for b in short:  # stopped (instability, goal): stale COM from then on, as evogym's
-                k = steps[b]
-                com[b, k:] = com[b, k - 1] if k > 0 else self.com[b]
-            self.com[active] = com[active, n_steps - 1]
-            self.time[active] += steps[active]
+            bookkeeping.after_advance(active, n_steps, steps, com, self.com, self.time)
         return com, unstable, steps
 
 
@@ -366,6 +376,19 @@ def _robot_rows(env_id: str, body: bytes) -> dict:
         if isinstance(v, np.ndarray):
             v.flags.writeable = False
     return rows
+
+
+def _flat_actions(actions: Sequence, n_act: np.ndarray) -> np.ndarray | None:
+    """The actions end to end as float64, when each is 1-D with its robot's n_act values;
+    None otherwise (the caller's per-robot path then takes it, or says what is wrong)."""
+    try:
+        lens = np.fromiter(map(len, actions), dtype=np.int64, count=len(actions))
+        flat = np.concatenate(actions) if len(actions) else np.zeros(0)
+    except (TypeError, ValueError):  # a scalar, mixed dimensions, ...
+        return None
+    if flat.ndim != 1 or not np.array_equal(lens, n_act):
+        return None
+    return np.asarray(flat, dtype=np.float64)
 
 
 def _interleave(order: np.ndarray, parts: int) -> np.ndarray:
