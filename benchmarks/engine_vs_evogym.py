@@ -235,11 +235,12 @@ def _scaling(rounds) -> tuple[float, float, float, int, float, bool]:
     """
     par = np.array([r[2] / r[1] for r in rounds])
     pace = np.array([r[3] for r in rounds])
-    if np.isnan(pace).all():
+    if np.isnan(pace).all():  # no probe: as before the probe, every round
         paced = np.ones(par.size, dtype=bool)
+        judged = True
     else:
         paced = pace <= PACE
-    judged = int(paced.sum()) >= max(10, par.size / 5)
+        judged = int(paced.sum()) >= max(10, par.size / 5)
     use = par[paced] if judged else par
     q1, q3 = np.percentile(use, [25, 75])
     return float(np.median(use)), q1, q3, int(use.size), float(np.median(par)), judged
