@@ -16,12 +16,14 @@ rounds (about `--slice` s of evogym each) over the same steps of the same action
 `--seconds` per body set and task; each ratio is taken within a round, and the median over the
 rounds is printed, as `...: 21.3x`, with its quartiles; `--json` writes the `make bench` rows.
 
-A 2-thread step waits for the slower of its two cores, and this VM's cores fall out of pace with
-each other for spells (`vcpu_spells.py`). Each round therefore also runs a pace probe: the same
-steps on 1 thread pinned to each core in turn. The 2-thread / 1-thread figure is the median over
-the rounds whose cores kept pace (the slower <= 1.05x the faster), with the all-rounds median
-beside it; where too few rounds kept pace (fewer than 10, or a fifth) it is printed but not
-judged.
+A 2-thread step waits for the slower of its two cores, and on this VM the cores have slow spells
+of their own and slow each other down (`vcpu_spells.py`). The engine counts the time-stamp
+counter ticks each robot takes inside the kernel (`EngineBatch.ticks`); a round's work ratio is
+the robots' ticks on 2 threads over those on 1 thread, for the same steps. The 2-thread /
+1-thread figure is the median over the rounds whose work ratio is within 5 % of 1 (there what
+is left is the engine's: serial work per call, balance over the threads), with the all-rounds
+median beside it; where too few rounds qualify (fewer than 10, or a fifth) it is printed but
+not judged.
 """
 
 from __future__ import annotations
@@ -151,38 +153,41 @@ class EngineSlices:
         import numba
 
         numba.set_num_threads(threads)
-        steps = 0
+        steps = ticks = 0
         start = time.perf_counter()
         for t in range(t0, t0 + k):
             acts = [a if self.live[b] else None for b, a in enumerate(self.plans[t])]
             res = self.batch.step(acts)
+            ticks += int(self.batch.ticks.sum())
             steps += int(self.live.sum())
             self.live &= ~(res.unstable | res.goal)
-        return steps / max(time.perf_counter() - start, 1e-9)
+        rate = steps / max(time.perf_counter() - start, 1e-9)
+        self.ticks = ticks  # the robots' time-stamp counter ticks in these steps (0: no counter)
+        return rate
 
 
-PACE = 1.05  # a round's cores keep pace when the slower runs the probe <= 5 % slower
+SAME_WORK = 1.05  # a round counts where the robots' work took the same time (+-5 %) on 1 and 2
 
 
 def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):
-    """Per-round (evogym per core, engine 1 thread, engine 2 threads, core pace) figures.
+    """Per-round (evogym per core, engine 1 thread, engine 2 threads, work ratio) figures.
 
     The three run in turn on the same k steps of the same phase of the bodies' action plans,
     each for about `slice_s` seconds, round after round until `seconds` have passed. A round
     is a fraction of a second, shorter than the spells in which this VM runs 1.6x slower, so a
     ratio taken within a round compares like with like; the median over rounds is reported.
 
-    The pace probe: the same k steps on 1 thread pinned to each of two cores in turn (two more
-    batches, so the probe's work is the timed variants' work); the slower core's time over the
-    faster's. A 2-thread step waits for its slower thread, so a round whose cores do not keep
-    pace says nothing about how the engine scales (NaN where pinning is not available).
+    The work ratio: the time-stamp counter ticks the robots took inside the kernel on 2 threads
+    over those on 1 thread (`EngineBatch.ticks`), for the same robots doing the same steps. It
+    is 1.00 where both cores ran the robots at the 1-thread speed; a core in a slow spell, or
+    two cores slowing each other down, raises it. What is left of the 2-thread figure in the
+    rounds where it is 1.00 is the engine's own: the serial work per call and the balance of
+    the robots over the threads. NaN where the CPU has no readable counter.
     """
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         evo = _EvogymSlices(env_id, bodies, horizon)
     eng = [EngineSlices(env_id, eng_bodies, horizon), EngineSlices(env_id, eng_bodies, horizon)]
-    cpus = sorted(os.sched_getaffinity(0))[:2] if hasattr(os, "sched_setaffinity") else []
-    probes = [EngineSlices(env_id, eng_bodies, horizon) for _ in cpus] if len(cpus) == 2 else []
     # at least 4 steps: the first 2-thread step after a 1-thread or idle stretch costs ~0.35-0.8 ms
     # more (waking the second core), which a 1-step slice would charge to the 2-thread figure
     k = max(4, min(horizon, round(slice_s * evo.run(0, 2) / len(bodies))))
@@ -192,63 +197,50 @@ def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):
     while time.monotonic() < deadline or len(rounds) < 5:
         if t0 + k > horizon:
             evo.reset()
-            for e in eng + probes:
+            for e in eng:
                 e.reset()
             t0 = 0
         # the order turns with each round, so no variant always runs first after a reset
-        order = [0, 1, 2, 3]
-        r = len(rounds) % 4
-        rates = [0.0, 0.0, 0.0, float("nan")]
-        for i in order[r:] + order[:r]:
-            if i == 0:
-                rates[0] = evo.run(t0, k)
-            elif i < 3:
-                rates[i] = eng[i - 1].run(t0, k, i)
-            elif probes:
-                rates[3] = _pace(probes, cpus, t0, k)
-        rounds.append(tuple(rates))
+        order = [(0, None), (1, 1), (2, 2)]
+        r = len(rounds) % 3
+        rates = [0.0, 0.0, 0.0]
+        for i, threads in order[r:] + order[:r]:
+            rates[i] = evo.run(t0, k) if threads is None else eng[i - 1].run(t0, k, threads)
+        work = eng[1].ticks / eng[0].ticks if eng[0].ticks > 0 else float("nan")
+        rounds.append((*rates, work))
         t0 += k
     evo.close()
     return rounds, k
 
 
-def _pace(probes, cpus, t0: int, k: int) -> float:
-    """The slower core's time over the faster's, on 1 thread pinned to each in turn."""
-    everywhere = os.sched_getaffinity(0)
-    rates = []
-    try:
-        for cpu, probe in zip(cpus, probes, strict=True):
-            os.sched_setaffinity(0, {cpu})
-            time.sleep(0.002)  # let the move happen before timing
-            rates.append(probe.run(t0, k, threads=1))
-    finally:
-        os.sched_setaffinity(0, everywhere)
-    return max(rates) / min(rates)
-
-
 def _scaling(rounds) -> tuple[float, float, float, int, float, bool]:
     """2 threads / 1 thread: (median, quartiles, rounds used, median of all rounds, judged).
 
-    Judged on the rounds whose cores kept pace (`PACE`) when there are enough of them (10, and
-    a fifth of all); otherwise the median of all rounds, not judged (this machine cannot say).
-    Without a pace probe (no pinning), every round is used and judged.
+    Judged on the rounds whose work ratio is within `SAME_WORK` of 1 when there are enough of
+    them (10, and a fifth of all); otherwise the median of all rounds, not judged (this machine
+    cannot say). Without a counter (NaN ratios), every round is used and judged.
     """
     par = np.array([r[2] / r[1] for r in rounds])
-    pace = np.array([r[3] for r in rounds])
-    if np.isnan(pace).all():  # no probe: as before the probe, every round
-        paced = np.ones(par.size, dtype=bool)
+    work = np.array([r[3] for r in rounds])
+    if np.isnan(work).all():  # no counter: as before, every round
+        same = np.ones(par.size, dtype=bool)
         judged = True
     else:
-        paced = pace <= PACE
-        judged = int(paced.sum()) >= max(10, par.size / 5)
-    use = par[paced] if judged else par
+        same = _same_work(work)
+        judged = int(same.sum()) >= max(10, par.size / 5)
+    use = par[same] if judged else par
     q1, q3 = np.percentile(use, [25, 75])
     return float(np.median(use)), q1, q3, int(use.size), float(np.median(par)), judged
 
 
-def _paced(rounds) -> str:
-    pace = np.array([r[3] for r in rounds])
-    return f"{int((pace <= PACE).sum())} of {pace.size}"
+def _same_work(work: np.ndarray) -> np.ndarray:
+    # both ways: a 1-thread slice slowed by a spell (ratio < 1) flatters the 2-thread figure
+    return (work <= SAME_WORK) & (work >= 1 / SAME_WORK)
+
+
+def _same_count(rounds) -> str:
+    work = np.array([r[3] for r in rounds])
+    return f"{int(_same_work(work).sum())} of {work.size}"
 
 
 def _body_sets(args, rng: np.random.Generator, n: int) -> dict[str, list[np.ndarray]]:
@@ -340,6 +332,13 @@ def main() -> None:
             ratios = np.array([r[1] / r[0] for r in rounds])
             core = float(np.median(ratios))
             par, p1, p3, n_par, par_all, judged = _scaling(rounds)
+            work = np.array([r[3] for r in rounds])
+            machine = (
+                f"; robots' work time 2 threads / 1: median {np.median(work):.2f}, "
+                f"quartiles {np.percentile(work, 25):.2f}-{np.percentile(work, 75):.2f}"
+                if not np.isnan(work).all()
+                else ""
+            )
             q1, q3 = np.percentile(ratios, [25, 75])
             spread = f"quartiles {q1:.1f}-{q3:.1f}x over {len(rounds)} rounds of {k} steps"
             tag = f"{env_id} ({set_name})" if set_name != "sampled" else env_id
@@ -348,15 +347,18 @@ def main() -> None:
             print(f"{tag} engine/evogym per core: {core:.1f}x (median; {spread})")
             print(f"{tag} engine/evogym on 2 cores: {eng2 / evo2:.1f}x")
             over = (
-                f"{n_par} of {len(rounds)} rounds, those whose cores kept pace (<= {PACE}x)"
+                f"{n_par} of {len(rounds)} rounds, those whose robots' work took as long on "
+                f"2 threads as on 1 (+-{SAME_WORK - 1:.0%})"
                 if judged and n_par < len(rounds)
                 else f"{len(rounds)} rounds"
             )
             if not judged:
-                over += f"; cores kept pace in too few rounds ({_paced(rounds)}): not judged here"
+                few = _same_count(rounds)
+                over += f"; too few rounds with the same work time ({few}): not judged"
             print(
                 f"{tag} engine 2 threads/1 thread: {par:.2f}x "
-                f"(median; quartiles {p1:.2f}-{p3:.2f}x over {over}; all rounds {par_all:.2f}x)"
+                f"(median; quartiles {p1:.2f}-{p3:.2f}x over {over}; all rounds {par_all:.2f}x"
+                f"{machine})"
             )
             note = (
                 f"{set_name} bodies ({n_bodies}, batch {len(eng_bodies)}): evogym {evo1:.0f}, "
@@ -381,7 +383,7 @@ def main() -> None:
                     "goal": ">= 1.9x",
                     "met": bool(par >= 1.9) if judged else None,
                     "note": f"{eng2:.0f} vs {eng1:.0f} env steps/s (medians of all rounds); "
-                    f"quartiles {p1:.2f}-{p3:.2f}x over {over}; all rounds {par_all:.2f}x",
+                    f"quartiles {p1:.2f}-{p3:.2f}x over {over}; all rounds {par_all:.2f}x{machine}",
                 }
             )
     if args.json:

@@ -126,3 +126,19 @@ def test_any_action_form_sets_the_same_goals():
     swapped = [acts[1], acts[0], *acts[2:]]
     with pytest.raises(ValueError, match=r"action for robot 0 must have"):
         EngineBatch("Walker-v0", bodies).set_actions(range(len(bodies)), swapped)
+
+
+@needs_world_files
+def test_ticks_time_the_robots_of_the_last_call_only():
+    from morphdistill.sim.engine import simd
+
+    bodies = parity_bodies(n_random=0, seed=0)[:3]
+    batch = EngineBatch("Walker-v0", bodies)
+    batch.step([action("osc", b, int(batch.n_actuators[b]), 0) for b in range(3)])
+    if simd._HAS_TSC:
+        assert (batch.ticks > 0).all()
+    else:  # no counter readable from user code: zeros, never a crash
+        assert not batch.ticks.any()
+    batch.step([None, action("osc", 1, int(batch.n_actuators[1]), 1), None])
+    assert batch.ticks[0] == 0 and batch.ticks[2] == 0
+    assert (batch.ticks[1] > 0) == simd._HAS_TSC

@@ -58,6 +58,9 @@ class EngineBatch:
         self._corners, self._mats = cell_tables(self.bodies)
         self._order_key: tuple | None = None  # _schedule's last (threads, robots) and order
         self._order = np.zeros(0, dtype=np.int64)
+        # time-stamp counter ticks each robot took in the last kernel call (0 for robots not in
+        # it, and everywhere on CPUs without a readable counter): a timing diagnostic
+        self.ticks = np.zeros(self.n, dtype=np.int64)
         self._verlet_arrays()
         self._self_pair_arrays()
         self.reset()
@@ -292,6 +295,7 @@ class EngineBatch:
         com = np.zeros((self.n, max(n_steps, 1)))
         unstable = np.zeros(self.n, dtype=np.bool_)
         steps = np.zeros(self.n, dtype=np.int64)
+        self.ticks.fill(0)
         if active.size:
             kernels.step_batch(
                 self._schedule(active),
@@ -361,6 +365,7 @@ class EngineBatch:
                 self.sl_ref,
                 self.sl_valid,
                 self.corners,
+                self.ticks,
             )
             bookkeeping.after_advance(active, n_steps, steps, com, self.com, self.time)
         return com, unstable, steps

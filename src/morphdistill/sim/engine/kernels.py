@@ -26,6 +26,7 @@ from morphdistill.sim.engine.simd import (
     point_stages,
     springs4,
     springs4_rest,
+    ticks,
     true_vel2,
     voxel_aabb,
 )
@@ -1284,11 +1285,18 @@ def step_batch(
     sl_ref,
     sl_valid,
     corners,
+    robot_ticks,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel
-    (a robot stops at instability and after the step that takes its COM past goal_x)."""
+    (a robot stops at instability and after the step that takes its COM past goal_x).
+
+    robot_ticks[b]: time-stamp counter ticks robot b took in this call (`simd.ticks`; 0 where
+    the CPU has no readable counter), to tell the machine's share of a 2-thread figure from
+    ours; nothing is computed from it.
+    """
     for j in prange(active.shape[0]):
         b = active[j]
+        t0 = ticks()
         steps_done[b] = _robot_env(
             b,
             n_updates,
@@ -1357,6 +1365,7 @@ def step_batch(
             sl_valid,
             corners,
         )
+        robot_ticks[b] = ticks() - t0
 
 
 @njit(cache=True, error_model="numpy")

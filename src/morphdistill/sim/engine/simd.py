@@ -12,9 +12,14 @@ the force rows fs have shape (n, 2), so a point's (x, y) is one 16-byte pair.
 numba's on-disk cache of the kernels (`cache=True`) is keyed on the contents of kernels.py alone
 (a hash, so touching the file does nothing); kernels.py therefore drops its cached kernels when
 this file's sha256 differs from the one they were built with (`kernels.drop_stale_cache`).
+
+One intrinsic here is not SIMD: `ticks`, the CPU's time-stamp counter, with which the batched
+kernel times each robot (a diagnostic; nothing is computed from it).
 """
 
 from __future__ import annotations
+
+import platform
 
 from llvmlite import ir
 from numba import types
@@ -534,3 +539,24 @@ def moved2(typingctx, X, ref, tx, ty, i, margin):
         return builder.zext(moved, _I64)
 
     return types.int64(X, ref, types.float64, types.float64, types.int64, types.float64), codegen
+
+
+# llvm.readcyclecounter is rdtsc on x86 (readable in user mode); on AArch64 LLVM reads the PMU
+# cycle counter, which Linux and macOS deny to user code (SIGILL), so there ticks() is 0
+_HAS_TSC = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
+
+
+@intrinsic
+def ticks(typingctx):
+    """The time-stamp counter (constant rate, counting while the thread is descheduled too);
+    0 where there is none to read from user code."""
+
+    def codegen(context, builder, signature, args):
+        if not _HAS_TSC:
+            return ir.Constant(_I64, 0)
+        fn = builder.module.declare_intrinsic(
+            "llvm.readcyclecounter", fnty=ir.FunctionType(_I64, [])
+        )
+        return builder.call(fn, [])
+
+    return types.int64(), codegen
