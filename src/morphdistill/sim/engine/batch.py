@@ -105,7 +105,7 @@ class EngineBatch:
             )
         active = [b for b, a in enumerate(actions) if a is not None]
         idx = np.array(active, dtype=np.int64)
-        self.set_actions(idx, [actions[b] for b in active])
+        self.set_actions(idx, actions if len(active) == self.n else [actions[b] for b in active])
         com1 = self.com.copy()
         com2, unstable, _ = self._advance(idx, 1)
         reward = np.full(self.n, np.nan)
