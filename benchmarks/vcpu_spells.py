@@ -7,9 +7,10 @@ A 2-thread step waits for the slower of its two threads, so a core that runs slo
 2-thread figure of `engine_vs_evogym.py` even where the engine scales perfectly. Here the engine
 runs on 1 thread, pinned to each core in turn for the same 5 env steps (one batch of 64 sampled
 robots per core), round after round, and the per-round time ratios between the cores are
-printed: on a machine whose cores keep pace with each other the ratio stays near 1.00 and a
-2-thread figure means something; rounds where one core is >= 1.2x slower than the other are
-counted.
+printed: on a machine whose cores keep pace with each other the ratio stays near 1.00; rounds
+where one core is >= 1.2x slower than the other are counted. It runs one core at a time, so it
+cannot see two cores that are each fast alone and slow together; `engine_vs_evogym.py` judges
+its 2-thread figure on the robots' kernel ticks instead, which see both.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ def main() -> None:
     if args.json:
         rows = [
             {
-                "figure": "rounds with one core >= 1.2x slower (2-thread figures need ~0%)",
+                "figure": "rounds with one core >= 1.2x slower (engine on 1 thread, per core)",
                 "value": round(100 * uneven, 1),
                 "unit": "%",
                 "goal": "",
