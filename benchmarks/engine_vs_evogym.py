@@ -20,7 +20,7 @@ A 2-thread step waits for the slower of its two cores, and on this VM the cores 
 of their own and slow each other down (`vcpu_spells.py`). The engine counts the time-stamp
 counter ticks each robot takes inside the kernel (`EngineBatch.ticks`); a round's work ratio is
 the robots' ticks on 2 threads over those on 1 thread, for the same steps. The 2-thread /
-1-thread figure is the median over the rounds whose work ratio is within 5 % of 1 (there what
+1-thread figure is the median over the rounds whose work ratio is within 2 % of 1 (there what
 is left is the engine's: serial work per call, balance over the threads), with the all-rounds
 median beside it; where too few rounds qualify (fewer than 10, or a fifth) it is printed but
 not judged.
@@ -148,6 +148,8 @@ class EngineSlices:
     def reset(self) -> None:
         self.batch.reset()
         self.live = np.ones(self.batch.n, dtype=bool)
+        self._live_list = self.live.tolist()
+        self._n_live = self.batch.n
 
     def run(self, t0: int, k: int, threads: int) -> float:
         import numba
@@ -155,18 +157,27 @@ class EngineSlices:
         numba.set_num_threads(threads)
         steps = ticks = 0
         start = time.perf_counter()
+        # the loop's own Python is timed too, so it is kept lean (a robot stops rarely)
         for t in range(t0, t0 + k):
-            acts = [a if self.live[b] else None for b, a in enumerate(self.plans[t])]
-            res = self.batch.step(acts)
+            plan = self.plans[t]
+            if self._n_live < len(plan):
+                plan = [a if on else None for a, on in zip(plan, self._live_list, strict=True)]
+            res = self.batch.step(plan)
             ticks += int(self.batch.ticks.sum())
-            steps += int(self.live.sum())
-            self.live &= ~(res.unstable | res.goal)
+            steps += self._n_live
+            stop = res.unstable | res.goal
+            if stop.any():
+                self.live &= ~stop
+                self._live_list = self.live.tolist()
+                self._n_live = int(self.live.sum())
         rate = steps / max(time.perf_counter() - start, 1e-9)
         self.ticks = ticks  # the robots' time-stamp counter ticks in these steps (0: no counter)
         return rate
 
 
-SAME_WORK = 1.05  # a round counts where the robots' work took the same time (+-5 %) on 1 and 2
+# a round counts where the robots' work took the same time on 1 and 2 threads, +-2 %: a window
+# well inside the 2.6 % between 1.9x and 1.95x, so the machine's share cannot pass as ours
+SAME_WORK = 1.02
 
 
 def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):

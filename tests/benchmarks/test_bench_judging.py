@@ -18,10 +18,11 @@ def _rounds(par: list[float], work: list[float]) -> list[tuple]:
 
 
 def test_judged_on_the_rounds_whose_work_took_as_long_on_2_threads():
-    # 20 rounds of the same work time at 1.95x; 20 where 2 threads slowed the work (1.30) and
-    # 10 where a spell slowed the 1-thread slice (0.80, a flattering 2.3x): the first 20 count
+    # 20 rounds of the same work time (+-2 %) at 1.95x; 20 where 2 threads slowed the work
+    # (1.04, 1.30) and 10 where a spell slowed the 1-thread slice (0.80, a flattering 2.3x)
     rounds = _rounds(
-        [1.95] * 20 + [1.40] * 20 + [2.30] * 10, [1.01] * 10 + [0.97] * 10 + [1.3] * 20 + [0.8] * 10
+        [1.95] * 20 + [1.40] * 20 + [2.30] * 10,
+        [1.01] * 10 + [0.99] * 10 + [1.04] * 10 + [1.3] * 10 + [0.8] * 10,
     )
     med, q1, q3, used, _, judged = bench._scaling(rounds)
     assert judged and used == 20

@@ -106,15 +106,16 @@ class EngineBatch:
         active = [b for b, a in enumerate(actions) if a is not None]
         idx = np.array(active, dtype=np.int64)
         self.set_actions(idx, actions if len(active) == self.n else [actions[b] for b in active])
-        com1 = self.com.copy()
-        com2, unstable, _ = self._advance(idx, 1)
+        com, unstable, steps = self._kernel(idx, 1, np.inf)
         reward = np.full(self.n, np.nan)
         goal = np.zeros(self.n, dtype=bool)
         unst = np.zeros(self.n, dtype=bool)
-        bookkeeping.step_rewards(
+        bookkeeping.finish_step(
             idx,
-            com1,
-            com2,
+            steps,
+            com,
+            self.com,
+            self.time,
             unstable,
             self.spec.goal_x,
             UNSTABLE_PENALTY,
@@ -146,26 +147,22 @@ class EngineBatch:
         idx = np.asarray(robots, dtype=np.int64)
         flat = _flat_actions(actions, p.n_act[idx]) if len(actions) == idx.size else None
         if flat is not None:
-            bookkeeping.fill_actions(idx, flat, self._actions, p.n_act)
-        else:  # the per-robot path: any shape reshape(-1) takes, and the error for a wrong one
-            for b, a in zip(robots, actions, strict=True):
-                a = np.asarray(a, dtype=np.float64).reshape(-1)
-                if a.shape[0] != p.n_act[b]:
-                    raise ValueError(
-                        f"action for robot {b} must have {p.n_act[b]} values (its actuators); "
-                        f"got {a.shape[0]}"
-                    )
-                self._actions[b, : a.shape[0]] = a
-        kernels.set_goals(
-            idx,
-            self._actions,
-            p.n_act,
-            p.ag_edge,
-            p.ag_a0,
-            p.ag_a1,
-            p.ag_fac,
-            p.n_ag,
-            self.goal,
+            bookkeeping.fill_and_set_goals(
+                idx, flat, self._actions, p.n_act, p.ag_edge, p.ag_a0, p.ag_a1, p.ag_fac, p.n_ag,
+                self.goal,
+            )  # fmt: skip
+            return
+        # the per-robot path: any shape reshape(-1) takes, and the error for a wrong one
+        for b, a in zip(robots, actions, strict=True):
+            a = np.asarray(a, dtype=np.float64).reshape(-1)
+            if a.shape[0] != p.n_act[b]:
+                raise ValueError(
+                    f"action for robot {b} must have {p.n_act[b]} values (its actuators); "
+                    f"got {a.shape[0]}"
+                )
+            self._actions[b, : a.shape[0]] = a
+        bookkeeping.set_goals(
+            idx, self._actions, p.n_act, p.ag_edge, p.ag_a0, p.ag_a1, p.ag_fac, p.n_ag, self.goal
         )
 
     def run(self, active: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -241,7 +238,7 @@ class EngineBatch:
             raise ValueError(f"actions must have shape ({rows.size}, 25); got {actions.shape}")
         p = self.packed
         self._actions[rows] = np.take_along_axis(actions, self._act_cells[rows], axis=1)
-        kernels.set_goals(
+        bookkeeping.set_goals(
             rows,
             self._actions,
             p.n_act,
@@ -291,6 +288,13 @@ class EngineBatch:
         return self._order
 
     def _advance(self, active: np.ndarray, n_steps: int, goal_x: float = np.inf):
+        com, unstable, steps = self._kernel(active, n_steps, goal_x)
+        if active.size:
+            bookkeeping.after_advance(active, n_steps, steps, com, self.com, self.time)
+        return com, unstable, steps
+
+    def _kernel(self, active: np.ndarray, n_steps: int, goal_x: float):
+        """The kernel call alone: (com, unstable, steps) as it leaves them (no bookkeeping)."""
         p = self.packed
         com = np.zeros((self.n, max(n_steps, 1)))
         unstable = np.zeros(self.n, dtype=np.bool_)
@@ -367,7 +371,6 @@ class EngineBatch:
                 self.corners,
                 self.ticks,
             )
-            bookkeeping.after_advance(active, n_steps, steps, com, self.com, self.time)
         return com, unstable, steps
 
 

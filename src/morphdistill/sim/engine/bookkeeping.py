@@ -1,9 +1,11 @@
 """The serial work around a batched kernel call, compiled: actions in, rewards and COMs out.
 
-Kept out of kernels.py so that an edit here does not recompile the physics. Each function does
-the same floating-point operations in the same order as the numpy code it replaces (no fastmath),
-so results are bit for bit those of the per-robot Python it stands for; it exists because on a
-2-thread step that Python was serial time beside a parallel kernel of ~2 ms.
+Kept out of kernels.py so that an edit here does not recompile the physics (and nothing here
+calls the kernels: numba's disk cache of a function is not renewed when a function it calls,
+from another file, changes). Each function does the same floating-point operations in the same
+order as the numpy code it replaces (no fastmath), so results are bit for bit those of the
+per-robot Python it stands for; it exists because on a 2-thread step that Python was serial time
+beside a parallel kernel of ~1.5 ms, and each compiled call costs a few us of dispatch.
 """
 
 from __future__ import annotations
@@ -12,14 +14,41 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
-def fill_actions(robots, flat, actions, n_act):
-    """Row robots[j] of `actions` gets the next n_act[robots[j]] values of `flat` (in order)."""
+def set_goals(active, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal):
+    """evogym's set_action + update_actuator_goals for the active robots.
+
+    Actions are clipped to [0.6, 1.6] and |a| < 1e-8 set to 0 (EvoGymBase.step); an actuated
+    edge's goal is (0 + a_i [+ a_j]) * (L0 / count), in actuator order.
+    """
+    for j in range(active.shape[0]):
+        b = active[j]
+        for i in range(n_act[b]):
+            a = actions[b, i]
+            if a < 0.6:
+                a = 0.6
+            if a > 1.6:
+                a = 1.6
+            if abs(a) < 1e-8:
+                a = 0.0
+            actions[b, i] = a
+        for m in range(n_ag[b]):
+            g = 0.0 + actions[b, ag_a0[b, m]]
+            if ag_a1[b, m] >= 0:
+                g = g + actions[b, ag_a1[b, m]]
+            goal[b, ag_edge[b, m]] = g * ag_fac[b, m]
+
+
+@njit(cache=True, error_model="numpy")
+def fill_and_set_goals(robots, flat, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal):
+    """Row robots[j] of `actions` gets the next n_act[robots[j]] values of `flat` (in order);
+    then `set_goals` for those robots."""
     o = 0
     for j in range(robots.shape[0]):
         b = robots[j]
         for i in range(n_act[b]):
             actions[b, i] = flat[o + i]
         o += n_act[b]
+    set_goals(robots, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal)
 
 
 @njit(cache=True, error_model="numpy")
@@ -38,13 +67,20 @@ def after_advance(active, n_steps, steps, com, com_now, time):
 
 
 @njit(cache=True, error_model="numpy")
-def step_rewards(active, com_before, com, unstable, goal_x, penalty, bonus, reward, goal, unst):
-    """One env step's reward of each active robot: COM delta, - penalty if it turned unstable,
-    + bonus past goal_x (evogym's Walker / BridgeWalker)."""
+def finish_step(
+    active, steps, com, com_now, time, unstable, goal_x, penalty, bonus, reward, goal, unst
+):
+    """`after_advance` for one env step, and each active robot's reward of it: COM delta,
+    - penalty if it turned unstable, + bonus past goal_x (evogym's Walker / BridgeWalker)."""
     for j in range(active.shape[0]):
         b = active[j]
+        before = com_now[b]
+        if steps[b] < 1:  # stopped: the COM stays stale (after_advance with n_steps = 1)
+            com[b, 0] = before
+        com_now[b] = com[b, 0]
+        time[b] += steps[b]
         c2 = com[b, 0]
-        r = c2 - com_before[b]
+        r = c2 - before
         if unstable[b]:
             r -= penalty
         g = c2 > goal_x

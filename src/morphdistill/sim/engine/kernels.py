@@ -1389,31 +1389,6 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
         )
 
 
-@njit(cache=True, error_model="numpy")
-def set_goals(active, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal):
-    """evogym's set_action + update_actuator_goals for the active robots.
-
-    Actions are clipped to [0.6, 1.6] and |a| < 1e-8 set to 0 (EvoGymBase.step); an actuated
-    edge's goal is (0 + a_i [+ a_j]) * (L0 / count), in actuator order.
-    """
-    for j in range(active.shape[0]):
-        b = active[j]
-        for i in range(n_act[b]):
-            a = actions[b, i]
-            if a < 0.6:
-                a = 0.6
-            if a > 1.6:
-                a = 1.6
-            if abs(a) < 1e-8:
-                a = 0.0
-            actions[b, i] = a
-        for m in range(n_ag[b]):
-            g = 0.0 + actions[b, ag_a0[b, m]]
-            if ag_a1[b, m] >= 0:
-                g = g + actions[b, ag_a1[b, m]]
-            goal[b, ag_edge[b, m]] = g * ag_fac[b, m]
-
-
 def drop_stale_cache(cache_dirs, digest: str) -> bool:
     """Delete this module's cached kernels in `cache_dirs` unless they were compiled with the
     simd.py whose sha256 is `digest`; True if anything was dropped.
