@@ -142,3 +142,25 @@ def test_ticks_time_the_robots_of_the_last_call_only():
     batch.step([None, action("osc", 1, int(batch.n_actuators[1]), 1), None])
     assert batch.ticks[0] == 0 and batch.ticks[2] == 0
     assert (batch.ticks[1] > 0) == simd._HAS_TSC
+
+
+@needs_world_files
+def test_bad_robot_indices_are_named_not_stepped():
+    batch = EngineBatch("Walker-v0", parity_bodies(n_random=0, seed=0)[:3])
+    before = batch.pos.copy()
+    for rows, what in (
+        ([3], "lie in 0..2"),
+        ([-1], "lie in 0..2"),
+        ([1, 1], "not repeat"),
+        ([[0, 1]], "1-d list"),
+        ([0.5], "integer"),
+    ):
+        with pytest.raises(ValueError, match=what):
+            batch.run(np.array(rows), 1)
+        with pytest.raises(ValueError, match=what):
+            batch.decide(np.array(rows), np.ones((np.array(rows).size, 25)), 1)
+    np.testing.assert_array_equal(batch.pos, before)  # nothing moved
+    _, _, steps = batch.run(np.array([], dtype=np.int64), 1)  # no robots: nothing to do
+    assert not steps.any()
+    _, _, steps = batch.run([2, 0], 1)  # any order, a plain list
+    assert steps.tolist() == [1, 0, 1]

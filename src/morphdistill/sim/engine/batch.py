@@ -171,7 +171,7 @@ class EngineBatch:
         Returns (com, unstable, steps): com (B, n_steps) centre-of-mass x after each step
         (x0.1 units, stale after instability), unstable (B,), steps (B,) completed steps.
         """
-        return self._advance(np.asarray(active, dtype=np.int64), n_steps)
+        return self._advance(self._rows(active), n_steps)
 
     def _verlet_arrays(self) -> None:
         """Storage of the terrain self-contact candidate lists (kernels.VL_MARGIN): the corner
@@ -232,7 +232,7 @@ class EngineBatch:
         unstable step, goal (n,), unstable (n,)); each step's reward is exactly what `step`
         returns for it.
         """
-        rows = np.asarray(rows, dtype=np.int64)
+        rows = self._rows(rows)
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (rows.size, 25):
             raise ValueError(f"actions must have shape ({rows.size}, 25); got {actions.shape}")
@@ -265,6 +265,19 @@ class EngineBatch:
         taken = steps + unstable
         reward[k >= taken[:, None]] = np.nan
         return reward, taken, goal, unstable
+
+    def _rows(self, rows) -> np.ndarray:
+        """Robot indices as int64, checked: the kernel does not bounds-check, and a robot listed
+        twice would be stepped by two threads at once."""
+        rows = np.asarray(rows)
+        if rows.ndim != 1 or (rows.size and not np.issubdtype(rows.dtype, np.integer)):
+            raise ValueError(f"robots must be a 1-d list of integer indices; got {rows!r}")
+        rows = rows.astype(np.int64, copy=False)
+        if rows.size and (rows.min() < 0 or rows.max() >= self.n):
+            raise ValueError(f"robot indices must lie in 0..{self.n - 1}; got {rows.tolist()}")
+        if rows.size > 1 and not (np.diff(rows) > 0).all() and np.unique(rows).size < rows.size:
+            raise ValueError(f"robot indices must not repeat; got {rows.tolist()}")
+        return rows
 
     def _schedule(self, active: np.ndarray) -> np.ndarray:
         """Order robots so that numba's equal-size per-thread blocks get equal work.
