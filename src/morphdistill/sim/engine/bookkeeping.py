@@ -51,19 +51,24 @@ def fill_and_set_goals(robots, flat, actions, n_act, ag_edge, ag_a0, ag_a1, ag_f
     set_goals(robots, actions, n_act, ag_edge, ag_a0, ag_a1, ag_fac, n_ag, goal)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _move_on(b, n_steps, steps, com, com_now, time):
+    """Robot b after an advance of n_steps: a stopped robot's COM stays stale from its last
+    completed step (as evogym's); then its current COM and step count move on."""
+    k = steps[b]
+    if k < n_steps:
+        last = com[b, k - 1] if k > 0 else com_now[b]
+        for i in range(k, n_steps):
+            com[b, i] = last
+    com_now[b] = com[b, n_steps - 1]
+    time[b] += k
+
+
 @njit(cache=True, error_model="numpy")
 def after_advance(active, n_steps, steps, com, com_now, time):
-    """A stopped robot's COM stays stale from its last completed step (as evogym's); then each
-    active robot's current COM and step count move on."""
+    """`_move_on` for each active robot."""
     for j in range(active.shape[0]):
-        b = active[j]
-        k = steps[b]
-        if k < n_steps:
-            last = com[b, k - 1] if k > 0 else com_now[b]
-            for i in range(k, n_steps):
-                com[b, i] = last
-        com_now[b] = com[b, n_steps - 1]
-        time[b] += k
+        _move_on(active[j], n_steps, steps, com, com_now, time)
 
 
 @njit(cache=True, error_model="numpy")
@@ -75,10 +80,7 @@ def finish_step(
     for j in range(active.shape[0]):
         b = active[j]
         before = com_now[b]
-        if steps[b] < 1:  # stopped: the COM stays stale (after_advance with n_steps = 1)
-            com[b, 0] = before
-        com_now[b] = com[b, 0]
-        time[b] += steps[b]
+        _move_on(b, 1, steps, com, com_now, time)
         c2 = com[b, 0]
         r = c2 - before
         if unstable[b]:
