@@ -1,4 +1,4 @@
-"""Random bodies and body mutation, as in the authors' code (reference-facts section 6)."""
+"""Random bodies and body mutation, as in the authors' code (docs/paper-facts.md, section 6)."""
 
 from __future__ import annotations
 

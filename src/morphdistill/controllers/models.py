@@ -2,7 +2,7 @@
 
 Every model ends in sigmoid + 0.6, so outputs are target-length ratios in (0.6, 1.6) directly.
 (The authors' networks output sigmoid - 0.4 and relied on gym-era evogym adding +1; evogym 2.x
-no longer does: reference-facts section 0.1.)
+no longer does: docs/paper-facts.md, section 4.1.)
 """
 
 from __future__ import annotations

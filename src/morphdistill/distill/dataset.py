@@ -1,6 +1,6 @@
 """Distillation datasets: record the teachers, pool and split the pairs, store them in HDF5.
 
-Collection follows the authors' `create_dataset.py` (reference-facts section 7.1): every teacher
+Collection follows the authors' dataset script (docs/paper-facts.md, section 8.1): every teacher
 is replayed `episodes` times with observation and action noise on, each decision gives one
 (noisy global observation (201,), noisy 25-slot action) pair, the pairs of all teachers are
 pooled, shuffled with a seeded Generator and split 80/20 at the pair level.
@@ -17,7 +17,7 @@ File layout (`dataset.h5`, float64 unless noted)::
 written to a temporary name in the same folder and renamed, so it is complete or absent.
 
 Students see the global pairs through `StudentData`, which builds the transformer tokens
-(N, 25, 9) and the modular rows (M, 73) -> (M, 1) per batch (reference-facts sections 1.6, 1.7).
+(N, 25, 9) and the modular rows (M, 73) -> (M, 1) per batch (docs/paper-facts.md, sections 3.7-3.8).
 """
 
 from __future__ import annotations

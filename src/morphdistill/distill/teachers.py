@@ -1,6 +1,6 @@
 """Teacher selection: which elites of a MAP-Elites run teach the student.
 
-Specs (reference-facts section 8):
+Specs (docs/paper-facts.md, section 8.3):
 
 * `all`: every elite (the authors' code used the whole map).
 * `top:K%`: the floor(K% x n) fittest, so 10/40/75/100% of 296 give 29/118/222/296 as in the

@@ -1,6 +1,6 @@
 """Student training: one readable loop (CleanRL style), checkpoints and a bit-exact resume.
 
-As in the authors' `distill.py` (reference-facts section 7.2): Adam (lr 1e-3), plain MSE over every
+As in the authors' code (docs/paper-facts.md, section 8.2): Adam (lr 1e-3), plain MSE over every
 output element (no mask for empty or passive slots), batches of 128 drawn uniformly with
 replacement, float64 on the CPU. Validation MSE is measured every `val_every` steps on a fixed,
 seeded subset of the validation pairs (the authors used one random validation batch; a fixed

@@ -32,7 +32,7 @@ class TorchPolicy:
     """Global Tx or Modular FC, one torch module per distinct parameter vector.
 
     Token and local views are derived from the noisy global view, exactly as the authors turn a
-    global dataset into transformer and modular datasets (reference-facts 1.6-1.7).
+    global dataset into transformer and modular datasets (docs/paper-facts.md, sections 3.7-3.8).
     """
 
     def __init__(

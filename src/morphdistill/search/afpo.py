@@ -1,4 +1,4 @@
-"""Age-Fitness Pareto Optimisation, as in the authors' code (reference-facts §5.1).
+"""Age-Fitness Pareto Optimisation, as in the authors' code (docs/paper-facts.md, section 7.1).
 
 Population 16; objectives fitness (max) and age (min). Each generation every individual makes one
 mutated child (it inherits the parent's age), `n_random` newcomers of age 0 join, all unevaluated

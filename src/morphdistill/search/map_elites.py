@@ -1,4 +1,4 @@
-"""MAP-Elites on a pyribs GridArchive with the authors' mutation-only emitter (reference-facts §6).
+"""MAP-Elites on a pyribs GridArchive with the authors' emitter (docs/paper-facts.md, section 6).
 
 The map has one cell per (number of voxels, number of active voxels), each 1..25 (25 x 25 = 625
 cells, 300 of them reachable). Per generation the emitter picks min(16, filled) *distinct* filled

@@ -1,4 +1,4 @@
-"""Observations of the paper (reference-facts section 1): per-cell features and the three views.
+"""The paper's observations (docs/paper-facts.md, section 3): per-cell features and the three views.
 
 Per cell, row-major over the 5x5 box: [one-hot material (5), volume, vx, vy]. Volume is the relative
 area change of the voxel's 4 corners (0 at rest); velocity is the mean corner velocity. Empty cells
