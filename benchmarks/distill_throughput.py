@@ -30,7 +30,7 @@ over its wall time: below 1 for a one-thread variant, the machine gave this proc
 share of a core (other jobs), and `per cpu-s` (steps/s divided by it) is what a core of its own
 would have done. The written-out Tx step's numba loops are compiled (or loaded from numba's
 cache) by a 2-step run before the timed ones. Rows for `make bench` go to `--json` (see
-/tmp/team/bench_api.md).
+`benchmarks/table.py` for the rows' contract).
 """
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 
 @njit(cache=False, error_model="numpy")
 def _springs_a(X, F, fs, sa, sb, L, K, G, lo, hi, rest):
-    """The session-3 spring loop over springs lo .. hi - 1: forces, F[a] -= f in spring order."""
+    """The scalar spring loop (before simd), springs lo .. hi - 1: F[a] -= f in spring order."""
     for s in range(lo, hi):
         a = sa[s]
         b = sb[s]
@@ -257,7 +257,7 @@ def test_point_stages_match_scalar(stage: int) -> None:
 
 @njit(cache=False, error_model="numpy")
 def _true_vel_scalar(X, PL, VT, Xs, lo, hi):
-    """The session-3 true-velocity loop over points lo .. hi - 1."""
+    """The scalar true-velocity loop (before simd) over points lo .. hi - 1."""
     for p in range(lo, hi):
         VT[p, 0] = (X[p, 0] - PL[p, 0]) / DT
         VT[p, 1] = (X[p, 1] - PL[p, 1]) / DT
