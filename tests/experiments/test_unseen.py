@@ -21,13 +21,53 @@ def test_unseen_bodies_are_new_valid_distinct_and_closest_is_right():
     assert len(keys) == len(set(keys)) > 0
     assert not set(keys) & {B.body_key(e) for e in elites}
     for i, body in enumerate(u.bodies):
-        assert B.is_valid(body)
+        assert B.is_valid(body, B.MIN_ACTUATORS)  # the map's own rule, not just connected
+        np.testing.assert_array_equal(body, B.shift_bottom_left(body))
         d = np.array([B.hamming(body, e) for e in elites])
         assert u.distance[i] == d.min()
         ties = np.flatnonzero(d == d.min())
         assert u.closest[i] == ties[np.argmax(fitness[ties])]
     again = unseen_bodies(elites, fitness, 6, np.random.default_rng(0))
     np.testing.assert_array_equal(again.bodies, u.bodies)
+
+
+def test_a_translated_map_body_is_not_unseen():
+    # C and D are the worm one row up plus one voxel below it (left / right end): on the path
+    # between them, removing C's voxel first gives the raised worm, a map body moved by one row
+    worm = B.named_body("worm")
+    up = np.roll(worm, -1, axis=0)
+    c, d = up.copy(), up.copy()
+    c[4, 0], d[4, 4] = 1, 1
+    elites = np.stack([worm, c, d])
+    raw_hits = 0
+    for seed in range(12):
+        path = [x for _, x in B.transition(c, d, np.random.default_rng(seed), B.MIN_ACTUATORS)]
+        raw_hits += any(np.array_equal(x, up) for x in path)
+        u = unseen_bodies(elites, np.zeros(3), 3, np.random.default_rng(seed))
+        assert not any(np.array_equal(B.shift_bottom_left(x), worm) for x in u.bodies)
+    assert raw_hits > 0  # the case arises: the raised worm is on some of these paths
+
+
+def test_intermediate_bodies_obey_the_maps_actuator_rule():
+    # biped -> a body whose actuators all go: on the way, bodies with one actuator are skipped
+    a = B.named_body("biped")
+    b = np.where(a > 0, 1, 0).astype(np.int8)
+    b[-1, 0] = 3
+    b[-1, -1] = 3
+    u = unseen_bodies(np.stack([a, b]), np.zeros(2), 1, np.random.default_rng(0))
+    assert len(u.bodies) > 0
+    assert all(B.n_active(x) >= B.MIN_ACTUATORS for x in u.bodies)
+
+
+def test_transition_steps_count_changed_cells():
+    a, b = B.named_body("biped"), B.named_body("block")
+    steps = [s for s, _ in B.transition(a, b, np.random.default_rng(1), B.MIN_ACTUATORS)]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    assert steps[0] == 0 and steps[-1] == B.hamming(a, b)
+    for s, body in B.transition(a, b, np.random.default_rng(1)):
+        assert B.hamming(a, body) == s  # each differing cell changes once, to b's material
+    u = unseen_bodies(np.stack([a, b]), np.zeros(2), 1, np.random.default_rng(1))
+    assert np.all(u.step >= 1) and np.all(u.step < B.hamming(a, b))
 
 
 def test_too_small_map():

@@ -28,7 +28,7 @@ from morphdistill.bodies.grid import (
     validate,
 )
 from morphdistill.bodies.named import NAMED_BODIES, named_body, resolve_body
-from morphdistill.bodies.paths import body_path, hamming
+from morphdistill.bodies.paths import body_path, hamming, transition
 from morphdistill.bodies.sampling import MIN_ACTUATORS, mutate_body, random_body
 
 __all__ = [
@@ -60,5 +60,6 @@ __all__ = [
     "random_body",
     "resolve_body",
     "shift_bottom_left",
+    "transition",
     "validate",
 ]

@@ -14,21 +14,31 @@ def hamming(a: np.ndarray, b: np.ndarray) -> int:
     return int(np.count_nonzero(as_body(a) != as_body(b)))
 
 
-def body_path(
+def transition(
     a: np.ndarray, b: np.ndarray, rng: np.random.Generator, min_actuators: int = 1
-) -> Iterator[np.ndarray]:
+) -> Iterator[tuple[int, np.ndarray]]:
     """Walk from `a` to `b` setting one differing cell to b's material at a time, in a seeded order.
 
-    Every cell change accumulates; only valid intermediate bodies are yielded, so consecutive
-    yielded bodies differ by one or more cells. `a` comes first and `b` last when both are valid.
+    Yields (transition step, body) for the valid bodies on the way: the step is the number of cells
+    changed so far (0 for `a`, hamming(a, b) for `b`), so steps skip the invalid bodies between.
+    `a` comes first and `b` last when both are valid.
     """
     cur, target = as_body(a).copy(), as_body(b)
     cells = np.argwhere(cur != target)
     order = rng.permutation(len(cells))
     if is_valid(cur, min_actuators):
-        yield cur.copy()
-    for k in order:
+        yield 0, cur.copy()
+    for step, k in enumerate(order, 1):
         i, j = cells[k]
         cur[i, j] = target[i, j]
         if is_valid(cur, min_actuators):
-            yield cur.copy()
+            yield step, cur.copy()
+
+
+def body_path(
+    a: np.ndarray, b: np.ndarray, rng: np.random.Generator, min_actuators: int = 1
+) -> Iterator[np.ndarray]:
+    """The valid bodies of `transition(a, b, rng, min_actuators)`, without their steps: consecutive
+    bodies differ by one or more cells."""
+    for _, body in transition(a, b, rng, min_actuators):
+        yield body

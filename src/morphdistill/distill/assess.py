@@ -3,12 +3,13 @@
 The student and every teacher are run `runs` times (paper: 10) with noise on each teacher's body.
 Per body:
 
-* **relative performance** = (student fitness - offset) / (teacher fitness - offset), fitness being
-  the mean return over the runs. Returns can be negative (-0.05 per decision), which makes a plain
-  ratio meaningless (two negative numbers give a positive ratio that rewards the worse one), so
-  both sides are shifted by a fixed offset below the task's reward floor: the search's QD offset
-  -10 (`DistillConfig.ratio_offset`). With offset 0 this is the paper's plain ratio. The plain
-  ratio (only where the teacher's fitness is positive) and the difference are reported too.
+* **relative performance** (`morphdistill.stats.relative_performance`, the one rule of every
+  command and study): the paper's student fitness / teacher fitness when every teacher's fitness
+  is positive, else, for all bodies alike, the shifted (student - offset) / (teacher - offset)
+  with the offset -10 (`DistillConfig.ratio_offset`, below the task's reward floor): returns can
+  be negative (-0.05 per decision), and two negative numbers give a plain ratio that rewards the
+  worse one. `ratio` in assessment.json names the rule used; the plain ratio (where the teacher's
+  fitness is positive) and the difference are reported too.
 * a Wilcoxon rank-sum test (`scipy.stats.ranksums`) of the student's returns against the
   teacher's: `match` when p >= alpha (.05), else `worse` or `better` by the fitness means.
 
@@ -40,6 +41,8 @@ _SUMMARY = (
     "better",
     "failed",
     "relative_performance",
+    "ratio_kind",
+    "ratio_offset",
     "paper_ratio_mean",
     "w_signed_rank",
     "p_signed_rank",
@@ -79,9 +82,13 @@ def compare(
 
     student = np.asarray(student, dtype=np.float64)
     teacher = np.asarray(teacher, dtype=np.float64)
+    from morphdistill import stats as _stats
+
     s_fit, t_fit = student.mean(axis=1), teacher.mean(axis=1)
     ok = np.isfinite(s_fit) & np.isfinite(t_fit)
-    ratio = (s_fit - offset) / (t_fit - offset)
+    _rel = _stats.relative_performance(s_fit[ok], t_fit[ok], offset)
+    ratio = np.full(len(s_fit), np.nan)
+    ratio[ok] = _rel.values
     plain = np.where(t_fit > 0, s_fit / np.where(t_fit > 0, t_fit, 1.0), np.nan)
     p = np.full(len(s_fit), np.nan)
     verdict = []
@@ -95,9 +102,6 @@ def compare(
         else:
             verdict.append("worse" if s_fit[b] < t_fit[b] else "better")
     good = ratio[ok]
-    from morphdistill import stats as _stats
-
-    _rel = _stats.relative_performance(s_fit[ok], t_fit[ok], offset)
     _w = _stats.signed_rank(s_fit[ok], t_fit[ok])
     if len(good) >= 2:
         t = stats.ttest_1samp(good, 1.0)
@@ -119,10 +123,11 @@ def compare(
         "worse": verdict.count("worse"),
         "better": verdict.count("better"),
         "failed": verdict.count("failed"),
-        # morphdistill.stats: which ratio the paper's definition allows here (student / teacher
-        # needs every teacher fitness > 0, else the shifted fallback, named), the plain ratio's
-        # mean where defined, and the offset-free paired test of student - teacher over bodies
+        # the ratio's rule (`ratio`, `mean_ratio` and the t-test use it), its kind and offset, the
+        # plain ratio's mean where defined, and the offset-free paired test of student - teacher
         "relative_performance": _rel.label,
+        "ratio_kind": _rel.kind,
+        "ratio_offset": _rel.offset,
         "paper_ratio_mean": float(np.nanmean(plain[ok])) if np.isfinite(plain[ok]).any() else None,
         "w_signed_rank": _w.statistic,
         "p_signed_rank": _w.p,
@@ -222,14 +227,14 @@ def assess(
         "teachers": cfg.teachers,
         "n_teachers": len(teachers),
         "runs": runs,
-        "ratio": f"(student - {cfg.ratio_offset:g}) / (teacher - {cfg.ratio_offset:g})",
+        "ratio": stats["relative_performance"],
         "alpha": ALPHA,
         "summary": {k: stats[k] for k in _SUMMARY},
         "bodies": bodies,
     }
     out = _clean(out)
     atomic_write_text(run / ASSESSMENT_FILE, json.dumps(out, indent=2) + "\n")
-    plot_assessment(stu.returns, tea_returns, cfg.ratio_offset, run / ASSESSMENT_PNG, stats)
+    plot_assessment(stu.returns, tea_returns, stats["ratio_offset"], run / ASSESSMENT_PNG, stats)
     return out
 
 
@@ -240,7 +245,9 @@ def plot_assessment(
     path: str | Path,
     stats: dict[str, Any],
 ) -> Path:
-    """Strip plot like the paper's Fig. 6 (right): per body (sorted by teacher fitness, best
+    """`offset` 0 draws the paper's plain ratio (the rule `compare` chose), else the shifted one.
+
+    Strip plot like the paper's Fig. 6 (right): per body (sorted by teacher fitness, best
     left), the relative performance of each student run against the teacher's mean, coloured by
     teacher fitness, the body's mean marked with x, a dashed line at 1."""
     import matplotlib
@@ -271,7 +278,8 @@ def plot_assessment(
         sm = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
         fig.colorbar(sm, ax=ax, label="teacher fitness")
     ax.set_xlabel("teacher body (by teacher fitness)")
-    ax.set_ylabel(f"relative performance (offset {offset:g})")
+    how = " (student / teacher)" if offset == 0 else f" (offset {offset:g})"
+    ax.set_ylabel("relative performance" + how)
     ax.set_title(
         f"{stats['matched']} match, {stats['worse']} worse, {stats['better']} better "
         f"(rank-sum p<{ALPHA}); t-test p={stats['p_ttest']:.3g}"

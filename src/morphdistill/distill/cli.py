@@ -289,6 +289,5 @@ def _assess(args: argparse.Namespace) -> int:
         f"p={'n/a' if w is None else f'{w:.3g}'}); {s['matched']} match, {s['worse']} worse, "
         f"{s['better']} better" + (f", {s['failed']} failed" if s["failed"] else "")
     )
-    if s.get("relative_performance"):
-        print(f"  ({doc['ratio']}; the paper's definition here: {s['relative_performance']})")
+    print(f"  ({doc['ratio']})")
     return 0

@@ -108,7 +108,7 @@ def _unseen(args: argparse.Namespace) -> int:
     print(
         f"{args.out}: {s['unseen_bodies']} unseen bodies from {s['pairs']} pairs; student "
         f"better on {s['student_better']}; mean ratio {mean} "
-        f"(one-sided t-test > 1: p={'n/a' if p is None else f'{p:.3g}'})"
+        f"(one-sided t-test > 1: p={'n/a' if p is None else f'{p:.3g}'}; {s['ratio']})"
     )
     return 0
 

@@ -1,11 +1,14 @@
 """Zero-shot control of unseen bodies (the paper's section 4.3, Figs. 10-11).
 
-Pairs of map elites are joined by one-voxel-at-a-time paths (`bodies.body_path`); the bodies on
-the way that are valid and not in the map are the unseen bodies. Each is controlled by the
-distilled student and, as the baseline, by the map controller of the closest map body (Hamming
-distance over the 25 cells; ties go to the fitter elite). Ratios use the same +10 shift as
-`assess` (returns are negative: -0.05 per decision), and the one-sided one-sample t-test asks
-whether the mean ratio is greater than 1, as in the paper.
+Pairs of map elites are joined by one-voxel-at-a-time paths (`bodies.transition`). A body on the
+way is unseen when it obeys the map's own validity rule (connected, at least `MIN_ACTUATORS`
+actuators, as every body that mutation and sampling put in the map) and is no map body up to
+translation: bodies are compared in the map's bottom-left-shifted form, which is also the form
+they are evaluated in. Each is controlled by the distilled student and, as the baseline, by the map
+controller of the closest map body (Hamming distance over the 25 cells of the shifted forms; ties
+go to the fitter elite). The ratio is `stats.relative_performance` (the paper's student / baseline
+where every baseline fitness is positive, else the named shifted fallback), and the one-sided
+one-sample t-test asks whether the mean ratio is greater than 1, as in the paper.
 """
 
 from __future__ import annotations
@@ -18,17 +21,16 @@ import numpy as np
 
 from morphdistill import bodies as B
 
-RATIO_OFFSET = -10.0  # as distill.assess: below the reward floor of about -8
-
 
 @dataclass
 class UnseenSet:
     """Unseen bodies and where they come from.
 
     Attributes:
-        bodies: (U, 5, 5) int8, each distinct and absent from the map.
+        bodies: (U, 5, 5) int8, bottom-left shifted, distinct and absent from the map (up to
+            translation).
         pair: (U,) index of the elite pair whose path produced the body.
-        step: (U,) position on that path (1 = one change from the first elite).
+        step: (U,) transition step: the cells changed from the first elite of the pair.
         closest: (U,) index (into the map) of the closest map body.
         distance: (U,) its Hamming distance.
         pairs: (P, 2) the elite pairs.
@@ -51,16 +53,19 @@ def unseen_bodies(
         raise ValueError(f"need at least 2 elites for pairs; the map has {n}")
     all_pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)])
     chosen = all_pairs[rng.choice(len(all_pairs), size=min(n_pairs, len(all_pairs)), replace=False)]
-    seen = {B.body_key(b) for b in map_bodies}
-    flat = map_bodies.reshape(n, -1)
+    def key(body: np.ndarray) -> bytes:
+        return B.body_key(B.shift_bottom_left(body))
+
+    seen = {key(b) for b in map_bodies}
+    flat = np.array([B.shift_bottom_left(b) for b in map_bodies]).reshape(n, -1)
     out_b, out_pair, out_step = [], [], []
     for k, (i, j) in enumerate(chosen):
-        for s, body in enumerate(B.body_path(map_bodies[i], map_bodies[j], rng)):
-            key = B.body_key(body)
-            if key in seen:
+        path = B.transition(map_bodies[i], map_bodies[j], rng, B.MIN_ACTUATORS)
+        for s, body in path:
+            if key(body) in seen:
                 continue
-            seen.add(key)
-            out_b.append(body)
+            seen.add(key(body))
+            out_b.append(B.shift_bottom_left(body))
             out_pair.append(k)
             out_step.append(s)
     bodies = np.array(out_b, dtype=np.int8).reshape(-1, 5, 5)
@@ -93,13 +98,12 @@ def run_unseen(
 ) -> dict:
     """Evaluate the student and the closest-body baseline on the unseen bodies; write
     `OUT/unseen.json` and `OUT/unseen.png`. Returns the summary."""
-    from scipy import stats
-
     from morphdistill.controllers import load_controller
     from morphdistill.distill.teachers import load_map, map_task
     from morphdistill.evaluation import evaluate
     from morphdistill.fileio import atomic_write_text
     from morphdistill.sim import DEFAULT_BACKEND
+    from morphdistill.stats import relative_performance, ttest_1samp
 
     out = Path(out)
     student_path = Path(student)
@@ -136,8 +140,8 @@ def run_unseen(
     )
     s_fit, b_fit = stu.fitness, base.fitness
     ok = np.isfinite(s_fit) & np.isfinite(b_fit)
-    ratio = (s_fit - RATIO_OFFSET) / (b_fit - RATIO_OFFSET)
-    test = stats.ttest_1samp(ratio[ok], 1.0, alternative="greater") if ok.sum() > 1 else None
+    rel = relative_performance(s_fit[ok], b_fit[ok])
+    test = ttest_1samp(rel.values, 1.0, alternative="greater", name="ratio > 1")
     summary = {
         "map": str(map_run),
         "student": str(student_path),
@@ -147,9 +151,10 @@ def run_unseen(
         "unseen_bodies": len(u.bodies),
         "failed": int((~ok).sum()),
         "student_better": int((s_fit[ok] > b_fit[ok]).sum()),
-        "mean_ratio": float(np.mean(ratio[ok])) if ok.any() else None,
-        "ratio_offset": RATIO_OFFSET,
-        "p_ttest_greater": None if test is None else float(test.pvalue),
+        "mean_ratio": float(np.mean(rel.values)) if ok.any() else None,
+        "ratio": rel.label,
+        "ratio_kind": rel.kind,
+        "p_ttest_greater": test.as_dict()["p"],
         "runs": runs,
         "seed": seed,
         "bodies": [

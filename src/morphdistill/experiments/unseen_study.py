@@ -4,10 +4,11 @@ Stages (names shared with other studies run once):
 
 * `map`, `students/full_<model>` for each model (Global FC, Global Tx, Modular FC): the shared map
   and its full-map students (made here when the study runs alone).
-* `unseen/bodies`: `pairs` random elite pairs, the valid bodies on the one-voxel-at-a-time paths
-  between them that are not in the map (`experiments.unseen.unseen_bodies`), each with the
-  closest map body (Hamming distance; the fitter elite on ties). Written to `data/bodies.json`;
-  the `finetune` study reuses it.
+* `unseen/bodies`: `pairs` random elite pairs, the bodies on the one-voxel-at-a-time paths
+  between them that obey the map's validity rule and are no map body up to translation
+  (`experiments.unseen.unseen_bodies`), each with its transition step (cells changed from the
+  first elite) and the closest map body (Hamming distance; the fitter elite on ties). Written to
+  `data/bodies.json`; the `finetune` study reuses it.
 * `unseen/closest`, `unseen/full_<model>`: `runs` noisy episodes per unseen body of the closest
   elite's own controller (the baseline) and of each student; `data/<name>.json`.
 * `unseen/study`: Fig. 10 (the map with the example pair marked; the transition curve, mean +/- SE
@@ -266,7 +267,7 @@ def _plot_10(ctx, doc, k, curves, out: Path) -> list[str]:
         ls = "--" if name == BASELINE else "-"
         ax.plot(steps[order], m, ls, marker="o", ms=3, label=label)
         ax.fill_between(steps[order], m - se, m + se, alpha=0.2)
-    ax.set_xlabel("transition step (voxels changed from the first elite)")
+    ax.set_xlabel("transition step (cells changed from the first elite)")
     ax.set_ylabel("fitness (mean +/- SE)")
     ax.legend(fontsize=8)
     ax.set_title(f"{len(idx)} unseen bodies between the pair", fontsize=9)
