@@ -34,6 +34,7 @@ __all__ = [
     "DEFAULT_BACKEND",
     "DEFAULT_CONNECT_TIMEOUT",
     "EXECUTORS",
+    "LIMITS",
     "ArgumentParser",
     "RunLockedError",
     "add_executor_options",
@@ -41,6 +42,8 @@ __all__ = [
     "check_choice",
     "check_float",
     "check_int",
+    "check_limits",
+    "check_memory",
     "check_new_file",
     "check_new_folder",
     "check_run_folder",
@@ -49,6 +52,7 @@ __all__ = [
     "controller_kind",
     "float_range",
     "int_range",
+    "limit",
     "max_decisions_arg",
     "nonneg_float",
     "nonneg_int",
@@ -56,6 +60,7 @@ __all__ = [
     "positive_float",
     "positive_int",
     "probability",
+    "read_toml",
     "run_lock",
     "seed",
 ]
@@ -76,6 +81,11 @@ class ArgumentParser(argparse.ArgumentParser):
         if problem:
             self.error(problem)
         return ns, rest
+
+    def add_argument(self, *args, **kwargs):  # type: ignore[override]
+        action = super().add_argument(*args, **kwargs)
+        _apply_limit(self, action)
+        return action
 
     def error(self, message: str):  # type: ignore[override]
         # "argument --fps: must be >= 1; got '-5'" reads better as "--fps must be >= 1; got '-5'"
@@ -128,6 +138,7 @@ def int_range(lo: int | None = None, hi: int | None = None) -> Callable[[str], i
         return v
 
     parse.__name__ = f"int_range({lo}, {hi})"
+    parse.bounds = ("int", lo, hi, False)  # type: ignore[attr-defined]
     return parse
 
 
@@ -144,6 +155,7 @@ def float_range(
         return v
 
     parse.__name__ = f"float_range({lo}, {hi})"
+    parse.bounds = ("float", lo, hi, lo_open)  # type: ignore[attr-defined]
     return parse
 
 
@@ -155,6 +167,194 @@ def _range(lo: Any, hi: Any, lo_open: bool = False) -> str:
     if hi is not None:
         return f"<= {hi}"
     return ""
+
+
+# ---- upper bounds -------------------------------------------------------------------------------
+
+TASK_DECISIONS = 100  # both tasks' episode length (sim.tasks; tests/test_validation.py checks it)
+MAX_EPISODES_PER_CALL = 200_000  # bodies x repeats of one evaluation: a few GB of engine state
+_SECONDS_PER_DAY = 86_400.0
+
+# The most a real run could need of every count, size and timeout, per command (the option's dest)
+# and per config (the key), and no more: a value past it is a typo or a unit slip, and would run
+# for months or allocate more memory than a machine has. A value is the upper bound, or (lower,
+# upper) where a tiny value would also break a run (a 1e-300 s timeout). `common` holds what every
+# command and config shares; argparse options pick theirs up in `ArgumentParser.add_argument`
+# (written into their --help), configs in `check_limits`.
+LIMITS: dict[str, dict[str, float | tuple[float, float]]] = {
+    "common": {
+        "seed": SEED_MAX,
+        "max_decisions": TASK_DECISIONS,
+        "workers": 1024,
+        "connect_timeout": (0.1, 3600.0),
+        "timeout": (1.0, _SECONDS_PER_DAY),
+        "torch_threads": 256,
+        "keep_checkpoints": 1000,
+    },
+    "explore": {
+        "generations": 1_000_000,  # paper 20,000
+        "repeats": 100,  # paper 5
+        "batch_size": 4096,  # paper 16
+        "n_random": 4096,
+        "checkpoint_every": 1_000_000,
+        "sigma": 10.0,
+        "body_mutation_prob": 1.0,
+        "voxel_mutation_rate": 1.0,
+    },
+    "evolve": {
+        "generations": 1_000_000,  # paper 300
+        "repeats": 100,
+        "population": 4096,  # paper 16
+        "n_random": 4096,
+        "checkpoint_every": 1_000_000,
+        "sigma": 10.0,
+    },
+    "evaluate": {"repeats": 10_000},
+    "render": {"fps": 100},
+    "report": {"gifs": 100},
+    "archive show": {"top": 1_000_000},
+    "unseen": {"pairs": 10_000, "runs": 1000},  # paper 30, 10
+    "assess": {"runs": 1000},  # paper 10
+    "distill": {
+        "episodes": 10_000,  # paper 100
+        "steps": 100_000_000,  # paper 100,000
+        "batch_size": 1_000_000,  # paper 128
+        "collect_block": 4096,
+        "lr": 10.0,
+        "val_every": 100_000_000,
+        "val_samples": 10_000_000,
+        "checkpoint_every": 100_000_000,
+        "assess_runs": 1000,
+        "ratio_offset": 1e6,
+        "dagger_iters": 100,
+        "dagger_episodes": 10_000,
+        "dagger_steps": 100_000_000,
+        "lr_decay_steps": 100_000_000,
+        "train_fraction": 1.0,
+        "lr_final": 1.0,
+    },
+    "train-td3": {
+        "steps": 1_000_000_000,  # CleanRL 1e6
+        "learning_starts": 1_000_000_000,
+        "buffer_size": 100_000_000,  # CleanRL 1e6; checked against the memory it needs
+        "batch_size": 1_000_000,  # CleanRL 256
+        "lr": 10.0,
+        "gamma": 1.0,
+        "tau": 1.0,
+        "policy_noise": 100.0,
+        "noise_clip": 100.0,
+        "exploration_noise": 100.0,
+        "policy_frequency": 10_000,
+        "gradient_steps": 10_000,
+        "critic_hidden": 65_536,  # each layer's width
+        "eval_every": 1_000_000_000,
+        "eval_episodes": 1000,
+        "checkpoint_every": 1_000_000,
+    },
+    "compare": {
+        "episodes": 10_000,
+        "runs": 1000,
+        "assess_bodies": 100_000,
+        "unseen_runs": 1000,
+        "steps": 100_000_000,
+    },
+}
+# TD3Config's layer list: at most this many hidden layers.
+MAX_HIDDEN_LAYERS = 16
+
+
+def limit(scope: str, name: str) -> tuple[float | None, float] | None:
+    """(lower or None, upper) bound of option or key `name` in `scope` (a command, a config)."""
+    value = LIMITS.get(scope, {}).get(name, LIMITS["common"].get(name))
+    if value is None:
+        return None
+    return (value[0], value[1]) if isinstance(value, tuple) else (None, value)
+
+
+def _show(value: Any) -> str:
+    """A number for a message: a 40-digit integer is named by its size, not spelled out."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**15:
+        return f"a {len(str(abs(value))) if abs(value) < 10**4000 else 'huge'}-digit number"
+    return repr(value)
+
+
+def check_limits(error: type[Exception], scope: str, cfg: Any) -> None:
+    """Raise `error` if a numeric field of the config dataclass `cfg` is past its `LIMITS[scope]`.
+
+    Lower bounds are the config's own checks (`__post_init__`); this adds the upper ones (and the
+    lower ones of `LIMITS` where a tiny value breaks a run).
+    """
+    for f in dataclasses.fields(cfg):
+        bounds = limit(scope, f.name)
+        value = getattr(cfg, f.name)
+        if bounds is None or isinstance(value, bool):
+            continue
+        lo, hi = bounds
+        if isinstance(value, tuple):
+            if len(value) > MAX_HIDDEN_LAYERS:
+                raise error(
+                    f"{f.name} must have at most {MAX_HIDDEN_LAYERS} entries; got {len(value)}"
+                )
+            items = value
+        else:
+            items = (value,)
+        for v in items:
+            if not isinstance(v, int | float):
+                continue
+            if v > hi or (lo is not None and v < lo):
+                what = f"<= {hi:,}" if lo is None else f"in [{lo:g}, {hi:,}]"
+                raise error(f"{f.name} must be {what} (the most a real run needs); got {_show(v)}")
+
+
+def check_memory(error: type[Exception], what: str, nbytes: float, fix: str) -> None:
+    """Raise `error` if an allocation of `nbytes` would not fit in this machine's memory.
+
+    Called before anything is written, with the size a run's counts imply (a dataset's pairs, a
+    replay buffer), so a run that would be killed for memory is a one-line error instead.
+    """
+    total = physical_memory()
+    if total and nbytes > total:
+        raise error(
+            f"{what} would need {nbytes / 2**30:,.1f} GiB, more than this machine's "
+            f"{total / 2**30:,.1f} GiB of memory; {fix}"
+        )
+
+
+def physical_memory() -> int | None:
+    """This machine's memory in bytes (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def _scope(parser: argparse.ArgumentParser) -> str:
+    """The command a parser is for: its prog without the program name ("archive show")."""
+    words = parser.prog.split()
+    return " ".join(words[1:]) if len(words) > 1 else words[0] if words else ""
+
+
+def _apply_limit(parser: argparse.ArgumentParser, action: argparse.Action) -> None:
+    """Give a numeric option its `LIMITS` bound: the type checks it, the help says it."""
+    bounds = getattr(action.type, "bounds", None)
+    found = limit(_scope(parser), action.dest)
+    if bounds is None or found is None:
+        return
+    kind, lo, hi, lo_open = bounds
+    new_lo, new_hi = found
+    hi = new_hi if hi is None else min(hi, new_hi)
+    if new_lo is not None and (lo is None or new_lo >= lo):
+        lo, lo_open = new_lo, False
+    if kind == "int":
+        lo = None if lo is None else int(lo)
+        action.type = int_range(lo, int(hi))
+    else:
+        action.type = float_range(lo, hi, lo_open)
+    if action.help is not argparse.SUPPRESS:
+        low = "" if lo is None else f"{lo:g}-" if kind == "float" else f"{lo}-"
+        top = f"{hi:g}" if kind == "float" else f"{int(hi):,}"
+        bound = f"{low}{top}" if low else f"at most {top}"
+        action.help = bound if action.help is None else f"{action.help}; {bound}"
 
 
 positive_int = int_range(1)
@@ -345,6 +545,32 @@ def check_choice(error: type[Exception], name: str, value: Any, known: Sequence[
     """Raise `error` unless `value` is one of `known`."""
     if value not in known:
         raise error(f"unknown {name} {value!r}; known: {', '.join(known)}")
+
+
+def read_toml(path: str | Path, error: type[Exception] = UsageError) -> dict[str, Any]:
+    """A user's TOML file of config keys (`--config FILE.toml`), read the same way by every command.
+
+    Raises:
+        error: a folder, a missing or unreadable file, not UTF-8, not TOML, or a number too long
+            to read; one line naming the file.
+    """
+    import tomllib
+
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"--config {path}: expected a TOML file; it is a folder")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"config file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise error(f"--config {path}: not a text (UTF-8) TOML file; save it as UTF-8") from None
+    except OSError as exc:
+        raise error(f"cannot read config file {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"bad TOML in {path}: {exc}") from None
+    except ValueError as exc:  # an integer of thousands of digits (int's str limit)
+        raise error(f"--config {path}: unreadable value ({exc})") from None
 
 
 # ---- paths ---------------------------------------------------------------------------------------

@@ -73,7 +73,7 @@ ARGS = ["--preset", "smoke", "--out", "{d}/x"]
         (["distill", "--map", "{m}", "--teachers", "top:1%", *ARGS], "selects no teacher"),
         (["distill", "--map", "{m}", "--teachers", "best:999", *ARGS], "asks for 999 teachers"),
         (["distill", "--map", "{m}", "--model", "rnn", *ARGS], "unknown model 'rnn'"),
-        (["distill", "--map", "{m}", "--steps", "0", *ARGS], "steps must be >= 1"),
+        (["distill", "--map", "{m}", "--steps", "0", *ARGS], r"steps must be in \[1, 100000000\]"),
         (["distill", "--map", "{m}", "--backend", "bullet", *ARGS], "unknown backend 'bullet'"),
         (["distill", "--preset", "smoke"], "exactly one of --out RUN"),
         (["distill", "--out", "{d}/x"], "--map RUN .* is required"),
@@ -81,7 +81,7 @@ ARGS = ["--preset", "smoke", "--out", "{d}/x"]
         (["distill", "--resume", "{d}/nothing"], "does not exist"),
         (["distill", "--resume", "{m}"], "not a distillation run"),
         (["assess", "{d}"], "is not a run folder"),
-        (["assess", "{d}", "--runs", "0"], "--runs must be >= 1"),
+        (["assess", "{d}", "--runs", "0"], r"--runs must be in \[1, 1000\]"),
     ],
 )
 def test_cli_errors_exit_2_with_one_line(tiny_map, tmp_path, capsys, argv, message):

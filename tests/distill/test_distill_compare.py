@@ -53,7 +53,11 @@ def test_compare_refuses_an_unknown_remedy():
     [
         (["--remedies", "paper,widest"], "unknown remedy 'widest'"),
         (["--remedies", "recipe:nope"], "unknown recipe 'nope'"),
-        (["--episodes", "0"], "episodes must be >= 1"),
+        (["--episodes", "0"], r"--episodes must be in \[1, 10000\]; got '0'"),
+        (["--runs", "0"], r"--runs must be in \[1, 1000\]; got '0'"),
+        (["--workers", "0"], r"--workers must be in \[1, 1024\]"),
+        (["--max-decisions", "1000"], r"--max-decisions must be in \[0, 100\]"),
+        (["--single", "1,x"], r"--single must be teacher ranks"),
     ],
 )
 def test_compare_bad_input_is_one_line_before_anything_is_written(

@@ -297,27 +297,44 @@ def single_teacher(
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    from morphdistill.distill.assess import assess
-    from morphdistill.distill.config import build_config
-    from morphdistill.distill.run import fork_run, read_run, resume_distill, run_distill
-    from morphdistill.validation import ArgumentParser
+def build_parser():
+    """The options of `python -m morphdistill.distill.compare`, on the validation layer (bounds
+    in `validation.LIMITS["compare"]`): bad input is one line and exit 2 before any work."""
+    from morphdistill import validation as V
 
-    p = ArgumentParser(prog="compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("--map", required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--runs", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--assess-bodies", type=int, default=0, help="0: all teachers' bodies")
+    p = V.ArgumentParser(prog="compare", description=__doc__.split("\n\n")[0])
+    p.add_argument("--map", required=True, help="the explore run whose elites teach")
+    p.add_argument("--out", required=True, help="the comparison folder (new, or one to continue)")
+    p.add_argument(
+        "--episodes", type=V.positive_int, default=10, help="episodes per teacher (default 10)"
+    )
+    p.add_argument(
+        "--runs", type=V.positive_int, default=10, help="noisy runs per body when assessing"
+    )
+    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
+    p.add_argument("--workers", type=V.positive_int, default=2, help="worker processes (default 2)")
+    p.add_argument("--assess-bodies", type=V.nonneg_int, default=0, help="0: all teachers' bodies")
     p.add_argument("--remedies", default=",".join(REMEDIES))
     p.add_argument("--diagnose", action="store_true")
     p.add_argument("--single", default="", help="teacher ranks for single-teacher controls")
     p.add_argument("--unseen", default="", help="remedies to run unseen (10 pairs) for")
-    p.add_argument("--unseen-runs", type=int, default=10, help="runs per unseen body")
-    p.add_argument("--max-decisions", type=int, default=0)
-    p.add_argument("--steps", type=int, default=100_000, help="base Adam steps (paper 100,000)")
+    p.add_argument("--unseen-runs", type=V.positive_int, default=10, help="runs per unseen body")
+    p.add_argument(
+        "--max-decisions", type=V.nonneg_int, default=0, help="0: the task's 100 decisions"
+    )
+    p.add_argument(
+        "--steps", type=V.positive_int, default=100_000, help="base Adam steps (paper 100,000)"
+    )
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from morphdistill.distill.assess import assess
+    from morphdistill.distill.config import build_config
+    from morphdistill.distill.run import fork_run, read_run, resume_distill, run_distill
+    from morphdistill.validation import check_new_folder, check_writable
+
+    p = build_parser()
     args = p.parse_args(argv)
     out = Path(args.out)
     # bad input is one line and exit 2 before anything is written or recorded (an unknown
@@ -343,10 +360,16 @@ def main(argv: list[str] | None = None) -> int:
                     f"unknown remedy {name!r}; known: {', '.join(REMEDIES)}, recipe:NAME"
                 )
             remedy_values(name, args.steps)  # a recipe:NAME that does not exist
+        ranks = [x.strip() for x in args.single.split(",") if x.strip()]
+        if not all(x.isdigit() for x in ranks):
+            raise DistillConfigError(
+                f"--single must be teacher ranks (integers >= 0, comma-separated); got "
+                f"{args.single!r}"
+            )
     except (DistillConfigError, TeacherError) as exc:
         p.error(str(exc))
-    if out.exists() and not out.is_dir():
-        p.error(f"--out {out} is a file, not a folder")
+    check_new_folder(out, "--out")
+    check_writable(out, "--out", folder=True)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     out.mkdir(parents=True, exist_ok=True)
     base = out / "paper"

@@ -175,6 +175,13 @@ class DistillConfig:
             raise DistillConfigError(
                 f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
+        V.check_limits(DistillConfigError, "distill", self)
+        if self.collect_block * self.episodes > V.MAX_EPISODES_PER_CALL:
+            raise DistillConfigError(
+                f"collect_block x episodes must be <= {V.MAX_EPISODES_PER_CALL:,} episodes per "
+                f"recording call; got {self.collect_block:,} x {self.episodes:,}; lower "
+                "collect_block"
+            )
         from morphdistill.distill.teachers import parse_spec
 
         parse_spec(self.teachers)
@@ -224,14 +231,9 @@ def build_config(
     if recipe is not None:
         values.update(_coerce(recipe_values(recipe), f"recipe {recipe!r}"))
     if file is not None:
-        path = Path(file)
-        try:
-            table = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise DistillConfigError(f"config file not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise DistillConfigError(f"bad TOML in {path}: {exc}") from None
-        values.update(_coerce(table, str(path)))
+        from morphdistill.validation import read_toml
+
+        values.update(_coerce(read_toml(file, DistillConfigError), str(Path(file))))
     values.update(_coerce({k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
     return DistillConfig(**values)
 

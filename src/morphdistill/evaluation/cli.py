@@ -108,6 +108,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise UsageError(f"--repeats must be >= 1; got {args.repeats}")
+    from morphdistill.validation import MAX_EPISODES_PER_CALL
+
+    if len(args.body) * args.repeats > MAX_EPISODES_PER_CALL:
+        raise UsageError(
+            f"--body x --repeats must be <= {MAX_EPISODES_PER_CALL:,} episodes; got "
+            f"{len(args.body)} x {args.repeats:,}; give fewer repeats"
+        )
     task, backend, body_list, kind, params = resolve_common(args, args.body)
     try:
         ex = make_executor(

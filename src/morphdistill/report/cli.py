@@ -21,7 +21,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="run folders (explore, evolve, distill), or one reproduce run / study folder",
     )
     r.add_argument("--out", default=None, help="the HTML file (default: FIRST_RUN/report.html)")
-    r.add_argument("--gifs", type=int, default=3, help="GIFs of the best elites (default 3)")
+    r.add_argument(
+        "--gifs", type=V.nonneg_int, default=3, help="GIFs of the best elites (default 3)"
+    )
     r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
     p.add_argument("--task", default="walker", help="walker (default) or bridgewalker")

@@ -116,6 +116,9 @@ class TD3Config:
                 raise TD3ConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
         if self.backend not in BACKENDS:
             raise TD3ConfigError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
+        from morphdistill import validation as V
+
+        V.check_limits(TD3ConfigError, "train-td3", self)
 
 
 def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
@@ -141,13 +144,10 @@ def build_td3_config(
     (None values skipped)."""
     values = _coerce(preset_values(preset), f"preset {preset!r}")
     if file is not None:
+        from morphdistill.validation import read_toml
+
         path = Path(file)
-        try:
-            table = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise TD3ConfigError(f"config file not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise TD3ConfigError(f"bad TOML in {path}: {exc}") from None
+        table = read_toml(path, TD3ConfigError)
         if isinstance(table.get("td3"), dict):
             table = table["td3"]
         values.update(_coerce(table, str(path)))

@@ -68,6 +68,8 @@ class ExploreConfig:
         V.check_int(ConfigError, "batch_size", self.batch_size, lo=1)
         V.check_float(ConfigError, "body_mutation_prob", self.body_mutation_prob, 0.0, 1.0)
         V.check_float(ConfigError, "voxel_mutation_rate", self.voxel_mutation_rate, 0.0, 1.0)
+        V.check_limits(ConfigError, "explore", self)
+        _check_episodes(self, self.batch_size + self.n_random, "batch_size + n_random")
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,9 @@ class EvolveConfig:
         V.check_int(ConfigError, "population", self.population, lo=1)
         if not isinstance(self.init_params, str):
             raise ConfigError(f"init_params must be a file path; got {self.init_params!r}")
+        V.check_limits(ConfigError, "evolve", self)
+        n = (self.population + self.n_random) * len(self.bodies)
+        _check_episodes(self, n, "(population + n_random) x bodies")
 
 
 def _check_common(cfg: Any) -> None:
@@ -136,6 +141,17 @@ def _check_common(cfg: Any) -> None:
     V.check_choice(err, "controller", cfg.controller, V.CONTROLLERS)
     if not isinstance(cfg.task, str) or not cfg.task:
         raise ConfigError(f"task must be a task name (walker, bridgewalker); got {cfg.task!r}")
+
+
+def _check_episodes(cfg: Any, items: int, what: str) -> None:
+    """One generation's episodes (items x repeats) within what one evaluation call may hold."""
+    from morphdistill import validation as V
+
+    if items * cfg.repeats > V.MAX_EPISODES_PER_CALL:
+        raise ConfigError(
+            f"{what} x repeats must be <= {V.MAX_EPISODES_PER_CALL:,} episodes per generation; "
+            f"got {items:,} x {cfg.repeats:,}; lower one of them"
+        )
 
 
 C = TypeVar("C", ExploreConfig, EvolveConfig)
@@ -158,19 +174,9 @@ def preset_values(kind: str, preset: str) -> dict[str, Any]:
 
 def read_toml(path: str | Path) -> dict[str, Any]:
     """A user's TOML file of config keys (flat table)."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"--config {path}: expected a TOML file; it is a folder")
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"--config {path}: not a text (UTF-8) TOML file") from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"bad TOML in {path}: {exc}") from None
+    from morphdistill.validation import read_toml as _read
+
+    return _read(path, ConfigError)
 
 
 def build_config(
