@@ -24,11 +24,9 @@ _RUN_OPTIONS = (
     "recipe",
     "recordings",
     "dtype",
-    "device",
     "loss",
     "sampling",
     "dagger_iters",
-    "torch_threads",
 )
 
 
@@ -61,7 +59,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "[recipe.NAME]",
     )
     p.add_argument("--dtype", default=None, choices=("float64", "float32"))
-    p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"))
+    p.add_argument(
+        "--device",
+        default=None,
+        choices=("auto", "cpu", "cuda"),
+        help="where the student trains: cpu (default), cuda or auto; checked before anything "
+        "is written, and may change on --resume (as may --torch-threads)",
+    )
     p.add_argument("--loss", default=None, choices=("all", "actuators"))
     p.add_argument("--sampling", default=None, choices=("pooled", "per_teacher"))
     p.add_argument(
@@ -178,11 +182,19 @@ def _distill(args: argparse.Namespace) -> int:
     try:
         if args.resume:
             reject_options_with_resume(
-                args, _RUN_OPTIONS, "--steps, the executor options and --no-progress"
+                args,
+                _RUN_OPTIONS,
+                "--steps, --device, --torch-threads, the executor options and --no-progress",
             )
             _check_distill_run(args.resume, "--resume")
             with connect_timeout_default(args.connect_timeout), run_lock(args.resume), bars:
-                result = resume_distill(args.resume, steps=args.steps, **ex)
+                result = resume_distill(
+                    args.resume,
+                    steps=args.steps,
+                    device=args.device,
+                    torch_threads=args.torch_threads,
+                    **ex,
+                )
         else:
             if args.map is None:
                 raise UsageError("distill: --map RUN (a MAP-Elites run folder) is required")

@@ -135,6 +135,41 @@ def _executor(name: str, workers: int | None, address: str | None):
     return make_executor(name, workers=workers, address=address)
 
 
+# Bytes of one recorded pair: a 201-long observation and 25 actions, float64 (`dataset`).
+PAIR_BYTES = (201 + 25) * 8
+
+
+def check_before_writing(cfg: DistillConfig, n_teachers: int, recordings: Any = None) -> None:
+    """What a new run (or a resume) can check before its first write: the device, the dataset's
+    memory, the recordings folder.
+
+    Raises:
+        DistillRunError: `device = cuda` without a GPU, a dataset larger than this machine's
+            memory, or a recordings path that is a file.
+    """
+    from morphdistill import validation as V
+    from morphdistill.distill.train import TrainError, resolve_device
+
+    try:
+        resolve_device(cfg.device)
+    except TrainError as exc:
+        raise DistillRunError(str(exc)) from None
+    decisions = cfg.max_decisions or V.TASK_DECISIONS
+    V.check_memory(
+        DistillRunError,
+        f"the dataset ({n_teachers:,} teachers x {cfg.episodes:,} episodes x {decisions} "
+        "decisions)",
+        n_teachers * cfg.episodes * decisions * PAIR_BYTES,
+        "record fewer episodes (--episodes) or select fewer teachers (--teachers)",
+    )
+    if recordings is not None:
+        try:
+            V.check_new_folder(recordings, "--recordings")
+            V.check_writable(recordings, "--recordings", folder=True)
+        except V.UsageError as exc:
+            raise DistillRunError(str(exc)) from None
+
+
 def run_distill(
     out: str | Path,
     map_run: str | Path | Sequence[str | Path],
@@ -168,6 +203,7 @@ def run_distill(
     runs = [Path(r).resolve() for r in runs]
     task = map_task(runs)
     teachers = select_teachers(runs, cfg.teachers)
+    check_before_writing(cfg, len(teachers), recordings)
     out.mkdir(parents=True, exist_ok=True)
     doc = {
         "kind": KIND,
@@ -208,13 +244,20 @@ def resume_distill(
     executor: str = "serial",
     workers: int | None = None,
     address: str | None = None,
+    device: str | None = None,
+    torch_threads: int | None = None,
 ) -> TrainResult:
     """Continue a run: record the dataset if it is missing (same seed, same pairs), then train from
-    the newest readable checkpoint. `steps` extends (never shrinks below the checkpoint) the run."""
+    the newest readable checkpoint. `steps` extends (never shrinks below the checkpoint) the run.
+
+    `device` and `torch_threads` only say where and how the training runs; given, they replace the
+    run's (recorded in its config.json). The last bits of a float reduction can differ across
+    devices and thread counts, so the result is then that of a run trained that way."""
     from morphdistill.distill.teachers import select_teachers
 
     run = Path(run)
     doc, cfg = read_run(run)
+    changes: dict[str, Any] = {}
     if steps is not None and steps != cfg.steps:
         done = max(checkpoint_steps(run), default=0)
         if steps < done:
@@ -222,10 +265,18 @@ def resume_distill(
                 f"--steps {steps} is below the run's newest checkpoint (step {done}); a run cannot "
                 "shrink"
             )
+        changes["steps"] = steps
+    if device is not None and device != cfg.device:
+        changes["device"] = device
+    if torch_threads is not None and torch_threads != cfg.torch_threads:
+        changes["torch_threads"] = torch_threads
+    if changes:
         try:
-            cfg = dataclasses.replace(cfg, steps=steps)
+            cfg = dataclasses.replace(cfg, **changes)
         except DistillConfigError as exc:
             raise DistillRunError(str(exc)) from None
+    check_before_writing(cfg, int(doc.get("n_teachers") or 0), doc.get("recordings"))
+    if changes:
         doc["config"] = config_to_dict(cfg)
         _write_json(run / CONFIG_FILE, doc)
     handler = _attach_log(run)

@@ -142,9 +142,10 @@ def _train_td3(args: argparse.Namespace) -> int:
         else:
             if not args.body:
                 raise UsageError("train-td3: give at least one --body (a name or text form)")
-            from morphdistill.validation import check_new_folder
+            from morphdistill.validation import check_new_folder, check_writable
 
             check_new_folder(args.out, "--out")
+            check_writable(args.out, "--out", folder=True)
             overrides = {
                 "steps": args.steps,
                 "seed": args.seed,

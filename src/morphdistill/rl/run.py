@@ -465,6 +465,23 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
     return TD3Result(run, int(model.num_timesteps), fitness, run / ACTOR_FILE)
 
 
+# Bytes of one replay-buffer transition: observation and next observation (201 float32 each), 25
+# float32 actions, reward and done (SB3's ReplayBuffer without memory optimisation).
+TRANSITION_BYTES = (2 * 201 + 25 + 2) * 4
+
+
+def check_buffer_memory(cfg: TD3Config) -> None:
+    """Raise TD3RunError if the replay buffer SB3 preallocates would not fit in memory."""
+    from morphdistill.validation import check_memory
+
+    check_memory(
+        TD3RunError,
+        f"the replay buffer ({cfg.buffer_size:,} transitions)",
+        cfg.buffer_size * TRANSITION_BYTES,
+        "lower buffer_size in the config",
+    )
+
+
 def run_td3(
     out: str | Path,
     task: str,
@@ -497,6 +514,7 @@ def run_td3(
         raise TD3RunError(f"{out} already holds a run; continue it with --resume {out}")
     if out.is_dir() and any(p.name != ".lock" for p in out.iterdir()):
         raise TD3RunError(f"--out {out}: expected a new or empty folder; it holds other files")
+    check_buffer_memory(cfg)
     out.mkdir(parents=True, exist_ok=True)
     with run_lock(out):
         if (out / CONFIG_FILE).exists():
@@ -527,6 +545,7 @@ def resume_td3(run: str | Path, *, steps: int | None = None, progress: bool = Fa
     _require_sb3()
     run = Path(run)
     doc, cfg = read_run(run)
+    check_buffer_memory(cfg)
     with run_lock(run):
         if steps is not None and steps != cfg.steps:
             done = max((s for s, _ in list_checkpoints(run)), default=0)
