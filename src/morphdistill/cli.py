@@ -87,6 +87,10 @@ from morphdistill.rl.cli import add_commands as _add_rl  # noqa: E402
 
 _EXTRA_COMMANDS.append(_add_rl)
 
+from morphdistill.serve.cli import add_commands as _add_serve  # noqa: E402
+
+_EXTRA_COMMANDS.append(_add_serve)
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
