@@ -49,7 +49,7 @@ def test_every_numeric_option_has_an_upper_bound_in_its_help():
         assert hi is not None, f"{name} --{action.dest} has no upper bound"
         assert kind in ("int", "float")
         top = f"{hi:g}" if kind == "float" else f"{int(hi):,}"
-        assert top in (action.help or ""), (name, action.dest, action.help)
+        assert top in (action.help or "") or str(hi) in (action.help or ""), (name, action.help)
     assert seen > 50
 
 
@@ -204,3 +204,42 @@ def test_a_huge_dataset_is_refused_before_recording(monkeypatch, tmp_path):
     with pytest.raises(V.UsageError, match=r"the dataset would need 2.0 GiB, more than .* 1.0 GiB"):
         check_memory(V.UsageError, "the dataset", 2 * 2**30, "record fewer episodes")
     assert Path(tmp_path).exists()
+
+
+# ---- outputs never land on a run's files ---------------------------------------------------------
+
+
+@pytest.fixture
+def fake_run(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text('{"kind": "explore"}\n')
+    return run
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["archive", "export", "{run}", "--format", "csv", "-o", "{run}/config.json"],
+        ["archive", "export", "{run}", "-o", "{run}/checkpoints/x.csv"],
+        ["report", "{run}", "--out", "{run}/other.html"],
+        ["render", "--body", "worm", "--out", "{run}/a.gif"],
+        ["plot-td3", "{run}", "--out", "{run}/fig.png"],
+        ["explore", "--preset", "smoke", "--out", "{run}/inner"],
+        ["distill", "--map", "{run}", "--out", "{run}/dist"],
+        ["train-td3", "--body", "worm", "--out", "{run}/td3"],
+    ],
+)
+def test_an_output_onto_a_run_file_or_into_a_run_folder_is_refused(capsys, fake_run, argv):
+    before = sorted(p.name for p in fake_run.rglob("*"))
+    err = _one_line(capsys, [a.replace("{run}", str(fake_run)) for a in argv])
+    assert re.search(r"inside (the run's own|another run's) folder .*run \(it holds config", err)
+    assert sorted(p.name for p in fake_run.rglob("*")) == before
+    assert (fake_run / "config.json").read_text() == '{"kind": "explore"}\n'
+
+
+def test_a_run_may_take_its_own_default_outputs(fake_run):
+    V.check_new_file(fake_run / "archive.csv", "-o", own=[fake_run], own_files=["archive.csv"])
+    V.check_new_file(fake_run / "report.html", "--out", own=[fake_run], own_files=["report.html"])
+    with pytest.raises(V.UsageError, match=r"or leave --out out for RUN/report.html"):
+        V.check_new_file(fake_run / "x.html", "--out", own=[fake_run], own_files=["report.html"])

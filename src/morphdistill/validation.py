@@ -46,6 +46,7 @@ __all__ = [
     "check_memory",
     "check_new_file",
     "check_new_folder",
+    "check_outside_runs",
     "check_run_folder",
     "check_writable",
     "coerce_fields",
@@ -337,24 +338,28 @@ def _scope(parser: argparse.ArgumentParser) -> str:
 def _apply_limit(parser: argparse.ArgumentParser, action: argparse.Action) -> None:
     """Give a numeric option its `LIMITS` bound: the type checks it, the help says it."""
     bounds = getattr(action.type, "bounds", None)
-    found = limit(_scope(parser), action.dest)
-    if bounds is None or found is None:
+    if bounds is None:
         return
     kind, lo, hi, lo_open = bounds
-    new_lo, new_hi = found
-    hi = new_hi if hi is None else min(hi, new_hi)
-    if new_lo is not None and (lo is None or new_lo >= lo):
-        lo, lo_open = new_lo, False
-    if kind == "int":
-        lo = None if lo is None else int(lo)
-        action.type = int_range(lo, int(hi))
-    else:
-        action.type = float_range(lo, hi, lo_open)
-    if action.help is not argparse.SUPPRESS:
-        low = "" if lo is None else f"{lo:g}-" if kind == "float" else f"{lo}-"
-        top = f"{hi:g}" if kind == "float" else f"{int(hi):,}"
-        bound = f"{low}{top}" if low else f"at most {top}"
-        action.help = bound if action.help is None else f"{action.help}; {bound}"
+    found = limit(_scope(parser), action.dest)
+    if found is not None:
+        new_lo, new_hi = found
+        hi = new_hi if hi is None else min(hi, new_hi)
+        if new_lo is not None and (lo is None or new_lo >= lo):
+            lo, lo_open = new_lo, False
+        if kind == "int":
+            lo = None if lo is None else int(lo)
+            action.type = int_range(lo, int(hi))
+        else:
+            action.type = float_range(lo, hi, lo_open)
+    if hi is None or action.help is argparse.SUPPRESS:
+        return
+    top = f"{hi:g}" if kind == "float" else f"{int(hi):,}"
+    if top in (action.help or "") or f"{hi}" in (action.help or ""):
+        return
+    low = "" if lo is None else f"{lo:g}-" if kind == "float" else f"{lo}-"
+    bound = f"{low}{top}" if low else f"at most {top}"
+    action.help = bound if action.help is None else f"{action.help}; {bound}"
 
 
 positive_int = int_range(1)
@@ -576,11 +581,63 @@ def read_toml(path: str | Path, error: type[Exception] = UsageError) -> dict[str
 # ---- paths ---------------------------------------------------------------------------------------
 
 
+# A folder holding one of these is a run (config.json: explore, evolve, distill, TD3; study.json:
+# a study or reproduce run): its files belong to the command that made it.
+RUN_MARKERS = ("config.json", "study.json")
+
+
+def enclosing_run(path: str | Path) -> Path | None:
+    """The nearest run folder strictly above `path` (its parent, or further up), or None."""
+    here = Path(path).absolute().parent
+    for folder in (here, *here.parents):
+        if any((folder / m).is_file() for m in RUN_MARKERS):
+            return folder
+    return None
+
+
+def check_outside_runs(
+    path: str | Path,
+    option: str,
+    own: Sequence[str | Path] = (),
+    own_files: Sequence[str] = (),
+) -> None:
+    """Refuse a file or folder to write inside a run folder: over the run's own files or into
+    another run's folder (`archive export RUN -o RUN/config.json` would destroy the run).
+
+    Args:
+        own: the runs this command reads and may add its own output to.
+        own_files: the names it writes there (e.g. `archive.csv`); anything else in a run folder,
+            own or not, is refused.
+
+    Raises:
+        UsageError: `path` lies in a run folder and is not one of `own_files` of an `own` run.
+    """
+    mine = {Path(r).absolute() for r in own}
+    target = Path(path).absolute()
+    if target.parent in mine and target.name in own_files:
+        return
+    run = enclosing_run(path)
+    if run is None:
+        return
+    whose = "the run's own folder" if run in mine else "another run's folder"
+    raise UsageError(
+        f"{option} {path}: inside {whose} {run} (it holds {_marker(run)}); write it outside run "
+        "folders"
+        + (f" (or leave {option} out for RUN/{own_files[0]})" if own_files and run in mine else "")
+    )
+
+
+def _marker(run: Path) -> str:
+    return next(m for m in RUN_MARKERS if (run / m).is_file())
+
+
 def check_new_folder(path: str | Path, option: str) -> Path:
-    """A folder a command will create or fill: not an existing file, its parent not a file."""
+    """A folder a command will create or fill: not an existing file, its parent not a file, not
+    inside another run's folder."""
     if not str(path).strip():
         raise UsageError(f"{option} must name a path; got {str(path)!r}")
     path = Path(path)
+    check_outside_runs(path, option)
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {path}: expected a folder; it is a file")
     for parent in path.parents:
@@ -591,11 +648,19 @@ def check_new_folder(path: str | Path, option: str) -> Path:
     return path
 
 
-def check_new_file(path: str | Path, option: str, suffixes: Sequence[str] = ()) -> Path:
-    """A file a command will write: not an existing folder, its parent not a file."""
+def check_new_file(
+    path: str | Path,
+    option: str,
+    suffixes: Sequence[str] = (),
+    own: Sequence[str | Path] = (),
+    own_files: Sequence[str] = (),
+) -> Path:
+    """A file a command will write: not an existing folder, its parent not a file, not in a run
+    folder (except `own_files` of the `own` runs, see `check_outside_runs`)."""
     if not str(path).strip():
         raise UsageError(f"{option} must name a path; got {str(path)!r}")
     path = Path(path)
+    check_outside_runs(path, option, own, own_files)
     if path.is_dir():
         raise UsageError(f"{option} {path}: expected a file; it is a folder")
     if suffixes and path.suffix.lower() not in suffixes:

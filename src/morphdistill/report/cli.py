@@ -79,7 +79,7 @@ def _report(args: argparse.Namespace) -> int:
                 f"report: {run} is not a run folder (no config.json, unseen.json or study.json)"
             )
     out = args.out or str(Path(args.runs[0]) / "report.html")
-    check_new_file(out, "--out", (".html", ".htm"))
+    check_new_file(out, "--out", (".html", ".htm"), own=args.runs, own_files=("report.html",))
     check_writable(out, "--out")
     studies = [r for r in args.runs if is_study_run(r)]
     if studies and len(args.runs) > 1:

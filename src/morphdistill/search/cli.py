@@ -277,7 +277,12 @@ def _archive_show(args: argparse.Namespace) -> int:
 
 def _archive_export(args: argparse.Namespace) -> int:
     from morphdistill.search.archive_view import export
+    from morphdistill.validation import check_new_file
 
+    if args.output is not None:
+        check_new_file(
+            args.output, "--output", own=(args.run,), own_files=(f"archive.{args.format}",)
+        )
     path = _wrap(lambda: export(args.run, args.format, args.output))
     print(path)
     return 0
