@@ -112,9 +112,15 @@ def read_run_doc(
     try:
         doc = json.loads(path.read_text())
     except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not JSON
-        raise error(f"cannot read {path}: {type(exc).__name__}: {exc}") from None
+        raise error(
+            f"cannot read {path}: {type(exc).__name__}: {exc}; the run's record is damaged: "
+            f"restore the file, or start a new run (`{command}`)"
+        ) from None
     if not isinstance(doc, dict):
-        raise error(f"cannot read {path}: expected a JSON object; got {type(doc).__name__}")
+        raise error(
+            f"cannot read {path}: expected a JSON object; got {type(doc).__name__}; restore the "
+            f"file, or start a new run (`{command}`)"
+        )
     if doc.get("kind") is None:
         raise error(f"{path} names no run kind; {run} is not a morphdistill run folder")
     if doc["kind"] not in kinds:

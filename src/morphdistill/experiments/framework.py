@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from morphdistill.errors import UsageError
-from morphdistill.fileio import atomic_write_text, read_jsonl
+from morphdistill.fileio import atomic_write_text
 
 CONFIG_FILE = "config.json"
 STAGES_FILE = "stages.jsonl"
@@ -399,6 +399,59 @@ def _write_stages(root: Path, records: list[dict]) -> None:
     atomic_write_text(root / STAGES_FILE, "".join(json.dumps(r) + "\n" for r in records))
 
 
+def _read_doc(path: Path, root: Path) -> dict[str, Any]:
+    """A study run's config.json, or a one-line StudyError naming the file and the fix."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        doc = exc
+    if not isinstance(doc, dict) or not all(
+        k in doc for k in ("kind", "studies", "preset", "task", "seed", "settings")
+    ):
+        why = f"{type(doc).__name__}: {doc}" if isinstance(doc, Exception) else "keys missing"
+        raise StudyError(
+            f"cannot read {path} ({why}); the run's record is damaged: restore the file, or start "
+            f"again with --out (a new folder)"
+        )
+    return doc
+
+
+def _read_stages(root: Path) -> list[dict[str, Any]]:
+    """The finished stages of `root/stages.jsonl` (written atomically: a bad line is damage)."""
+    path = root / STAGES_FILE
+    if not path.exists():
+        return []
+    records = []
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, ValueError) as exc:
+        lines, bad = [], f"{type(exc).__name__}: {exc}"
+    else:
+        bad = ""
+    for i, line in enumerate(lines, 1):
+        try:
+            r = json.loads(line)
+        except ValueError:
+            r = None
+        if not (isinstance(r, dict) and isinstance(r.get("stage"), str)):
+            bad = f"line {i} is not a stage record"
+            break
+        records.append(r)
+    if bad:
+        raise StudyError(
+            f"cannot read {path} ({bad}); delete it to run every stage again (finished runs "
+            f"continue from their checkpoints), then --resume {root}"
+        )
+    return records
+
+
+def _readable_study(folder: Path) -> bool:
+    try:
+        return isinstance(json.loads((folder / STUDY_FILE).read_text()), dict)
+    except (OSError, ValueError):
+        return False
+
+
 def run_studies(
     root: str | Path,
     studies: list[str] | None = None,
@@ -436,7 +489,7 @@ def run_studies(
     if resume:
         if not (root / CONFIG_FILE).is_file():
             raise StudyError(f"--resume {root}: not a study run (no {CONFIG_FILE})")
-        doc = json.loads((root / CONFIG_FILE).read_text())
+        doc = _read_doc(root / CONFIG_FILE, root)
         if doc.get("kind") not in ("study", "reproduce"):
             raise StudyError(f"--resume {root}: a {doc.get('kind')!r} run, not a study run")
         kind, studies = doc["kind"], list(doc["studies"])
@@ -484,8 +537,13 @@ def run_studies(
     with run_lock(root):
         if not resume:
             atomic_write_text(root / CONFIG_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
-        records = [r for r in read_jsonl(root / STAGES_FILE) if "stage" in r]
+        records = _read_stages(root)
         done = {r["stage"]: r for r in records}
+        for name in [n for n in done if n.endswith("/study")]:
+            if not _readable_study(ctx.study_dir(name.removesuffix("/study"))):
+                say(f"resume {root}: {name} runs again (its {STUDY_FILE} is missing or unreadable)")
+                records = [r for r in records if r["stage"] != name]
+                del done[name]
         ctx.results.update({k: r.get("result") for k, r in done.items()})
         if ctx.external_map is not None and "map" in done:
             now = _map_generation(ctx.external_map)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -78,6 +79,7 @@ def _report(args: argparse.Namespace) -> int:
             raise UsageError(
                 f"report: {run} is not a run folder (no config.json, unseen.json or study.json)"
             )
+        _check_documents(Path(run))
     out = args.out or str(Path(args.runs[0]) / "report.html")
     check_new_file(out, "--out", (".html", ".htm"), own=args.runs, own_files=("report.html",))
     check_writable(out, "--out")
@@ -96,6 +98,34 @@ def _report(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     print(path)
     return 0
+
+
+def _check_documents(run: Path) -> None:
+    """A run's own documents parse as JSON objects: a truncated config.json or study.json is a
+    one-line error naming the file and the fix, not an empty page."""
+    import json
+
+    from morphdistill.errors import UsageError
+
+    fixes = {
+        "config.json": "the run's record is damaged: restore the file from a copy (no "
+        "command can read or resume the run without it)",
+        "unseen.json": "run the same `morphdistill unseen` command again to rebuild it",
+        "study.json": f"rebuild it with `morphdistill reproduce --resume {run}` (or `study "
+        "--resume`)",
+    }
+    paths = [run / "config.json", run / "unseen.json", run / "study.json"]
+    paths += sorted(run.glob("*/study.json"))
+    for path in paths:
+        if not path.is_file():
+            continue
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            doc = exc
+        if not isinstance(doc, dict):
+            why = f"{type(doc).__name__}: {doc}" if isinstance(doc, Exception) else "not an object"
+            raise UsageError(f"report: cannot read {path} ({why}); {fixes[path.name]}")
 
 
 def _render(args: argparse.Namespace) -> int:
