@@ -29,6 +29,17 @@ code{background:#f4f4f4;padding:0 .2em} pre{background:#f7f7f7;padding:.6em;over
 """
 
 
+# `morphdistill serve RUN` serves this page at /report/NAME: there it links to the playground's map
+_PLAYGROUND = """<p id="playground">Draw bodies and watch these controllers walk them:
+<code>morphdistill serve RUN</code> (docs/serve.md).</p><script>
+if (location.pathname.startsWith("/report/")) {
+  const a = document.createElement("a");
+  a.href = "/?map=" + location.pathname.slice(8);
+  a.textContent = "Open this run in the playground";
+  document.getElementById("playground").replaceChildren(a, " (this server).");
+}</script>"""
+
+
 def _img(path: Path, mime: str) -> str:
     data = base64.b64encode(path.read_bytes()).decode()
     return f'<img src="data:{mime};base64,{data}" alt="{html.escape(path.name)}">'
@@ -188,6 +199,7 @@ def build_report(runs: list[str | Path], out: str | Path, gifs: int = 3) -> Path
         f"</title><style>{_CSS}</style></head><body><h1>morphdistill report</h1>"
         f"<p>morphdistill {__version__}, written {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>"
         + "".join(sections)
+        + _PLAYGROUND
         + "</body></html>"
     )
     from morphdistill.fileio import atomic_write_text

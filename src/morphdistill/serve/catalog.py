@@ -292,6 +292,8 @@ class Catalog:
                             "kind": kind,
                         }
                     )
+        for entry in runs:  # `morphdistill report` output, served at /report/NAME
+            entry["report"] = (self.runs[entry["name"]].path / "report.html").is_file()
         return {
             "runs": runs,
             "controllers": controllers,

@@ -235,9 +235,11 @@ function play() {
     canvas.dataset.frames = data.frames.length;
     canvas.dataset.fitness = String(data.fitness);
     canvas.dataset.done = "0";
-    const info = controllerInfo(data.controller);
-    let label = info ? info.label : data.controller;
-    if (data.cell) label += ` (elite of cell ${data.cell[0]}, ${data.cell[1]})`;
+    const option = [...$("#ctrl-a").options].find((o) => o.value === data.controller);
+    let label = option ? option.text : data.controller;
+    if (data.cell && !data.controller.includes(":elite:")) {
+      label += ` (cell ${data.cell[0]}, ${data.cell[1]}, ${data.distance} voxels away)`;
+    }
     view.querySelector(".label").textContent = label;
     const flags = data.reached_goal ? ", reached the goal" : data.unstable ? ", unstable" : "";
     view.querySelector(".fitness").textContent = `fitness ${data.fitness.toFixed(4)}${flags}`;
@@ -247,7 +249,7 @@ function play() {
     let running = false;
     for (const {view, data} of state.episodes) {
       const last = data.frames.length - 1;
-      const t = Math.min(last, ((now - start) / 1000) * DECISIONS_PER_SECOND);
+      const t = Math.max(0, Math.min(last, ((now - start) / 1000) * DECISIONS_PER_SECOND));
       draw(view.querySelector("canvas"), data, t);
       const decision = Math.floor(t);
       const step = Math.min(data.sim_steps, Math.round(t * data.action_repeat));
@@ -407,9 +409,18 @@ async function main() {
     $("#server-note").textContent = `cannot reach the server: ${e.message}`;
     return;
   }
-  const runs = state.catalog.runs.map((r) => r.name);
-  $("#server-note").textContent =
-    `${state.catalog.backend} backend; runs: ${runs.length ? runs.join(", ") : "none"}`;
+  const note = $("#server-note");
+  note.textContent = `${state.catalog.backend} backend; runs: `;
+  state.catalog.runs.forEach((r, i) => {
+    note.append(i ? ", " : "", r.name);
+    if (r.report) {
+      const a = document.createElement("a");
+      a.href = `/report/${encodeURIComponent(r.name)}`;
+      a.textContent = "report";
+      note.append(" (", a, ")");
+    }
+  });
+  if (!state.catalog.runs.length) note.append("none");
   buildEditor();
   buildControls();
   const start = new URLSearchParams(location.search).get("body");
