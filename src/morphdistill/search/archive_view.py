@@ -24,8 +24,19 @@ def load_run_state(run: str | Path) -> tuple[str, Any, dict[str, Any], Path]:
     """
     run = Path(run)
     kind, cfg = read_run_config(run)
+
+    def fits(state: dict[str, Any]) -> None:
+        # the same content checks as a resume: a checkpoint that reads but holds a body of
+        # material 9 or the wrong shapes is named and the previous one shown
+        from morphdistill.search import afpo, map_elites
+        from morphdistill.search.checkpoint import check_search_state
+
+        init = (map_elites if kind == "explore" else afpo).default_init_params(cfg.controller)
+        n_par = len(init(np.random.default_rng(0)))
+        check_search_state(state, kind, n_par, len(getattr(cfg, "bodies", ())) or 1)
+
     try:
-        found = load_latest(run / CKPT_DIR, quarantine=False)
+        found = load_latest(run / CKPT_DIR, quarantine=False, accept=fits)
     except CheckpointError as exc:
         raise RunError(str(exc)) from None
     if found is None:

@@ -228,3 +228,16 @@ def check_search_state(state: dict[str, Any], kind: str, n_par: int, n_bodies: i
             raise ValueError(f"{name} has shape {a.shape}; expected {shape}")
     if not np.isfinite(np.asarray(state["params"], dtype=np.float64)).all():
         raise ValueError("params hold NaN or infinite values")
+    if kind == "explore" and len(index) and index.max() >= 625:
+        raise ValueError(f"index holds cell {int(index.max())}; the map has cells 0-624")
+    fitness = np.asarray(state["fitness"], dtype=np.float64)
+    if np.isinf(fitness).any():
+        raise ValueError("fitness holds infinite values")
+    if kind == "explore" or state.get("has_bodies"):
+        from morphdistill.bodies import InvalidBodyError, validate
+
+        for i, body in enumerate(np.asarray(state["bodies"]).reshape(-1, 5, 5)):
+            try:
+                validate(body, min_actuators=1 if kind == "explore" else 0)
+            except InvalidBodyError as exc:
+                raise ValueError(f"body {i} is not a valid body ({exc})") from None
