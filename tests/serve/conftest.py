@@ -55,6 +55,21 @@ def serve_runs(tmp_path_factory) -> Runs:
     return runs
 
 
+@pytest.fixture
+def evaluate_fitness(capsys):
+    """`morphdistill evaluate --repeats 1`'s fitness of one body, through the CLI."""
+    from morphdistill.cli import main
+
+    def run(body: str, controller: str, seed: int, decisions: int) -> float:
+        capsys.readouterr()
+        args = ["evaluate", "--body", body, "--controller", controller, "--repeats", "1"]
+        args += ["--seed", str(seed), "--max-decisions", str(decisions), "--json"]
+        assert main(args) == 0
+        return json.loads(capsys.readouterr().out)["results"][0]["fitness"]
+
+    return run
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

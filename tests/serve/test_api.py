@@ -2,21 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-
-from morphdistill.cli import main
-
-
-def evaluate_fitness(capsys, body: str, controller: str, seed: int, decisions: int) -> float:
-    """`morphdistill evaluate --repeats 1`'s fitness, through the CLI."""
-    capsys.readouterr()
-    args = ["evaluate", "--body", body, "--controller", controller, "--repeats", "1"]
-    args += ["--seed", str(seed), "--max-decisions", str(decisions), "--json"]
-    assert main(args) == 0
-    return json.loads(capsys.readouterr().out)["results"][0]["fitness"]
 
 
 def test_catalog_lists_the_given_folders_and_the_students_map(server):
@@ -46,12 +34,12 @@ def test_body_check_answers_validity_descriptors_and_the_closest_elite(server):
     assert doc["valid"] is False and doc["reason"].startswith("too few actuators")
 
 
-def test_an_episode_returns_evaluates_fitness_and_the_frames(server, capsys):
+def test_an_episode_returns_evaluates_fitness_and_the_frames(server, evaluate_fitness):
     status, ep = server.post(
         "/api/episode", {"body": "worm", "controller": "random", "seed": 9, "decisions": 15}
     )
     assert status == 200, ep
-    assert ep["fitness"] == evaluate_fitness(capsys, "worm", "random", 9, 15)
+    assert ep["fitness"] == evaluate_fitness("worm", "random", 9, 15)
     assert ep["decisions"] == 15 and ep["sim_steps"] == 75
     assert len(ep["frames"]) == 16  # each decision's positions and the last
     n_points = len(ep["frames"][0][0])

@@ -109,6 +109,10 @@ def create_app(catalog: Catalog, pool: WorkerPool, host: str = "127.0.0.1"):
     async def index():
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    async def favicon():  # browsers ask for one on the served reports
+        return Response(status_code=204)
+
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.get("/api/catalog")

@@ -186,20 +186,21 @@ class WorkerPool:
         task.add_done_callback(self._tasks.discard)
 
     async def _join(self, worker: Any) -> None:
-        """Warm a new worker up, then make it idle (replace it if the warm-up fails)."""
-        if self._warm_up is not None:
-            fn, item = self._warm_up
-            try:
-                worker.conn.send((fn, item))
-                ready = await self._wait(worker, max(self.timeout, 300.0))
-                out = worker.conn.recv() if ready and worker.conn.poll() else None
-            except (EOFError, OSError):
-                out = None
-            if out is None or not out.ok:
-                why = out.error if out is not None else f"exit code {worker.proc.exitcode}"
-                log.error("a simulation worker failed to start (%s)", why)
-                self._drop(worker)
-                return  # a pool whose workers cannot start shows idle 0: status says so
+        """Warm a new worker up, then make it idle (drop it if the warm-up fails)."""
+        # a trivial first job when there is no warm-up: the worker joins once its process
+        # answers, so no job's time limit counts the process's start
+        fn, item = self._warm_up or (int, 0)
+        try:
+            worker.conn.send((fn, item))
+            ready = await self._wait(worker, max(self.timeout, 300.0))
+            out = worker.conn.recv() if ready and worker.conn.poll() else None
+        except (EOFError, OSError):
+            out = None
+        if out is None or not out.ok:
+            why = out.error if out is not None else f"exit code {worker.proc.exitcode}"
+            log.error("a simulation worker failed to start (%s)", why)
+            self._drop(worker)
+            return  # a pool whose workers cannot start shows idle 0: status says so
         assert self._idle is not None
         self._idle.put_nowait(worker)
 

@@ -118,6 +118,7 @@ function paintGrid() {
 
 function showBodyStatus(valid, text) {
   const el = $("#body-status");
+  delete el.dataset.body;
   el.textContent = text;
   el.classList.toggle("invalid", !valid);
   el.dataset.valid = valid ? "1" : "0";
@@ -140,6 +141,7 @@ async function bodyChanged() {
   const counts = `${check.voxels} voxels, ${check.active} active`;
   if (check.valid) showBodyStatus(true, `valid: ${counts}`);
   else showBodyStatus(false, `invalid: ${check.reason} (${counts})`);
+  $("#body-status").dataset.body = check.text; // which body the status is about
   $("#run").disabled = !check.valid;
   const parts = Object.entries(check.closest).map(([run, c]) =>
     `${run}: closest elite in cell (${c.voxels}, ${c.active}), ${c.distance} voxel` +
