@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.morphdistill-installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test test-full lint bench clean
 
 setup: $(STAMP)
 
@@ -24,6 +24,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+test-full: $(STAMP)  # the full-budget checks the default run leaves out (marker `full`)
+	$(PY) -m pytest -m full
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
