@@ -114,8 +114,10 @@ def ws():
     shutil.rmtree(root, ignore_errors=True)
 
 
+# Huge and tiny numbers included (issue 21): past every bound of validation.LIMITS.
 INTS = ["-2", "-1", "0", "x", "", "1.5", "true", "nan", "1e3", "0x10", "99999999999999999999"]
-FLOATS = ["-1", "0", "nan", "inf", "-inf", "x", ""]
+INTS += ["1" + "0" * 30, "-" + "9" * 40, "1e-300"]
+FLOATS = ["-1", "0", "nan", "inf", "-inf", "x", "", "1e-300", "1e300", "5e-324"]
 PATHS = ["{r}/file.txt", "{r}/empty", "{r}/missing", "{r}/file.txt/sub", "{r}/c.npz"]
 RUNS = ["{r}/map", "{r}/dist"]
 NEW = ["{r}/new{n}"]
@@ -322,7 +324,7 @@ KEYS = [
 SCALARS = st.one_of(
     st.booleans(),
     st.integers(-3, 40),
-    st.sampled_from([2**40, -(2**63)]),
+    st.sampled_from([2**40, -(2**63), 10**17, 10**30]),
     st.floats(allow_nan=True, allow_infinity=True, width=32),
     st.sampled_from(["walker", "bridgewalker", "engine", "evogym", "physx", "global_fc", "min"]),
     st.sampled_from(["worm", "biped", "dragon", "", "lstm", "max"]),
