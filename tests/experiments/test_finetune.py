@@ -11,6 +11,7 @@ import pytest
 
 from morphdistill.experiments.finetune import (
     chosen_bodies,
+    generations_to_final,
     generations_to_fraction,
     run_seed,
 )
@@ -56,15 +57,18 @@ def test_finetune_study_at_smoke(unseen_finetune_run):
     d = run / "finetune"
     doc = json.loads((d / "study.json").read_text())
     (fig,) = doc["figures"]
-    assert fig["number"] == 12 and fig["verdict"] == "inconclusive"  # smoke: always
+    assert fig["number"] == 12 and fig["verdict"] == "not judged"  # smoke: always
     assert [p.split("/")[-1] for p in fig["images"]] == ["fig12_box.png", "fig12_curves.png"]
     for img in fig["images"]:
         assert (d / img).read_bytes()[:4] == b"\x89PNG"
     tasks = doc["configs"]["finetune"]["tasks"]
     assert tasks == ["walker", "bridgewalker"]
-    # one rank-sum per task for 90/95/99% and the final fitness
+    # per task one rank-sum for 90/95/99% of final (paper), of own improvement (ours), final
     names = [s["name"] for s in fig["stats"]]
-    assert len(names) == 8 and all(s["test"] == "ranksums" for s in fig["stats"])
+    assert len(names) == 14 and all(s["test"] == "ranksums" for s in fig["stats"])
+    assert (
+        sum("of final" in n for n in names) == 6 and sum("final fitness" in n for n in names) == 2
+    )
     rows = list(csv.DictReader((d / "tables" / "finetune_runs.csv").open()))
     n_bodies = fig["sample_sizes"]["unseen bodies"]
     assert len(rows) == 2 * 2 * n_bodies >= 4
@@ -75,7 +79,9 @@ def test_finetune_study_at_smoke(unseen_finetune_run):
             json.loads(x)["best_ever"] for x in (folder / "metrics.jsonl").read_text().splitlines()
         ]
         assert len(best) == doc["configs"]["finetune"]["generations"] >= 2
-        assert float(r["g95"]) == generations_to_fraction(best, 0.95)
+        assert float(r["g95_of_improvement"]) == generations_to_fraction(best, 0.95)
+        paper = generations_to_final(best, 0.95)
+        assert (r["p95_of_final"] == "") if np.isnan(paper) else float(r["p95_of_final"]) == paper
         assert float(r["final_fitness"]) == pytest.approx(max(best), rel=1e-5)
         cfg = json.loads((folder / "config.json").read_text())
         cfg = cfg.get("config", cfg)
@@ -104,13 +110,25 @@ def test_finetune_study_at_smoke(unseen_finetune_run):
     assert np.isfinite([float(r["start_fitness"]) for r in rows]).all()
 
 
-def test_speed_verdict():
-    from morphdistill.experiments.finetune import speed_verdict
+def test_the_papers_metric_and_ours_on_hand_made_curves():
+    from morphdistill.experiments.finetune import generations_to_final, generations_to_fraction
 
-    assert speed_verdict([], []) == ("agrees", "")  # faster everywhere
-    v, notes = speed_verdict(["walker 95%"], [])
-    assert v == "differs" and "significantly slower on walker 95%" in notes
-    v, notes = speed_verdict([], [("bridgewalker 99%", 4)])
-    assert v == "inconclusive" and "only 4 runs per start" in notes
-    v, notes = speed_verdict([], [("walker 90%", 30), ("walker 95%", 3)])
-    assert v == "differs" and "not faster on walker 90%" in notes and "95%" not in notes
+    # a good start: 0.9 at g 0, final 1.0 -> the paper's 90% at g 0, ours (of the improvement
+    # 0.9 -> 1.0) only at g 3
+    good = np.array([0.9, 0.92, 0.95, 0.995, 1.0])
+    assert generations_to_final(good, 0.90) == 0.0
+    assert generations_to_final(good, 0.95) == 2.0
+    assert generations_to_final(good, 0.99) == 3.0
+    assert generations_to_fraction(good, 0.90) == 3.0
+    # a poor start: -1 -> 2: the paper's 90% of 2 (1.8) at g 3, ours (2.7 of 3) at g 3 too
+    poor = np.array([-1.0, 0.0, 1.0, 1.9, 2.0])
+    assert generations_to_final(poor, 0.90) == 3.0
+    assert generations_to_fraction(poor, 0.90) == 3.0
+    # a noisy dip does not count as reaching later: best-so-far
+    assert generations_to_final(np.array([0.1, 0.5, 0.3, 1.0]), 0.5) == 1.0
+    # a final that is not positive has no "q of final": NaN, left out
+    assert np.isnan(generations_to_final(np.array([-3.0, -2.5, -2.0]), 0.9))
+    assert generations_to_fraction(np.array([-3.0, -2.5, -2.0]), 0.9) == 2.0
+    assert np.isnan(generations_to_final(np.array([0.5, np.nan]), 0.9))
+    with pytest.raises(ValueError, match="q must be in"):
+        generations_to_final(good, 1.5)

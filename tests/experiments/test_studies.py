@@ -62,7 +62,8 @@ def test_every_study_at_smoke(tmp_path):
             assert f["compare"] and all(
                 {"quantity", "paper", "ours"} <= set(c) for c in f["compare"]
             )
-            assert f["verdict"] == "inconclusive" and "smoke preset" in f["notes"]
+            assert f["verdict"] == "not judged" and "smoke preset" in f["notes"]
+            assert f["verdict_rule"] and f["verdict_evidence"].startswith("the rule gave")
             for s in f["stats"]:
                 assert {"name", "test", "n", "statistic", "p", "alternative"} <= set(s)
         assert list((d / "tables").glob("*.csv"))

@@ -130,8 +130,8 @@ def test_fig11_verdict_needs_both_tests_and_enough_bodies():
     better = model_comparison(base + 0.5 + rng.normal(0, 0.1, 40), base, "Global FC")
     same = model_comparison(base + rng.normal(0, 0.1, 40), base, "Modular FC")
     few = model_comparison(base[:5] + rng.normal(0, 0.1, 5), base[:5], "Global Tx")
-    assert _verdict_11({"global_fc": better}) == ("agrees", "")
-    v, notes = _verdict_11({"global_fc": better, "modular_fc": same})
-    assert v == "differs" and notes.startswith("Modular FC beats the closest map controller on")
-    v, notes = _verdict_11({"global_fc": better, "global_tx": few})
-    assert v == "inconclusive" and "only 5 unseen bodies" in notes
+    assert _verdict_11({"global_fc": better}).verdict == "agrees"
+    v = _verdict_11({"global_fc": better, "modular_fc": same})
+    assert v.verdict == "differs" and "Modular FC: above the diagonal on" in v.evidence
+    v = _verdict_11({"global_fc": better, "global_tx": few})
+    assert v.verdict == "inconclusive" and "fewer than 20 bodies" in v.evidence

@@ -77,6 +77,8 @@ def make_fake_reproduce_run(root: Path) -> Path:
                     }
                 ],
                 "verdict": "differs",
+                "verdict_rule": "differs if fewer than half of the bodies match",
+                "verdict_evidence": "1 match, 2 worse of 3 bodies",
                 "notes": "the student is worse on 2 of 3 bodies <here>",
             },
         ],

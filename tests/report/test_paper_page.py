@@ -70,6 +70,31 @@ def test_report_cli_dispatches_reproduce_runs(fake_reproduce_run, tmp_path):
     assert not (single / "report.html").exists()
 
 
+def test_markdown_summary_holds_each_verdict_its_evidence_and_the_numbers(
+    fake_reproduce_run, tmp_path
+):
+    md = tmp_path / "reproduction.md"
+    r = subprocess.run(
+        [*CMD, "report", str(fake_reproduce_run), "--markdown", str(md)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    text = md.read_text()
+    assert "| 7 35 spread teachers | teachers | differs |" in text
+    assert "Measured: 1 match, 2 worse of 3 bodies." in text
+    assert "Rule: differs if fewer than half of the bodies match." in text
+    assert "| match / worse / better | 28 / 5 / 2 | 1 / 2 / 0 |" in text
+    page = (fake_reproduce_run / "report.html").read_text()
+    assert "1 match, 2 worse of 3 bodies" in page and "differs if fewer than half" in page
+    r = subprocess.run(
+        [*CMD, "report", str(fake_reproduce_run), "--markdown", str(tmp_path / "x.txt")],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "--markdown" in r.stderr
+
+
 def test_page_in_a_real_browser(fake_reproduce_run, tmp_path, browser_check):
     page = build_paper_report(fake_reproduce_run, tmp_path / "page.html", gifs=0)
     seen = browser_check(page)
@@ -97,4 +122,4 @@ def test_report_rejects_negative_gifs(fake_reproduce_run, gifs):
     r = subprocess.run(
         [*CMD, "report", str(fake_reproduce_run), "--gifs", gifs], capture_output=True, text=True
     )
-    assert r.returncode == 2 and "--gifs must be an integer >= 0; got -1" in r.stderr
+    assert r.returncode == 2 and "--gifs must be in [0, 100]; got" in r.stderr

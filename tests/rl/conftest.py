@@ -34,7 +34,8 @@ RUN_ARGS = [
 def run_args(steps: int, folder: Path) -> list[str]:
     """`train-td3` options of the tiny run (2 evaluation episodes, from a TOML file in folder)."""
     path = folder / "tiny.toml"
-    path.write_text("[td3]\neval_episodes = 2\n")
+    # budget "total": these runs' counts are over both bodies (a per-body test is beside them)
+    path.write_text('[td3]\neval_episodes = 2\nbudget = "total"\n')
     return [*RUN_ARGS, "--steps", str(steps), "--config", str(path)]
 
 

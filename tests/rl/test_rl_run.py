@@ -50,6 +50,20 @@ def test_smoke_run_writes_curves_for_both_bodies_and_a_checkpoint(joint_run):
     assert kind == "global_fc" and meta["step"] == 200 and meta["source"] == "td3"
 
 
+def test_a_per_body_budget_is_the_total_budget_times_the_bodies(joint_run, td3_args, tmp_path):
+    # per body: 100 transitions, evaluations every 50, learning from 30 on, on 2 bodies = the
+    # joint run's 200 / 100 / 60 over both bodies together, transition for transition
+    args = td3_args(100, tmp_path)
+    (tmp_path / "tiny.toml").write_text('[td3]\neval_episodes = 2\nbudget = "per_body"\n')
+    args[args.index("--eval-every") + 1] = "50"
+    args[args.index("--learning-starts") + 1] = "30"
+    run = tmp_path / "per_body"
+    assert main(["train-td3", *args, "--out", str(run)]) == 0
+    assert _rows(run) == _rows(joint_run)
+    doc = json.loads((run / "config.json").read_text())
+    assert doc["config"]["budget"] == "per_body" and doc["config"]["steps"] == 100
+
+
 def test_saved_actor_gives_the_in_training_evaluation(joint_run):
     # Through the standard path (evaluate --controller), with the row's seed: the same returns.
     last = [r for r in _rows(joint_run) if r["step"] == 200]

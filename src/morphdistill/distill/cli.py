@@ -219,6 +219,8 @@ def _distill(args: argparse.Namespace) -> int:
             maps = args.map[0] if len(args.map) == 1 else args.map
             check_new_folder(args.out, "--out")
             check_writable(args.out, "--out", folder=True)
+            if args.recordings is not None:
+                check_new_folder(args.recordings, "--recordings")
             with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out), bars:
                 result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
     except _errors() as exc:

@@ -60,9 +60,10 @@ class DistillConfig:
         seed: seeds the recording noise, the shuffle, torch's initialization and the batches.
         backend: physics backend for recording and assessing (`evogym` is the reference).
         assess_runs: noisy episodes per body for the student and for each teacher (paper: 10).
-        ratio_offset: relative performance is (student - offset) / (teacher - offset); the
-            default -10 is the search's QD offset, below the task's reward floor (about -8), so both
-            sides are positive (returns can be negative: -0.05 per decision).
+        ratio_offset: the shift of the relative performance's fallback, (student - offset) /
+            (teacher - offset), used when some teacher's fitness is not positive (else the
+            paper's student / teacher; `morphdistill.stats.relative_performance`). The default -10
+            is below the task's reward floor (about -8), so both sides are positive.
         recipe: the name of the recipe (`presets/distill.toml` table `recipe.NAME`) applied over
             the preset; `paper` (the default) changes nothing. Recorded for the record.
         dtype: float64 (the authors'; bit for bit as before) or float32 (faster; a test shows the

@@ -163,8 +163,11 @@ def check_before_writing(cfg: DistillConfig, n_teachers: int, recordings: Any = 
         "record fewer episodes (--episodes) or select fewer teachers (--teachers)",
     )
     if recordings is not None:
+        # not check_new_folder: a study keeps its shared store inside its own run folder (the CLI
+        # refuses a --recordings inside another run's folder)
+        if Path(recordings).exists() and not Path(recordings).is_dir():
+            raise DistillRunError(f"--recordings {recordings}: expected a folder; it is a file")
         try:
-            V.check_new_folder(recordings, "--recordings")
             V.check_writable(recordings, "--recordings", folder=True)
         except V.UsageError as exc:
             raise DistillRunError(str(exc)) from None

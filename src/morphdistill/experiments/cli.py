@@ -143,6 +143,12 @@ def _study_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
     p.add_argument("--resume", default=None, metavar="RUN", help="continue the run in RUN")
+    p.add_argument(
+        "--plan",
+        action="store_true",
+        help="print each stage's projected time and the total, from the measured unit costs "
+        "(presets/unit_costs.toml); runs and writes nothing",
+    )
 
 
 def _add_studies(sub: argparse._SubParsersAction) -> None:
@@ -169,6 +175,8 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
     from morphdistill.errors import UsageError, reject_options_with_resume
     from morphdistill.experiments.framework import StudyError, run_studies
 
+    if args.plan:
+        return _print_plan(args, kind, names)
     if (args.out is None) == (args.resume is None):
         raise UsageError(f"{kind}: give exactly one of --out RUN (new run) or --resume RUN")
     ex = {
@@ -201,6 +209,29 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
     except StudyError as exc:
         raise UsageError(str(exc)) from None
     print(f"{root}: done; `morphdistill report {root}` writes the page")
+    return 0
+
+
+def _print_plan(args: argparse.Namespace, kind: str, names: list[str] | None) -> int:
+    from morphdistill.errors import UsageError
+    from morphdistill.experiments.framework import StudyError
+    from morphdistill.experiments.plan import format_plan, make_plan
+
+    if args.out is not None or args.resume is not None:
+        raise UsageError(f"{kind} --plan runs nothing: drop --out / --resume")
+    preset, task = args.preset or "smoke", args.task or "walker"
+    try:
+        rows = make_plan(
+            list(names or []),
+            kind=kind,
+            preset=preset,
+            task=task,
+            seed=0 if args.seed is None else args.seed,
+            map_run=args.map,
+        )
+    except StudyError as exc:
+        raise UsageError(str(exc)) from None
+    print(format_plan(rows, preset, task))
     return 0
 
 

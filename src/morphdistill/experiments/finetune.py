@@ -10,15 +10,20 @@ starts from C):
 * from the controller of the closest map body (the baseline; same architecture).
 
 Both runs of a (body, task) share their seed. Speed is read from each run's best-so-far fitness
-per generation, `best(g)` (metrics.jsonl `best_ever`; g = 0 is the initial population):
+per generation, `best(g)` (metrics.jsonl `best_ever`; g = 0 is the initial population), two ways:
 
-    generations to q of final = the first g with best(g) - best(0) >= q * (best(G-1) - best(0))
+* **the paper's metric** (the verdict's): generations until a run reaches q of "its respective
+  final performance", the first g with best(g) >= q * best(G-1), for q = 0.90, 0.95, 0.99. It is
+  a fraction of a positive number only: a run whose final fitness is not positive (fitness is
+  -0.05 per decision until a robot walks far enough) has no such g, and is left out (the page
+  counts them);
+* **ours, beside it**: the first g with best(g) - best(0) >= q * (best(G-1) - best(0)), the
+  fraction of the run's own improvement from its starting champion, defined for every run (a run
+  that never improves reaches it at g = 0). It takes away the credit a good start earns, so it
+  is never the headline.
 
-for q = 0.90, 0.95, 0.99: the fraction of the run's own improvement, measured from its starting
-champion. Fitness here is negative (-0.05 per decision), so the paper's "q of the final
-performance" as a plain ratio best(g) >= q * best(final) would be met by nothing, or by the
-wrong runs; a run that never improves reaches its (starting) final at g = 0. The two starts are
-compared per task and q with the Wilcoxon rank-sum test (paper), and their final fitness too.
+The two starts are compared per task and q with the Wilcoxon rank-sum test (paper), and their
+final fitness too.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.shared import map_stage, student_stage
 from morphdistill.experiments.unseen_study import bodies_stage, read_bodies
@@ -41,7 +47,6 @@ QUANTILES = (0.90, 0.95, 0.99)
 INITS = ("student", "closest")
 INIT_LABEL = {"student": "distilled Global FC", "closest": "closest map controller"}
 STUDENT = student_name("top:100%", "global_fc")
-MIN_RUNS_FOR_VERDICT = 20  # fewer runs per start: a non-significant test says nothing
 
 
 def generations_to_fraction(best: Any, q: float) -> float:
@@ -64,6 +69,30 @@ def generations_to_fraction(best: Any, q: float) -> float:
     b = np.maximum.accumulate(b)  # best-so-far: a noisy max never counts as a loss
     gain = b - b[0]
     return float(np.argmax(gain >= q * gain[-1]))
+
+
+def generations_to_final(best: Any, q: float) -> float:
+    """The paper's metric: first generation g with best(g) >= q * best(final).
+
+    Args:
+        best: (G,) best-so-far fitness per generation, best[0] the initial population's.
+        q: fraction in [0, 1].
+
+    Returns:
+        g as a float; NaN if the final best is not positive (the fraction of a negative fitness
+        is no target) or any value is missing.
+    """
+    b = np.asarray(best, dtype=np.float64)
+    if b.ndim != 1 or len(b) == 0:
+        raise ValueError(f"best must be a non-empty 1-d array; got shape {b.shape}")
+    if not 0.0 <= q <= 1.0:
+        raise ValueError(f"q must be in [0, 1]; got {q}")
+    if not np.all(np.isfinite(b)):
+        return math.nan
+    b = np.maximum.accumulate(b)
+    if not b[-1] > 0:
+        return math.nan
+    return float(np.argmax(b >= q * b[-1]))
 
 
 def settings(ctx: Context) -> dict[str, Any]:
@@ -170,9 +199,12 @@ def _evolve(ctx: Context, folder: Path, overrides: dict[str, Any]) -> None:
 def task_stage(ctx: Context, task: str, t_index: int) -> Stage:
     """Both starts on every chosen body, on one task (each run resumes its own checkpoints)."""
     s = settings(ctx)
-    md = ctx.settings("map").get("max_decisions") or 100
-    n = int(s["bodies"]) or 357
-    cost = n * 2 * int(s["generations"]) * 17 * int(s["repeats"]) * md * 5 / 1000
+    from morphdistill.experiments import plan as P
+
+    pairs = int({"pairs": 30, **ctx.settings("unseen")}["pairs"])
+    n = int(s["bodies"]) or round(P.UNSEEN_PER_PAIR * pairs)
+    md = ctx.settings("map").get("max_decisions")
+    cost = 2 * n * P.search_s(task, int(s["generations"]), int(s["repeats"]), md)
 
     def run(c: Context) -> dict[str, Any]:
         doc = read_bodies(c)
@@ -230,6 +262,12 @@ def run_rows(ctx: Context, s: dict) -> list[dict[str, Any]]:
                         "start": float(curve[0]) if len(curve) else math.nan,
                         "final": float(np.nanmax(curve)) if len(curve) else math.nan,
                         **{
+                            f"p{round(q * 100)}": generations_to_final(curve, q)
+                            if len(curve)
+                            else math.nan
+                            for q in QUANTILES
+                        },
+                        **{
                             f"g{round(q * 100)}": generations_to_fraction(curve, q)
                             if len(curve)
                             else math.nan
@@ -251,7 +289,7 @@ def _box_plot(rows, s, out: Path) -> str:
         for j, q in enumerate(QUANTILES):
             for k, init in enumerate(INITS):
                 v = [
-                    r[f"g{round(q * 100)}"] for r in rows if r["task"] == task and r["init"] == init
+                    r[f"p{round(q * 100)}"] for r in rows if r["task"] == task and r["init"] == init
                 ]
                 data.append([x for x in v if np.isfinite(x)])
                 pos.append(3 * j + k)
@@ -261,7 +299,7 @@ def _box_plot(rows, s, out: Path) -> str:
             patch.set_facecolor(c)
         ax.set_xticks([3 * j + 0.5 for j in range(len(QUANTILES))])
         ax.set_xticklabels([f"{round(q * 100)}% of final" for q in QUANTILES])
-        ax.set_ylabel("generations (lower is better)")
+        ax.set_ylabel("generations to q x final fitness (lower is better)")
         ax.set_title(task, fontsize=10)
         ax.legend(bp["boxes"][:2], [INIT_LABEL[i] for i in INITS], fontsize=8, loc="upper left")
     fig.tight_layout()
@@ -297,29 +335,6 @@ def _median(x: list[float]) -> float:
     return float(np.median(v)) if v else math.nan
 
 
-def speed_verdict(slower: list[str], unsure: list[tuple[str, int]]) -> tuple[str, str]:
-    """Fig. 12's verdict from the (task, q) cells where the student start was significantly slower
-    (`slower`) or not significantly different (`unsure`, with the runs per start); every other cell
-    was significantly faster, as the paper found."""
-    big = [u for u, n in unsure if n >= MIN_RUNS_FOR_VERDICT]
-    if slower or big:
-        notes = (
-            "the distilled start is not faster on "
-            + ", ".join([*slower, *big])
-            + " (paper: faster everywhere, all p < .01)"
-            + (f"; it is significantly slower on {', '.join(slower)}" if slower else "")
-            + "."
-        )
-        return "differs", notes
-    if unsure:
-        return "inconclusive", (
-            f"only {min(n for _, n in unsure)} runs per start: no significant difference on "
-            + ", ".join(u for u, _ in unsure)
-            + "; too few runs to contradict the paper."
-        )
-    return "agrees", ""
-
-
 def summarize(ctx: Context) -> dict[str, Any]:
     from morphdistill import stats as S
     from morphdistill.experiments.paper import figure_entry, paper_compare
@@ -328,46 +343,61 @@ def summarize(ctx: Context) -> dict[str, Any]:
     s = settings(ctx)
     root = ctx.study_dir(NAME)
     rows = run_rows(ctx, s)
-    qkeys = [f"g{round(q * 100)}" for q in QUANTILES]
+    pkeys = [f"p{round(q * 100)}" for q in QUANTILES]  # the paper's metric (the verdict's)
+    qkeys = [f"g{round(q * 100)}" for q in QUANTILES]  # ours: of the run's own improvement
     write_csv(
         root / "tables" / "finetune_runs.csv",
-        ["task", "body_index", "body", "init", "start_fitness", "final_fitness", *qkeys],
+        ["task", "body_index", "body", "init", "start_fitness", "final_fitness"]
+        + [f"{k}_of_final" for k in pkeys]
+        + [f"{k}_of_improvement" for k in qkeys],
         [
             [r["task"], r["body_index"], r["body"], r["init"], r["start"], r["final"]]
+            + [r[k] for k in pkeys]
             + [r[k] for k in qkeys]
             for r in rows
         ],
     )
-    tests, table, speed, finals = [], [], [], []
-    faster, slower, unsure = [], [], []
+    tests, table, speed, finals, v_speed, v_final, left_out = [], [], [], [], [], [], []
     for task in s["tasks"]:
         by = {i: [r for r in rows if r["task"] == task and r["init"] == i] for i in INITS}
-        n = min(len(v) for v in by.values())
-        for k in [*qkeys, "final"]:
-            a = [r[k] for r in by["student"]]
-            b = [r[k] for r in by["closest"]]
-            what = f"{k[1:]}% of final" if k != "final" else "final fitness"
-            t = S.rank_sum(a, b, name=f"{task}: {what}, student vs closest start")
-            tests.append(t.as_dict())
-            ma, mb = _median(a), _median(b)
-            table.append([task, k, len(a), ma, mb, t.statistic, t.p])
-            if k == "final":
-                finals.append(f"{task}: median {ma:.3f} vs {mb:.3f}, p = {t.p:.3g}")
-                continue
-            speed.append(f"{task} {k[1:]}%: {ma:g} vs {mb:g} (p = {t.p:.3g})")
-            sig = np.isfinite(t.p) and t.p < 0.05
-            if sig and ma < mb:
-                faster.append(f"{task} {k[1:]}%")
-            elif sig and ma > mb:
-                slower.append(f"{task} {k[1:]}%")
-            else:
-                unsure.append((f"{task} {k[1:]}%", n))
+        n_runs = min(len(v) for v in by.values())
+        for metric, keys in (("of final", pkeys), ("of own improvement", qkeys)):
+            for k in keys:
+                a = [r[k] for r in by["student"]]
+                b = [r[k] for r in by["closest"]]
+                n = min(int(np.isfinite(a).sum()), int(np.isfinite(b).sum()))
+                what = f"{k[1:]}% {metric}"
+                t = S.rank_sum(a, b, name=f"{task}: {what}, student vs closest start")
+                tests.append(t.as_dict())
+                ma, mb = _median(a), _median(b)
+                table.append([task, what, n, ma, mb, t.statistic, t.p])
+                if keys is pkeys:
+                    v_speed.append((f"{task} {k[1:]}%", ma, mb, t.p, n))
+                    speed.append(f"{task} {k[1:]}%: {ma:g} vs {mb:g} (p = {t.p:.3g}, n = {n})")
+        a = [r["final"] for r in by["student"]]
+        b = [r["final"] for r in by["closest"]]
+        t = S.rank_sum(a, b, name=f"{task}: final fitness, student vs closest start")
+        tests.append(t.as_dict())
+        ma, mb = _median(a), _median(b)
+        table.append([task, "final fitness", n_runs, ma, mb, t.statistic, t.p])
+        finals.append(f"{task}: median {ma:.3f} vs {mb:.3f}, p = {t.p:.3g}")
+        v_final.append((task, t.p, n_runs))
+        for init in INITS:
+            bad = sum(1 for r in by[init] if not r["final"] > 0)
+            if bad:
+                left_out.append(f"{task}, {INIT_LABEL[init]} start: {bad} of {len(by[init])}")
     write_csv(
         root / "tables" / "finetune_tests.csv",
         ["task", "quantity", "n_per_start", "median_student", "median_closest", "z", "p"],
         table,
     )
-    verdict, notes = speed_verdict(slower, unsure)
+    v12 = V.fig12(v_speed, v_final)
+    notes = ""
+    if left_out:
+        notes = (
+            "Runs left out of the paper's metric, whose final fitness is not positive (q of a "
+            "negative number is no target): " + "; ".join(left_out) + "."
+        )
     images = [_box_plot(rows, s, root / "figures"), _curve_plot(rows, s, root / "figures")]
     n_bodies = len(read_chosen(ctx))
     ours = {
@@ -375,6 +405,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         "bodies": f"{n_bodies} of the unseen study's {len(read_bodies(ctx)['bodies'])}",
         "final fitness student vs elite start": "; ".join(finals),
         "generations to 90/95/99% of final": "median student vs closest: " + "; ".join(speed),
+        "generations to 90/95/99% of own improvement (ours)": "see finetune_tests.csv",
     }
     fig = figure_entry(
         12,
@@ -388,14 +419,16 @@ def summarize(ctx: Context) -> dict[str, Any]:
         },
         stats=tests,
         compare=paper_compare(12, ours),
-        verdict=verdict,
+        **v12.fields(),
         notes=notes,
     )
     fig["caption"] = (
-        f"Generations AFPO needs to reach 90/95/99% of a run's own improvement, best(g) - best(0) "
-        f">= q (best(final) - best(0)), starting from the full-map Global FC or from the closest "
-        f"map body's controller, on {n_bodies} unseen bodies, per task (lower is better); below, "
-        "the best fitness so far (mean +/- SE). Rank-sum tests per task and q."
+        f"Generations AFPO needs to reach 90/95/99% of a run's final performance (the paper's "
+        f"metric: best(g) >= q best(final), runs with a positive final only), starting from the "
+        f"full-map Global FC or from the closest map body's controller, on {n_bodies} unseen "
+        f"bodies, per task (lower is better); below, the best fitness so far (mean +/- SE). "
+        "Rank-sum tests per task and q; finetune_tests.csv also holds ours (q of the run's own "
+        "improvement from generation 0)."
     )
     return {
         "figures": [fig],

@@ -20,7 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.experiments import plan as P
 from morphdistill.experiments import shared as S
+from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage
 from morphdistill.experiments.paper import figure_entry, paper_compare
 
@@ -102,6 +104,22 @@ def _td3_overrides(ctx: Context, r: int) -> dict[str, Any]:
     return t
 
 
+def _td3_cost(ctx: Context, preset: str, ov: dict[str, Any], n_bodies: int) -> float:
+    """Projected seconds of a TD3 run (experiments.plan), from its resolved config."""
+    from morphdistill.rl.config import build_td3_config
+
+    cfg = build_td3_config(preset=preset, file=None, overrides=ov)
+    k = n_bodies if cfg.budget == "per_body" else 1
+    return P.td3_s(
+        cfg.steps * k // n_bodies,
+        n_bodies,
+        cfg.eval_every * k // n_bodies,
+        cfg.eval_episodes,
+        ctx.task,
+        cfg.max_decisions,
+    )
+
+
 def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> Stage:
     c = _cfg(ctx)
     preset = c.get("td3_preset", "smoke")
@@ -128,7 +146,7 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
     return Stage(
         f"{NAME}/{folder.name}",
         run,
-        cost=float(ov.get("steps", 1000)) / 16,  # docs/td3.md: about 16 transitions/s
+        cost=_td3_cost(ctx, preset, ov, len(bodies)),
         commands=(
             f"morphdistill train-td3 --task {ctx.task} {flags} --preset {preset} {extra} "
             f"--out {ctx.rel(folder)}",
@@ -144,7 +162,7 @@ def stages(ctx: Context) -> list[Stage]:
 
     def afpo(folder: Path, bodies: tuple[str, ...], r: int, joint: bool) -> Stage:
         ov = _afpo_overrides(ctx, bodies, r, joint)
-        cost = ov["generations"] * 17 * ov["repeats"] * md / 100 * 0.12 * len(bodies)  # CPU s
+        cost = P.search_s(ctx.task, ov["generations"], ov["repeats"], md, len(bodies))
 
         def run(cx: Context) -> dict[str, Any]:
             from morphdistill.search.archive_view import read_metrics
@@ -179,7 +197,6 @@ def stages(ctx: Context) -> list[Stage]:
         "sampling": "per_teacher",
     }
     ov["max_decisions"] = int(c.get("max_decisions", ov.get("max_decisions", 0)))
-    d = ctx.settings("distill")
     for combo in combinations(ctx):
         folder = ctx.study_dir(NAME) / "students" / _combo_name(combo)
         runs = [_afpo_dir(ctx, b, r) for b, r in zip(BODIES, combo, strict=True)]
@@ -200,7 +217,7 @@ def stages(ctx: Context) -> list[Stage]:
             Stage(
                 f"{NAME}/students/{folder.name}",
                 run,
-                cost=d.get("steps", 100_000) * 0.001 + 8 * d.get("assess_runs", 10) * 0.12,
+                cost=S.student_cost(ctx, ov, len(BODIES)),
                 commands=cmd,
             )
         )
@@ -320,8 +337,8 @@ def summarize(ctx: Context) -> dict[str, Any]:
             2,
             images=[_draw_bodies(out)],
             compare=paper_compare(2, {"bodies": ", ".join(BODIES)}),
-            verdict="agrees",
-            notes="The bodies are the authors' (reference code src/body.py).",
+            **V.fig2().fields(),
+            notes="The bodies are the authors' (docs/paper-facts.md).",
         )
     ]
     # -- Fig. 3
@@ -330,6 +347,8 @@ def summarize(ctx: Context) -> dict[str, Any]:
     iso, joint = _final(curves, "isolated"), _final(curves, "joint")
     images, ours = [], {}
     td3_note = ""
+    still = -0.05 * (int(_cfg(ctx).get("max_decisions", 0)) or 100)
+    parts = [V.fig3_afpo(iso, joint, still)]
     if _td3_available(ctx):
         from morphdistill.rl import plot_td3_curves
 
@@ -345,6 +364,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             if td3_final["joint"].get(b, np.nan) < td3_final["isolated"].get(b, np.nan)
         ]
         ours["TD3 joint below isolated"] = f"on {len(below)} of 4 bodies ({', '.join(below)})"
+        parts.append(V.fig3_td3(td3_final["isolated"], td3_final["joint"], still))
     else:
         td3_note = (
             " TD3 was not run (needs morphdistill.rl and stable-baselines3: "
@@ -371,7 +391,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 "afpo_generations": int(_cfg(ctx).get("afpo_generations", 0)),
             },
             compare=paper_compare(3, ours),
-            verdict="agrees" if len(below) == 4 else ("differs" if not below else "inconclusive"),
+            **V.combine(parts, " ".join(p.rule + "." for p in parts)).fields(),
             notes=(
                 ""
                 if len(below) == 4
@@ -412,7 +432,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
     )
     plt = S.plt()
     fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
-    means, ses, stats, bar_rows = [], [], [], []
+    means, ses, stats, bar_rows, v4_rows = [], [], [], [], []
     n_combo = len(combinations(ctx))
     for b in BODIES:
         sel = body_all == b
@@ -423,6 +443,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         w = St.signed_rank(s_all[sel], t_all[sel], name=f"{b}: student - teacher")
         stats += [t.as_dict(), w.as_dict()]
         bar_rows.append([b, int(sel.sum()), m, se, t.p, w.p])
+        v4_rows.append((b, float(m), t.p, w.p, float(np.nanmean(t_all[sel]))))
     ax.bar(range(4), means, yerr=ses, capsize=4, color=[f"C{k}" for k in range(4)])
     ax.axhline(1.0, ls=":", c="k", lw=1)
     ax.set_xticks(range(4), [b.capitalize() for b in BODIES])
@@ -445,6 +466,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         and r[2] < 1
     ]
     d = ctx.settings("distill")
+    md4 = int(_cfg(ctx).get("max_decisions", d.get("max_decisions", 0))) or 100
     ours4 = {
         "combinations": f"{n_combo} (of {reps}^4 = {reps**4})",
         "replays per champion": str(d.get("episodes")),
@@ -462,7 +484,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             sample_sizes={"combinations": n_combo, "runs_per_body": int(d.get("assess_runs", 10))},
             stats=stats,
             compare=paper_compare(4, ours4),
-            verdict="differs" if differs else ("agrees" if n_combo >= 9 else "inconclusive"),
+            **V.fig4(v4_rows, n_combo, -0.05 * md4).fields(),
             notes=(
                 f"The student is significantly below its teacher on {', '.join(differs)} "
                 "(t-test and signed-rank p < .05), unlike the paper."

@@ -298,7 +298,10 @@ def _finish_stage(mod: Any, stage_names: list[str], commands: list[str]) -> Stag
         figures = doc.get("figures", [])
         if ctx.preset == "smoke":  # a pipeline check: its numbers cannot agree or differ
             for f in figures:
-                f["verdict"] = "inconclusive"
+                f["verdict_evidence"] = (
+                    f"the rule gave {f.get('verdict')!r}: " + f.get("verdict_evidence", "")
+                ).strip()
+                f["verdict"] = "not judged"
                 f["notes"] = (
                     "smoke preset: a check that the study runs; its numbers mean nothing. "
                     + f.get("notes", "")

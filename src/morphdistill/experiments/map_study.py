@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from morphdistill.experiments import shared as S
+from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage
 from morphdistill.experiments.paper import figure_entry, paper_compare
 
@@ -96,7 +97,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         images=[img_map, img_mig],
         sample_sizes={"generations": int(gen[-1]) if len(gen) else 0, "cells": len(el)},
         compare=paper_compare(5, ours),
-        verdict="inconclusive" if ctx.preset != "paper" else "agrees",
+        **V.fig5(int(gen[-1]) if len(gen) else 0, len(el), total_mig, inserted).fields(),
         notes=notes,
     )
     return {

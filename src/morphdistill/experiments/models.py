@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from morphdistill.experiments import shared as S
+from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.paper import figure_entry, paper_compare
 
@@ -55,18 +56,20 @@ def summarize(ctx: Context) -> dict[str, Any]:
         )
     img = S.save(fig, out / "figures" / "fig8_models.png")
     S.write_csv(out / "tables" / "models.csv", S.COMPARISON_HEADER, rows)
-    verdicts = [S.verdict_of(c["ttest"].p, c["signed_rank"].p) for c in n_verd.values()]
-    verdict = (
-        "agrees"
-        if all(v == "agrees" for v in verdicts)
-        else "differs"
-        if any(v == "differs" for v in verdicts)
-        else "inconclusive"
-    )
+    parts = []
+    for m, c in n_verd.items():
+        v = V.teacher_level(
+            c["ttest"].p,
+            c["signed_rank"].p,
+            float(np.nanmean(c["arrays"]["teacher"])),
+            S.standing_still(ctx),
+        )
+        parts.append(V.Verdict(v.verdict, v.rule, f"{_LABEL[m]}: {v.evidence}"))
+    verdict = V.all_teacher_level(parts, "every student by: " + V.TEACHER_LEVEL_RULE)
     notes = "; ".join(
         f"{_LABEL[m]} is significantly below its teachers (both tests p < .05), unlike the paper"
-        for m, c in n_verd.items()
-        if S.verdict_of(c["ttest"].p, c["signed_rank"].p) == "differs"
+        for (m, c), v in zip(n_verd.items(), parts, strict=True)
+        if v.verdict == "differs"
     )
     fig8 = figure_entry(
         8,
@@ -79,7 +82,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         },
         stats=stats,
         compare=paper_compare(8, ours),
-        verdict=verdict,
+        **verdict.fields(),
         notes=notes,
         ratio="; ".join(sorted(labels)),
     )

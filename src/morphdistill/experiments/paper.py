@@ -187,7 +187,9 @@ def figure_entry(number: int, **fields: Any) -> dict[str, Any]:
         "sample_sizes": {},
         "stats": [],
         "compare": [],
-        "verdict": "inconclusive",
+        "verdict": "not judged",
+        "verdict_rule": "",
+        "verdict_evidence": "",
         "notes": "",
     }
     entry.update(fields)

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from morphdistill.experiments import shared as S
+from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.paper import figure_entry, paper_compare
 
@@ -36,9 +39,7 @@ def stages(ctx: Context) -> list[Stage]:
         for p in percents:
             out.append(S.student_stage(ctx, f"top:{p}%", m))
     for rname, extra in _remedies(ctx).items():
-        out.append(
-            S.student_stage(ctx, "top:100%", "global_fc", f"full_global_fc_{rname}", **extra)
-        )
+        out.append(S.student_stage(ctx, "top:100%", "global_fc", f"full_global_fc_{rname}", extra))
     return out
 
 
@@ -49,7 +50,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
     percents, models = _grid(ctx)
     plt = S.plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.5), dpi=110)
-    rows, stats, runs, labels, ours, worst = [], [], {}, set(), {}, []
+    rows, stats, runs, labels, ours, worst, parts = [], [], {}, set(), {}, [], []
     n_by_p = {}
     for m in models:
         xs, ms, ses = [], [], []
@@ -79,7 +80,16 @@ def summarize(ctx: Context) -> dict[str, Any]:
                     cmp["rel"].kind,
                 ]
             )
-            if S.verdict_of(cmp["ttest"].p, cmp["signed_rank"].p) == "differs":
+            part = V.teacher_level(
+                cmp["ttest"].p,
+                cmp["signed_rank"].p,
+                float(np.nanmean(cmp["arrays"]["teacher"])),
+                S.standing_still(ctx),
+            )
+            parts.append(
+                V.Verdict(part.verdict, part.rule, f"{_LABEL[m]} top {p}%: {part.evidence}")
+            )
+            if part.verdict == "differs":
                 worst.append(
                     f"{_LABEL[m]} at {cmp['n']} teachers ({S.counts_text(cmp)} match/worse/better)"
                 )
@@ -171,7 +181,9 @@ def summarize(ctx: Context) -> dict[str, Any]:
         sample_sizes={f"top {p}%": n_by_p[p] for p in percents},
         stats=stats,
         compare=paper_compare(9, ours),
-        verdict="differs" if worst else ("agrees" if ctx.preset == "paper" else "inconclusive"),
+        **V.all_teacher_level(
+            parts, "every (model, share) student by: " + V.TEACHER_LEVEL_RULE
+        ).fields(),
         notes=notes,
         ratio="; ".join(sorted(labels)),
     )

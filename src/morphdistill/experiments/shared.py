@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.experiments import plan as P
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.fileio import atomic_write_text
 
@@ -85,8 +86,9 @@ def map_overrides(ctx: Context) -> dict[str, Any]:
 def map_stage(ctx: Context) -> Stage:
     """The shared MAP-Elites run RUN/map."""
     ov = map_overrides(ctx)
-    md = ov.get("max_decisions") or 100
-    cost = ov.get("generations", 1) * 16 * ov.get("repeats", 5) * md / 100 * 0.12  # CPU s
+    cost = P.search_s(
+        ctx.task, ov.get("generations", 1), ov.get("repeats", 5), ov.get("max_decisions")
+    )
 
     def run(c: Context) -> dict[str, Any]:
         from morphdistill.search.archive_view import load_run_state, read_metrics
@@ -104,7 +106,9 @@ def map_stage(ctx: Context) -> Stage:
     return Stage("map", run, cost=cost, commands=(search_command(ctx, "explore", ctx.map_dir, ov),))
 
 
-def distill_overrides(ctx: Context, spec: str, model: str, **extra: Any) -> dict[str, Any]:
+def distill_overrides(
+    ctx: Context, spec: str, model: str, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """A shared student's distill config keys: [<preset>.distill], then [<preset>.distill_<model>]
     (e.g. fewer steps for the slow Global Tx), then teachers, model, seed and `extra`."""
     ov = {
@@ -113,9 +117,9 @@ def distill_overrides(ctx: Context, spec: str, model: str, **extra: Any) -> dict
         "teachers": spec,
         "model": model,
         "seed": ctx.seed,
-        **extra,
+        **(extra or {}),
     }
-    if "recipe" in extra and "model" not in extra:
+    if "recipe" in (extra or {}) and "model" not in (extra or {}):
         del ov["model"]  # a named recipe brings its own student model
     return ov
 
@@ -126,8 +130,21 @@ def recordings_dir(ctx: Context) -> Path:
     return ctx.root / "recordings"
 
 
+def student_cost(ctx: Context, ov: dict[str, Any], n_teachers: int) -> float:
+    """Projected seconds of a distill stage with overrides `ov` (experiments.plan)."""
+    from morphdistill.distill.config import build_config
+
+    keys = {k: v for k, v in ov.items() if k not in ("assess_runs", "recipe", "teachers")}
+    cfg = build_config("paper", None, keys, recipe=ov.get("recipe"))
+    return P.student_s(ctx.task, cfg, n_teachers, int(ov.get("assess_runs") or 10))
+
+
 def student_stage(
-    ctx: Context, spec: str, model: str, name: str | None = None, **extra: Any
+    ctx: Context,
+    spec: str,
+    model: str,
+    name: str | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> Stage:
     """The shared student RUN/students/<name>: distill `spec` of the map into `model`, assess it.
 
@@ -135,13 +152,8 @@ def student_stage(
     """
     name = name or student_name(spec, model)
     folder = ctx.student_dir(name)
-    ov = distill_overrides(ctx, spec, model, **extra)
-    # relative cost: CPU seconds measured by benchmarks/study_costs.py (docs/studies.md)
-    step_s = {"global_tx": 0.25}.get(ov.get("model", model), 0.001)
-    episode_s = 6.0 if ov.get("model", model) == "global_tx" else 0.12
-    episode_s *= (ov.get("max_decisions") or 100) / 100
-    # about 20 teachers' assessment (the map's size is not known before it exists)
-    cost = ov.get("steps", 100_000) * step_s + 20 * ov.get("assess_runs", 10) * episode_s
+    ov = distill_overrides(ctx, spec, model, extra)
+    cost = student_cost(ctx, ov, P.n_teachers(ctx, spec))
     store = recordings_dir(ctx)
 
     def run(c: Context) -> dict[str, Any]:
@@ -230,18 +242,6 @@ def student_comparison(doc: dict[str, Any], label: str) -> dict[str, Any]:
         "failed": v.count("failed"),
         "n": len(v),
     }
-
-
-def verdict_of(ttest_p: float | None, signed_p: float | None) -> str:
-    """'agrees' when neither test rejects teacher level at .05, 'differs' when both do,
-    'inconclusive' otherwise (or without a p)."""
-    if ttest_p is None or signed_p is None or not np.isfinite([ttest_p, signed_p]).all():
-        return "inconclusive"
-    if ttest_p >= 0.05 and signed_p >= 0.05:
-        return "agrees"
-    if ttest_p < 0.05 and signed_p < 0.05:
-        return "differs"
-    return "inconclusive"
 
 
 def plt():

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from morphdistill.experiments import shared as S
+from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.paper import figure_entry, paper_compare
 
@@ -67,31 +68,21 @@ def summarize(ctx: Context) -> dict[str, Any]:
             ours["student vs teachers"] = (
                 "statistically indistinguishable" if p_ok else "significantly different"
             )
-        verdict = S.verdict_of(t["p"], w["p"])
+        mean_t = float(np.nanmean(a["teacher"]))
+        if number == 7:
+            v = V.fig7(t["p"], w["p"], mean_t, still, cmp["match"], cmp["worse"], cmp["n"])
+        else:
+            v = V.teacher_level(t["p"], w["p"], mean_t, still)
         notes = ""
-        if verdict == "differs":
+        if v.verdict == "differs":
             how = "worse" if cmp["worse"] > cmp["better"] else "different"
             notes = (
                 f"Here the student is significantly {how} than its teachers (t-test p = "
                 f"{S.fmt(t['p'], 3)}, signed-rank p = {S.fmt(w['p'], 3)}; {S.counts_text(cmp)} "
-                "match/worse/better): this contradicts the paper, which finds teacher level."
+                "match/worse/better, paper 28 / 5 / 2 of 35 for the spread teachers): this "
+                "contradicts the paper, which finds teacher level."
             )
-        if number == 7:
-            # the paper's per-body count: 28 of 35 match, 5 worse, 2 better
-            frac = cmp["match"] / max(cmp["n"], 1)
-            if frac < 0.5 or cmp["worse"] > 2 * 5 / 35 * cmp["n"]:
-                verdict = "differs"
-                notes += (
-                    " Per body (rank-sum, p < .05) the student is worse than its teacher on "
-                    f"{cmp['worse']} of {cmp['n']} bodies and matches on {cmp['match']}; the "
-                    "paper: worse on 5 of 35, matching on 28. So here the spread student is not at "
-                    "teacher level on many bodies, even where the tests over all bodies (t-test "
-                    f"p = {S.fmt(t['p'], 3)}, signed-rank p = {S.fmt(w['p'], 3)}) do not reject it."
-                )
-            elif verdict == "agrees" and frac < 0.7:
-                verdict = "inconclusive"
-        mean_t = float(np.nanmean(a["teacher"]))
-        if mean_t <= still + 0.5:
+        if not V.moving(mean_t, still):
             notes += (
                 f" The teachers barely move (mean fitness {S.fmt(mean_t, 4)} vs {still:g} "
                 "standing still), so this preset cannot test the paper's claim."
@@ -104,7 +95,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 sample_sizes={"teachers": cmp["n"], "runs_per_body": doc["runs"]},
                 stats=[t, w],
                 compare=paper_compare(number, ours),
-                verdict=verdict,
+                **v.fields(),
                 notes=notes.strip(),
                 ratio=cmp["rel"].label,
             )

@@ -53,6 +53,7 @@ def unseen_bodies(
         raise ValueError(f"need at least 2 elites for pairs; the map has {n}")
     all_pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)])
     chosen = all_pairs[rng.choice(len(all_pairs), size=min(n_pairs, len(all_pairs)), replace=False)]
+
     def key(body: np.ndarray) -> bytes:
         return B.body_key(B.shift_bottom_left(body))
 

@@ -38,7 +38,6 @@ FIGURES = (10, 11)
 MODELS = ("global_fc", "global_tx", "modular_fc")
 MODEL_LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Modular FC"}
 BASELINE = "closest"
-MIN_BODIES_FOR_VERDICT = 20  # fewer unseen bodies: a non-significant test says nothing
 
 
 def settings(ctx: Context) -> dict[str, Any]:
@@ -115,9 +114,15 @@ def read_bodies(ctx: Context) -> dict[str, Any]:
 def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stage:
     """`runs` episodes of one controller (a student, or each body's closest elite) per body."""
     s = settings(ctx)
-    md = ctx.settings("map").get("max_decisions") or 100
-    # the paper found 357 unseen bodies on 30 paths: about 12 a pair (for the estimate only)
-    cost = 12 * int(s["pairs"]) * int(s["runs"]) * md * 5 / 1000
+    from morphdistill.experiments import plan as P
+
+    kind = (
+        "global_tx" if "global_tx" in name else "modular_fc" if "modular" in name else "global_fc"
+    )
+    n = P.UNSEEN_PER_PAIR * int(s["pairs"])  # unseen bodies: not known before the map exists
+    cost = (
+        n * int(s["runs"]) * P.episode_s(ctx.task, kind, ctx.settings("map").get("max_decisions"))
+    )
 
     def run(c: Context) -> dict[str, Any]:
         from morphdistill import bodies as B
@@ -171,7 +176,7 @@ def stages(ctx: Context) -> list[Stage]:
     out = [map_stage(ctx)]
     out += [student_stage(ctx, "top:100%", m) for m in s["models"]]
     out += [
-        student_stage(ctx, "top:100%", "global_fc", remedy_student(r), **extra)
+        student_stage(ctx, "top:100%", "global_fc", remedy_student(r), extra)
         for r, extra in s["remedies"].items()
     ]
     out.append(bodies_stage(ctx))
@@ -224,29 +229,16 @@ def model_comparison(student: np.ndarray, baseline: np.ndarray, label: str) -> d
     }
 
 
-def _verdict_11(cmps: dict[str, dict[str, Any]]) -> tuple[str, str]:
-    notes = []
-    verdicts = []
-    for m, c in cmps.items():
-        p, pw, n = c["ttest"].p, c["signed_rank"].p, c["n"]
-        if np.isfinite(p) and p < 0.05 and np.isfinite(pw) and pw < 0.05:
-            verdicts.append("agrees")
-        elif n < MIN_BODIES_FOR_VERDICT:
-            verdicts.append("inconclusive")
-            notes.append(f"{MODEL_LABEL[m]}: only {n} unseen bodies, too few to contradict")
-        else:
-            verdicts.append("differs")
-            notes.append(
-                f"{MODEL_LABEL[m]} beats the closest map controller on {c['above']} of {n} unseen "
-                f"bodies (paper: most of 357), mean ratio {c['mean_ratio']:.4f} "
-                f"({c['ratio_kind']}; paper: about 1.5), one-sided t-test p = {p:.3g} (paper: "
-                "p < .001)"
-            )
-    if verdicts and all(v == "agrees" for v in verdicts):
-        return "agrees", ""
-    if "differs" in verdicts:
-        return "differs", "; ".join(notes) + "."
-    return "inconclusive", "; ".join(notes) + "." if notes else ""
+def _verdict_11(cmps: dict[str, dict[str, Any]]) -> Any:
+    from morphdistill.experiments import verdicts as V
+
+    parts = [
+        V.fig11_student(
+            MODEL_LABEL[m], c["ttest"].p, c["signed_rank"].p, c["above"], c["n"], c["mean_ratio"]
+        )
+        for m, c in cmps.items()
+    ]
+    return V.combine(parts, V.FIG11_RULE)
 
 
 def _plot_10(ctx, doc, k, curves, out: Path) -> list[str]:
@@ -408,20 +400,24 @@ def summarize(ctx: Context) -> dict[str, Any]:
         m: int((np.nanmean(rets[m][idx], axis=1) < np.nanmean(base[idx], axis=1)).sum())
         for m in s["models"]
     }
-    if not idx:
-        v10, n10 = "inconclusive", "no unseen body on any path"
-    elif all(steps_better[m] > len(idx) / 2 for m in s["models"]):
-        v10, n10 = "agrees", ""
-    elif all(steps_better[m] < len(idx) / 2 for m in s["models"]):
-        v10 = "differs"
+    from morphdistill.experiments import verdicts as V
+
+    still = -0.05 * (_map_eval_options(ctx)["max_decisions"] or 100)
+    pair_fits = [np.nanmean(base[idx], axis=1)] + [
+        np.nanmean(rets[m][idx], axis=1) for m in s["models"]
+    ]
+    v10 = V.fig10(
+        {MODEL_LABEL[m]: steps_better[m] for m in s["models"]},
+        len(idx),
+        any(V.moving(float(x), still) for f in pair_fits for x in f),
+    )
+    n10 = ""
+    if v10.verdict == "differs":
         n10 = (
             "on the example pair the distilled controllers beat the closest map controller on "
-            "fewer than half of the transition steps ("
-            + ", ".join(f"{MODEL_LABEL[m]} {steps_better[m]} of {len(idx)}" for m in s["models"])
-            + "); the paper's students are never worse and better on most steps"
+            "fewer than half of the transition steps; the paper's students are never worse and "
+            "better on most steps"
         )
-    else:
-        v10, n10 = "inconclusive", "the models disagree on the example pair"
     ours10 = {
         "evaluations per body": str(s["runs"]),
         "student vs closest elite": "; ".join(
@@ -437,7 +433,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         gifs=gifs,
         sample_sizes={"unseen bodies on the pair": len(idx), "runs per body": int(s["runs"])},
         compare=paper_compare(10, ours10),
-        verdict=v10,
+        **v10.fields(),
         notes=n10,
     )
     fig10["caption"] = (
@@ -451,7 +447,13 @@ def summarize(ctx: Context) -> dict[str, Any]:
     images11 = _plot_11(
         cmps_all, {m: (fits[m], base_fit) for m in cmps_all}, labels, root / "figures"
     )
-    v11, n11 = _verdict_11(cmps)
+    v11 = _verdict_11(cmps)
+    n11 = ""
+    if v11.verdict == "differs":
+        n11 = (
+            "the paper's full-map students beat the closest map controller on 246-267 of 357 "
+            "unseen bodies with p < .001; here: " + v11.evidence + "."
+        )
     label = next(iter(cmps.values()))["ratio_label"] if cmps else ""
     shifted = any(c["ratio_kind"] == "shifted" for c in cmps.values())
     above = " / ".join(f"{cmps[m]['above']}" if m in cmps else "not run" for m in MODELS)
@@ -489,7 +491,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             x for c in cmps_all.values() for x in (c["ttest"].as_dict(), c["signed_rank"].as_dict())
         ],
         compare=paper_compare(11, ours11),
-        verdict=v11,
+        **v11.fields(),
         notes=n11,
     )
     fig11["caption"] = (

@@ -25,6 +25,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--gifs", type=V.nonneg_int, default=3, help="GIFs of the best elites (default 3)"
     )
+    r.add_argument(
+        "--markdown",
+        default=None,
+        metavar="FILE",
+        help="for a reproduce run: also write its figures' verdicts, evidence and the paper's "
+        "numbers beside ours as Markdown (the tables of docs/reproduction.md)",
+    )
     r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
     p.add_argument("--task", default="walker", help="walker (default) or bridgewalker")
@@ -83,6 +90,9 @@ def _report(args: argparse.Namespace) -> int:
     out = args.out or str(Path(args.runs[0]) / "report.html")
     check_new_file(out, "--out", (".html", ".htm"), own=args.runs, own_files=("report.html",))
     check_writable(out, "--out")
+    if args.markdown is not None:
+        check_new_file(args.markdown, "--markdown", (".md",))
+        check_writable(args.markdown, "--markdown")
     studies = [r for r in args.runs if is_study_run(r)]
     if studies and len(args.runs) > 1:
         raise UsageError(
@@ -90,8 +100,16 @@ def _report(args: argparse.Namespace) -> int:
             f"folders with {studies[0]} among them"
         )
     try:
+        if args.markdown is not None and not studies:
+            raise UsageError("--markdown is for a reproduce run or study folder")
         if studies:
             path = build_paper_report(studies[0], out, gifs=args.gifs)
+            if args.markdown is not None:
+                from morphdistill.fileio import atomic_write_text
+                from morphdistill.report.paper_page import markdown_summary
+
+                atomic_write_text(Path(args.markdown), markdown_summary(studies[0]))
+                print(args.markdown)
         else:
             path = build_report(args.runs, out, gifs=args.gifs)
     except (FileNotFoundError, RunError) as exc:

@@ -43,7 +43,7 @@ FIGURE_STUDY = {
 STUDY_JSON = "study.json"
 FIXED_BODIES = ("biped", "worm", "triped", "block")
 MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".svg": "image/svg+xml"}
-VERDICTS = ("agrees", "differs", "inconclusive")
+VERDICTS = ("agrees", "differs", "inconclusive", "not judged")
 MAX_CONFIGS = 80  # run configs shown on the page; the rest are counted
 
 _CSS = """
@@ -60,6 +60,7 @@ font-size:.8em}
 font-size:.9em}
 .verdict{display:inline-block;padding:.05em .5em;border-radius:.3em;font-weight:600}
 .agrees{background:#d8f0d8} .differs{background:#f8d8d0} .inconclusive{background:#eee}
+.not-judged{background:#fff;border:1px solid #ccc}
 .notrun{background:#fff6e0;border:1px solid #e8d8a8;padding:.6em}
 .missing{color:#a33} .gifs figure{width:260px} .gifs figcaption{text-align:left}
 """
@@ -183,8 +184,8 @@ def _compare_table(rows: list[dict]) -> str:
 
 
 def _verdict(v: Any) -> str:
-    v = str(v or "inconclusive")
-    cls = v if v in VERDICTS else "inconclusive"
+    v = str(v or "not judged")
+    cls = v.replace(" ", "-") if v in VERDICTS else "inconclusive"
     return f'<span class="verdict {cls}">{_e(v)}</span>'
 
 
@@ -262,8 +263,12 @@ def _figure_section(
     if fig.get("compare"):
         parts.append("<h3>Paper and here</h3>" + _compare_table(fig["compare"]))
     parts.append(f"<p><b>Verdict:</b> {_verdict(fig.get('verdict'))}")
+    if fig.get("verdict_evidence"):
+        parts.append(f" <b>Measured:</b> {_e(fig['verdict_evidence'])}.")
     if fig.get("notes"):
         parts.append(f" {_e(fig['notes'])}")
+    if fig.get("verdict_rule"):
+        parts.append(f'</p><p style="font-size:.85em"><b>Rule:</b> {_e(fig["verdict_rule"])}.')
     parts.append(
         f'</p><p style="font-size:.8em;color:#777">from <code>{_e(folder / STUDY_JSON)}</code>'
         "</p></section>"
@@ -532,3 +537,46 @@ def build_paper_report(run: str | Path, out: str | Path, gifs: int = 3) -> Path:
         + "</body></html>"
     )
     return atomic_write_text(Path(out), page)
+
+
+def _md(v: Any) -> str:
+    return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_summary(run: str | Path) -> str:
+    """The reproduce run's figures as Markdown, for docs/reproduction.md: per figure the verdict,
+    the measured evidence beside its rule, and the paper's numbers beside ours."""
+    run = Path(run)
+    studies = find_studies(run)
+    if not studies:
+        raise FileNotFoundError(f"{run}: no study.json in it; run `morphdistill reproduce` first")
+    figs: dict[int, tuple[dict, str]] = {}
+    for name, (_, doc) in studies.items():
+        for f in doc.get("figures", []):
+            figs.setdefault(int(f.get("number", 0)), (f, name))
+    out = [
+        "| figure | study | verdict |",
+        "|---|---|---|",
+        *(
+            f"| {n} {_md(f.get('title', ''))} | {name} | {_md(f.get('verdict', 'not judged'))} |"
+            for n, (f, name) in sorted(figs.items())
+        ),
+    ]
+    for n, (f, _) in sorted(figs.items()):
+        out += ["", f"### Fig. {n}: {_md(f.get('title', ''))}", ""]
+        out.append(f"**Verdict: {_md(f.get('verdict', 'not judged'))}.**")
+        if f.get("verdict_evidence"):
+            out.append(f"Measured: {_md(f['verdict_evidence'])}.")
+        if f.get("verdict_rule"):
+            out.append(f"Rule: {_md(f['verdict_rule'])}.")
+        if f.get("notes"):
+            out += ["", _md(f["notes"])]
+        rows = [r for r in f.get("compare", []) if isinstance(r, dict)]
+        if rows:
+            out += ["", "| quantity | paper | ours |", "|---|---|---|"]
+            out += [
+                f"| {_md(r.get('quantity', ''))} | {_md(r.get('paper', ''))} | "
+                f"{_md(r.get('ours', ''))} |"
+                for r in rows
+            ]
+    return "\n".join(out) + "\n"

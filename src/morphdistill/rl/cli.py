@@ -52,7 +52,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--steps",
         type=V.positive_int,
         default=None,
-        help="environment transitions over all bodies together (paper preset 1,000,000)",
+        help="environment transitions per body (config budget = 'per_body', the default: a joint "
+        "run on K bodies trains K x steps in all); paper preset 1,000,000",
     )
     p.add_argument("--seed", type=V.seed, default=None)
     p.add_argument(

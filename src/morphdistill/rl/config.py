@@ -12,6 +12,7 @@ from typing import Any
 
 PRESETS = ("smoke", "demo", "paper")
 BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
+BUDGETS = ("per_body", "total")
 PRESET_FILE = "td3.toml"
 
 
@@ -26,9 +27,12 @@ class TD3Config:
     which is the paper's Global FC (201-32-25, ReLU); see docs/td3.md.
 
     Attributes:
-        steps: environment transitions to train for, counted over all bodies together (SB3's
-            num_timesteps; CleanRL total_timesteps 1e6). A joint run on K bodies gives each body
-            steps / K transitions.
+        steps: environment transitions to train for (CleanRL total_timesteps 1e6), per body or in
+            all as `budget` says.
+        budget: how `steps`, `learning_starts` and `eval_every` count: `per_body` (default) counts
+            each body's own transitions, so a joint run on K bodies trains for K x steps in all
+            and every body sees what an isolated run sees (as AFPO's joint runs evaluate every
+            body in every generation); `total` counts all bodies together (SB3's num_timesteps).
         learning_starts: transitions of uniform random actions before learning (CleanRL 25e3).
         buffer_size: replay buffer capacity in transitions (CleanRL 1e6).
         batch_size: replay samples per gradient step (CleanRL 256).
@@ -57,6 +61,7 @@ class TD3Config:
     """
 
     steps: int = 1_000_000
+    budget: str = "per_body"
     learning_starts: int = 25_000
     buffer_size: int = 1_000_000
     batch_size: int = 256
@@ -116,9 +121,24 @@ class TD3Config:
                 raise TD3ConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
         if self.backend not in BACKENDS:
             raise TD3ConfigError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
+        if self.budget not in BUDGETS:
+            raise TD3ConfigError(f"budget must be one of {', '.join(BUDGETS)}; got {self.budget!r}")
         from morphdistill import validation as V
 
         V.check_limits(TD3ConfigError, "train-td3", self)
+
+    def for_bodies(self, n_bodies: int) -> TD3Config:
+        """The same run with its counts over all `n_bodies` bodies together (budget `total`)."""
+        if self.budget == "total":
+            return self
+        k = int(n_bodies)
+        return dataclasses.replace(
+            self,
+            budget="total",
+            steps=self.steps * k,
+            learning_starts=self.learning_starts * k,
+            eval_every=self.eval_every * k,
+        )
 
 
 def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
@@ -163,7 +183,9 @@ def config_to_dict(cfg: TD3Config) -> dict[str, Any]:
 
 
 def config_from_dict(values: dict[str, Any], source: str = "config") -> TD3Config:
-    """Inverse of `config_to_dict`."""
+    """Inverse of `config_to_dict`. A config written before `budget` existed counted its
+    transitions over all bodies together: it reads as budget `total`."""
+    values = {"budget": "total", **values}
     return TD3Config(**_coerce(values, source))
 
 

@@ -367,6 +367,7 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
 
     bodies = [B.parse_body(t) for t in doc["body_texts"]]
     n = len(bodies)
+    cfg = cfg.for_bodies(n)  # from here on, counts are transitions over all bodies together
     threads_before = torch.get_num_threads()
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
@@ -549,10 +550,12 @@ def resume_td3(run: str | Path, *, steps: int | None = None, progress: bool = Fa
     with run_lock(run):
         if steps is not None and steps != cfg.steps:
             done = max((s for s, _ in list_checkpoints(run)), default=0)
-            if steps < done:
+            k = len(doc["body_texts"]) if cfg.budget == "per_body" else 1
+            if steps * k < done:
+                per = " per body" if k > 1 else ""
                 raise TD3RunError(
-                    f"--steps {steps} is below the run's newest checkpoint (step {done}); a run "
-                    "cannot shrink"
+                    f"--steps {steps}{per} is below the run's newest checkpoint (step {done} over "
+                    f"all bodies); a run cannot shrink"
                 )
             try:
                 cfg = replace(cfg, steps=steps)

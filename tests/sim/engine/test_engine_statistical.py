@@ -1,6 +1,6 @@
 """(d) Statistical parity over many (body, controller) episodes on Walker-v0.
 
-evogym is chaotic (spec section 7): shifting the robot by 1e-14 m at t = 0 changes returns by
+evogym is chaotic (docs/engine.md): shifting the robot by 1e-14 m at t = 0 changes returns by
 millimetres. The engine must be no further from evogym than that: at every checked quantile the
 |return difference| engine vs evogym is at most evogym vs its own shifted run, and the Spearman
 rank correlation of returns engine vs evogym is >= 0.99.

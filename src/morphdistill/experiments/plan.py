@@ -1,0 +1,188 @@
+"""What a study run will cost, before anything runs: `morphdistill reproduce --plan`.
+
+Every stage's `cost` is its projected wall time in seconds on the machine that measured the unit
+costs (`presets/unit_costs.toml`, written by `benchmarks/study_costs.py --write`): episodes,
+Adam steps and TD3 transitions counted from the preset's settings, times the measured seconds of
+one. Counts that depend on a map that does not exist yet are estimated: the map's cells from its
+generations (`expected_cells`, fitted to maps grown here), unseen bodies at the paper's 357 / 30
+per pair. The plan is an estimate; `stages.jsonl` records what each stage really took.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import tomllib
+from importlib import resources
+from typing import Any
+
+UNIT_COSTS_FILE = "unit_costs.toml"
+UNSEEN_PER_PAIR = 357 / 30  # the paper's unseen bodies per elite pair
+PAPER_CELLS = 296
+CELLS_TAU = 126.0  # generations: filled cells ~ 296 (1 - exp(-(g + 8) / tau)), fitted here
+
+
+@functools.cache
+def unit_costs() -> dict[str, dict[str, Any]]:
+    """The packaged unit costs (seconds), by section."""
+    text = (resources.files("morphdistill") / "presets" / UNIT_COSTS_FILE).read_text()
+    return tomllib.loads(text)
+
+
+def episode_s(task: str, kind: str = "global_fc", max_decisions: int | None = None) -> float:
+    """Seconds of one episode of `kind` on `task` (`max_decisions` 0/None: the task's 100)."""
+    from morphdistill.sim import get_task
+
+    env = "bridgewalker" if "bridge" in get_task(task).env_id.lower() else "walker"
+    ep = unit_costs()["episode"]
+    base = kind if kind in ("global_tx", "modular_fc") else "global_fc"
+    return float(ep[f"{env}_{base}"]) * (max_decisions or 100) / 100
+
+
+def train_step_s(model: str, dtype: str) -> float:
+    """Seconds of one Adam step (batch 128); an unmeasured model is costed as its closest."""
+    tr = unit_costs()["train"]
+    key = f"{model}_{dtype}"
+    if key in tr:
+        return float(tr[key])
+    family = "global_tx" if "tx" in model else "modular_fc" if "modular" in model else "global_fc"
+    return float(tr.get(f"{family}_{dtype}", tr[f"{family}_float64"]))
+
+
+def td3_transition_s() -> float:
+    return float(unit_costs()["td3"]["transition"])
+
+
+def stage_overhead_s() -> float:
+    return float(unit_costs()["stage"]["overhead"])
+
+
+def expected_cells(generations: int) -> int:
+    """Filled cells of a map after `generations` (an estimate: fitted to maps grown here)."""
+    return round(PAPER_CELLS * (1.0 - math.exp(-(generations + 8) / CELLS_TAU)))
+
+
+def search_s(task: str, generations: int, repeats: int, md: int | None, n_bodies: int = 1) -> float:
+    """A MAP-Elites or AFPO run: 16 new individuals (+1 random newcomer for AFPO, counted for
+    both) per generation, `repeats` episodes each, on every body."""
+    return generations * 17 * repeats * n_bodies * episode_s(task, "global_fc", md)
+
+
+def student_s(task: str, cfg: Any, n_teachers: int, assess_runs: int) -> float:
+    """One distill stage: record the teachers, train, run DAgger rounds, assess.
+
+    `cfg` is the resolved DistillConfig; recordings shared with other students are counted in
+    each (an upper bound)."""
+    md = cfg.max_decisions or None
+    record = n_teachers * cfg.episodes * episode_s(task, "global_fc", md)
+    train = cfg.steps * train_step_s(cfg.model, cfg.dtype)
+    rounds = getattr(cfg, "dagger_iters", 0) or 0
+    if rounds:
+        ep = getattr(cfg, "dagger_episodes", 1) * n_teachers * episode_s(task, cfg.model, md)
+        train += rounds * (getattr(cfg, "dagger_steps", 0) * train_step_s(cfg.model, cfg.dtype))
+        record += rounds * ep
+    per_body = episode_s(task, cfg.model, md) + episode_s(task, "global_fc", md)
+    return record + train + n_teachers * assess_runs * per_body
+
+
+def td3_s(
+    steps_per_body: int,
+    n_bodies: int,
+    eval_every: int,
+    eval_episodes: int,
+    task: str,
+    md: int | None,
+) -> float:
+    """A TD3 run with a per-body budget: transitions, then its evaluations."""
+    evals = (steps_per_body // max(eval_every, 1) + 1) * eval_episodes * n_bodies
+    return steps_per_body * n_bodies * td3_transition_s() + evals * episode_s(task, "global_fc", md)
+
+
+def map_cells(ctx: Any) -> int:
+    """The shared map's filled cells: counted if the map has a checkpoint, else estimated."""
+    from morphdistill.search.checkpoint import list_checkpoints
+
+    if list_checkpoints(ctx.map_dir / "checkpoints"):
+        from morphdistill.distill.teachers import load_map
+
+        return len(load_map(ctx.map_dir))
+    return expected_cells(int(ctx.settings("map").get("generations", 20_000)))
+
+
+def n_teachers(ctx: Any, spec: str) -> int:
+    """How many teachers a selection (`top:P%`, `spread:N`, `best:N`, `all`) takes of the map."""
+    cells = map_cells(ctx)
+    s = spec.strip()
+    if s == "all":
+        return cells
+    kind, _, arg = s.partition(":")
+    if kind == "top":
+        return max(1, math.floor(cells * float(arg.rstrip("%")) / 100))
+    return min(cells, int(arg))
+
+
+def plan_rows(ctx: Any) -> list[dict[str, Any]]:
+    """One row per stage of the run's studies: {"study", "stage", "seconds"} (overhead included),
+    in run order; stages shared by studies count once, under the first study that needs them."""
+    from morphdistill.experiments.framework import _finish_stage, study_module
+
+    seen: set[str] = set()
+    rows = []
+    for name in ctx.studies:
+        mod = study_module(name)
+        own = list(mod.stages(ctx))
+        for s in [*own, _finish_stage(mod, [s.name for s in own], [])]:
+            if s.name in seen:
+                continue
+            seen.add(s.name)
+            rows.append({"study": name, "stage": s.name, "seconds": s.cost + stage_overhead_s()})
+    return rows
+
+
+def make_plan(
+    studies: list[str],
+    *,
+    kind: str = "reproduce",
+    preset: str = "smoke",
+    task: str = "walker",
+    seed: int = 0,
+    map_run: str | None = None,
+) -> list[dict[str, Any]]:
+    """`plan_rows` of a run that is not made: nothing is written."""
+    from pathlib import Path
+
+    from morphdistill.experiments.framework import Context, load_settings, study_module
+
+    for s in studies:
+        study_module(s)
+    ctx = Context(Path("RUN"), kind, tuple(studies), preset, task, seed, load_settings(preset))
+    if map_run is not None:
+        ctx.external_map = Path(map_run)
+    return plan_rows(ctx)
+
+
+def _fmt_h(seconds: float) -> str:
+    h = seconds / 3600
+    return f"{h:.2f} h" if h >= 0.1 else f"{seconds / 60:.1f} min"
+
+
+def format_plan(rows: list[dict[str, Any]], preset: str, task: str) -> str:
+    """The plan as text: per study its stages, then per study and in total the projected time on
+    the measuring machine and its CPU hours (time x cores)."""
+    costs = unit_costs()["machine"]
+    cores = int(costs["cores"])
+    out = [
+        f"plan: preset {preset}, task {task}; projected on the {cores}-core machine that measured "
+        f"the unit costs ({costs['measured']}, `{costs['command']}`)",
+    ]
+    totals: dict[str, float] = {}
+    for r in rows:
+        totals[r["study"]] = totals.get(r["study"], 0.0) + r["seconds"]
+    for study, total in totals.items():
+        out.append(f"  {study}: {_fmt_h(total)} ({total * cores / 3600:.4g} CPU h)")
+        for r in rows:
+            if r["study"] == study:
+                out.append(f"    {r['stage']:48s} {_fmt_h(r['seconds']):>10s}")
+    total = sum(totals.values())
+    out.append(f"  total: {_fmt_h(total)} on {cores} cores ({total * cores / 3600:.4g} CPU h)")
+    return "\n".join(out)
