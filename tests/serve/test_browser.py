@@ -127,8 +127,8 @@ def test_a_map_cell_plays_its_elite_beside_the_student(tab, server):
 def test_the_served_report_links_to_the_playground(tab, server):
     page = tab.page
     page.goto(server.url + "/report/map")
-    link = page.locator("#playground a")
-    assert link.get_attribute("href") == "/?map=map"
+    link = page.locator("a[href^='/?map=']")
+    assert link.get_attribute("href") == "/?map=map"  # this server, whatever its port
     link.click()
     page.wait_for_selector("body[data-ready='1']")
     assert page.input_value("#map-run") == "map"

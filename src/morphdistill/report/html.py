@@ -29,15 +29,18 @@ code{background:#f4f4f4;padding:0 .2em} pre{background:#f7f7f7;padding:.6em;over
 """
 
 
-# `morphdistill serve RUN` serves this page at /report/NAME: there it links to the playground's map
-_PLAYGROUND = """<p id="playground">Draw bodies and watch these controllers walk them:
-<code>morphdistill serve RUN</code> (docs/serve.md).</p><script>
-if (location.pathname.startsWith("/report/")) {
-  const a = document.createElement("a");
-  a.href = "/?map=" + location.pathname.slice(8);
-  a.textContent = "Open this run in the playground";
-  document.getElementById("playground").replaceChildren(a, " (this server).");
-}</script>"""
+# where `morphdistill serve` listens by default: each run's section links there (docs/serve.md)
+PLAYGROUND_URL = "http://127.0.0.1:8000/"
+
+
+def _playground(run: Path) -> str:
+    from urllib.parse import quote
+
+    url = html.escape(f"{PLAYGROUND_URL}?map={quote(run.resolve().name)}")
+    return (
+        f"<p>Draw bodies and watch these controllers walk them: <code>morphdistill serve "
+        f"{html.escape(str(run))}</code>, then <a href='{url}'>{url}</a>.</p>"
+    )
 
 
 def _img(path: Path, mime: str) -> str:
@@ -193,13 +196,12 @@ def build_report(runs: list[str | Path], out: str | Path, gifs: int = 3) -> Path
         body += _generic_section(run)
         if not body:
             body = "<p>nothing to show in this folder yet</p>"
-        sections.append(f"<h2>{html.escape(str(run))}</h2>{body}")
+        sections.append(f"<h2>{html.escape(str(run))}</h2>{_playground(run)}{body}")
     page = (
         f"<!doctype html><html><head><meta charset='utf-8'><title>morphdistill report"
         f"</title><style>{_CSS}</style></head><body><h1>morphdistill report</h1>"
         f"<p>morphdistill {__version__}, written {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>"
         + "".join(sections)
-        + _PLAYGROUND
         + "</body></html>"
     )
     from morphdistill.fileio import atomic_write_text

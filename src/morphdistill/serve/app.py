@@ -22,7 +22,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict
 from starlette.exceptions import HTTPException
@@ -138,7 +138,11 @@ def create_app(catalog: Catalog, pool: WorkerPool, host: str = "127.0.0.1"):
         page = run.path / "report.html" if run is not None else None
         if page is None or not page.is_file():
             raise ServeError(f"no report of a served run {name!r} (morphdistill report RUN)", 404)
-        return FileResponse(page)
+        from morphdistill.report.html import PLAYGROUND_URL
+
+        # the page links to the default address; served here, it links to this server
+        text = page.read_text(encoding="utf-8", errors="replace")
+        return HTMLResponse(text.replace(f"href='{PLAYGROUND_URL}", "href='/"))
 
     @app.post("/api/episode")
     async def api_episode(req: EpisodeRequest, request: Request):
