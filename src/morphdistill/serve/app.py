@@ -35,7 +35,7 @@ log = logging.getLogger("morphdistill.serve")
 
 STATIC = Path(__file__).parent / "static"
 MAX_REQUEST_BYTES = 64 * 1024  # a body and a controller id; anything larger is not ours
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
 DISCONNECT_POLL_S = 0.2  # how often a running episode checks that its client is still there
 
 
