@@ -51,6 +51,10 @@ def serve_runs(tmp_path_factory) -> Runs:
     save_controller(
         runs.ctrls / "ctrl.npz", "global_fc", init_params("global_fc", np.random.default_rng(11))
     )
+    # a transformer: the slowest controller per decision (the client-goes-away test needs time)
+    save_controller(
+        runs.ctrls / "tx.npz", "global_tx", init_params("global_tx", np.random.default_rng(12))
+    )
     (runs.ctrls / "broken.npz").write_bytes(b"not a controller")
     return runs
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import socket
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -111,3 +114,27 @@ def test_two_requests_at_once_both_finish_with_their_own_episode(server):
     assert after["jobs"] == before["jobs"] + 2
     assert after["replaced"] == before["replaced"] and after["pids"] == before["pids"]
     assert after["busy"] == 0 and after["idle"] == 2
+
+
+def test_a_request_whose_client_goes_away_frees_its_worker(server):
+    # a transformer on BridgeWalker's whole 100 decisions: about a second of work
+    slow = {"body": "block", "controller": "ctrls:file:tx.npz", "task": "bridgewalker"}
+    before = server.get("/api/status")[1]
+    body = json.dumps(slow).encode()
+    port = int(server.url.rsplit(":", 1)[1])
+    with socket.create_connection(("127.0.0.1", port)) as s:
+        s.sendall(
+            b"POST /api/episode HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json"
+            + f"\r\nContent-Length: {len(body)}\r\n\r\n".encode()
+            + body
+        )
+        time.sleep(0.05)  # the episode has started; the client leaves
+    deadline = time.monotonic() + 60
+    while True:
+        now = server.get("/api/status")[1]
+        if now["replaced"] > before["replaced"] and now["idle"] == now["workers"]:
+            break
+        assert now["jobs"] == before["jobs"], "the episode ran to its end: nobody stopped it"
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    assert set(now["pids"]) != set(before["pids"])  # killed and replaced, the new one warm

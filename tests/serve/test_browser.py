@@ -22,10 +22,13 @@ def draw(page, rows: list[str], valid: bool) -> None:
     """Clear the grid, click every non-empty voxel of `rows` with its material and wait for the
     server's verdict on that body."""
     page.click("#clear")
+    material = None
     for r, row in enumerate(rows):
         for c, ch in enumerate(row):
             if ch != ".":
-                page.click(f"#palette .material[data-material='{ch}']")
+                if ch != material:
+                    page.click(f"#palette .material[data-material='{ch}']")
+                    material = ch
                 page.click(f"#grid .cell[data-row='{r}'][data-col='{c}']")
     checked = f"#body-status[data-body='{'/'.join(rows)}'][data-valid='{int(valid)}']"
     page.wait_for_selector(checked)

@@ -36,7 +36,7 @@ log = logging.getLogger("morphdistill.serve")
 STATIC = Path(__file__).parent / "static"
 MAX_REQUEST_BYTES = 64 * 1024  # a body and a controller id; anything larger is not ours
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
-DISCONNECT_POLL_S = 0.2  # how often a running episode checks that its client is still there
+DISCONNECT_POLL_S = 0.1  # how often a running episode checks that its client is still there
 
 
 class BodyRequest(BaseModel):
@@ -62,6 +62,28 @@ def refuse(status: int, message: str) -> JSONResponse:
     return JSONResponse({"error": message}, status_code=status)
 
 
+class _SizeLimit:
+    """Refuse a request body over MAX_REQUEST_BYTES, or one of unknown length, before it is read.
+
+    Plain ASGI (not `BaseHTTPMiddleware`, which would hide a client's disconnect from the
+    endpoints)."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] == "http" and scope["method"] in ("POST", "PUT", "PATCH"):
+            size = dict(scope["headers"]).get(b"content-length", b"")
+            if not size.isdigit():
+                await refuse(411, "a request body needs a Content-Length")(scope, receive, send)
+                return
+            if int(size) > MAX_REQUEST_BYTES:
+                why = f"request larger than {MAX_REQUEST_BYTES} bytes"
+                await refuse(413, why)(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
 def create_app(catalog: Catalog, pool: WorkerPool, host: str = "127.0.0.1"):
     """The app serving `catalog`, simulating on `pool` (started and closed with the app).
 
@@ -78,6 +100,7 @@ def create_app(catalog: Catalog, pool: WorkerPool, host: str = "127.0.0.1"):
             await pool.close()
 
     app = FastAPI(title="morphdistill playground", lifespan=lifespan, docs_url=None, redoc_url=None)
+    app.add_middleware(_SizeLimit)
     if host in LOCAL_HOSTS:
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(LOCAL_HOSTS))
 
@@ -97,13 +120,6 @@ def create_app(catalog: Catalog, pool: WorkerPool, host: str = "127.0.0.1"):
         if first.get("type") == "missing" and loc[1:]:
             return refuse(422, f"the request must give {where}")
         return refuse(422, f"{where}: {first.get('msg', 'invalid request')}")
-
-    @app.middleware("http")
-    async def _limit_size(request: Request, call_next):
-        size = request.headers.get("content-length")
-        if size is not None and (not size.isdigit() or int(size) > MAX_REQUEST_BYTES):
-            return refuse(413, f"request larger than {MAX_REQUEST_BYTES} bytes")
-        return await call_next(request)
 
     @app.get("/", include_in_schema=False)
     async def index():
