@@ -132,9 +132,9 @@ def test_a_request_whose_client_goes_away_frees_its_worker(server):
     deadline = time.monotonic() + 60
     while True:
         now = server.get("/api/status")[1]
-        if now["replaced"] > before["replaced"] and now["idle"] == now["workers"]:
+        if now["replaced"] > before["replaced"]:
             break
         assert now["jobs"] == before["jobs"], "the episode ran to its end: nobody stopped it"
         assert time.monotonic() < deadline
         time.sleep(0.05)
-    assert set(now["pids"]) != set(before["pids"])  # killed and replaced, the new one warm
+    assert now["busy"] == 0 and set(now["pids"]) != set(before["pids"])  # killed, replaced

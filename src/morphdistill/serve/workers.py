@@ -101,7 +101,8 @@ class WorkerPool:
             JobFailed: fn raised (the reason), or the worker died.
             asyncio.CancelledError: cancelled; the worker is killed and replaced.
         """
-        assert self._idle is not None, "start() the pool first"
+        if self._idle is None:
+            raise RuntimeError("start() the pool before running jobs on it")
         if self._closed:
             raise JobFailed("the server is shutting down")
         if self._idle.empty() and self._waiting >= self.queue:
@@ -142,7 +143,7 @@ class WorkerPool:
                 self._replace(worker)
 
     async def close(self) -> None:
-        """Stop every worker (idle ones politely, busy ones killed)."""
+        """Stop every worker (killed: nothing they hold is wanted any more)."""
         self._closed = True
         for t in list(self._tasks):
             t.cancel()
