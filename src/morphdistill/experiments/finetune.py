@@ -59,16 +59,24 @@ def generations_to_fraction(best: Any, q: float) -> float:
     Returns:
         g as a float (0 for a run that never improves); NaN if any value is missing.
     """
+    b = _best_so_far(best, q)
+    if b is None:
+        return math.nan
+    gain = b - b[0]
+    return float(np.argmax(gain >= q * gain[-1]))
+
+
+def _best_so_far(best: Any, q: float) -> np.ndarray | None:
+    """(G,) running maximum of `best` (a noisy max never counts as a loss); None if a value is
+    missing. Checks the arguments of both speed metrics."""
     b = np.asarray(best, dtype=np.float64)
     if b.ndim != 1 or len(b) == 0:
         raise ValueError(f"best must be a non-empty 1-d array; got shape {b.shape}")
     if not 0.0 <= q <= 1.0:
         raise ValueError(f"q must be in [0, 1]; got {q}")
     if not np.all(np.isfinite(b)):
-        return math.nan
-    b = np.maximum.accumulate(b)  # best-so-far: a noisy max never counts as a loss
-    gain = b - b[0]
-    return float(np.argmax(gain >= q * gain[-1]))
+        return None
+    return np.maximum.accumulate(b)
 
 
 def generations_to_final(best: Any, q: float) -> float:
@@ -82,15 +90,8 @@ def generations_to_final(best: Any, q: float) -> float:
         g as a float; NaN if the final best is not positive (the fraction of a negative fitness
         is no target) or any value is missing.
     """
-    b = np.asarray(best, dtype=np.float64)
-    if b.ndim != 1 or len(b) == 0:
-        raise ValueError(f"best must be a non-empty 1-d array; got shape {b.shape}")
-    if not 0.0 <= q <= 1.0:
-        raise ValueError(f"q must be in [0, 1]; got {q}")
-    if not np.all(np.isfinite(b)):
-        return math.nan
-    b = np.maximum.accumulate(b)
-    if not b[-1] > 0:
+    b = _best_so_far(best, q)
+    if b is None or not b[-1] > 0:
         return math.nan
     return float(np.argmax(b >= q * b[-1]))
 

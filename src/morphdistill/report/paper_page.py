@@ -263,12 +263,11 @@ def _figure_section(
     if fig.get("compare"):
         parts.append("<h3>Paper and here</h3>" + _compare_table(fig["compare"]))
     parts.append(f"<p><b>Verdict:</b> {_verdict(fig.get('verdict'))}")
-    if fig.get("verdict_evidence"):
-        parts.append(f" <b>Measured:</b> {_e(fig['verdict_evidence'])}.")
-    if fig.get("notes"):
-        parts.append(f" {_e(fig['notes'])}")
-    if fig.get("verdict_rule"):
-        parts.append(f'</p><p style="font-size:.85em"><b>Rule:</b> {_e(fig["verdict_rule"])}.')
+    for label, text in verdict_parts(fig):
+        if label == "Rule":
+            parts.append(f'</p><p style="font-size:.85em"><b>Rule:</b> {_e(text)}.')
+        else:
+            parts.append(f" <b>{label}:</b> {_e(text)}." if label else f" {_e(text)}")
     parts.append(
         f'</p><p style="font-size:.8em;color:#777">from <code>{_e(folder / STUDY_JSON)}</code>'
         "</p></section>"
@@ -539,6 +538,14 @@ def build_paper_report(run: str | Path, out: str | Path, gifs: int = 3) -> Path:
     return atomic_write_text(Path(out), page)
 
 
+def verdict_parts(fig: dict) -> list[tuple[str, str]]:
+    """What a page prints after a figure's verdict, in order: (label, text) for the measured
+    evidence, the notes (label ""), the rule; absent ones left out."""
+    parts = [("Measured", fig.get("verdict_evidence")), ("", fig.get("notes"))]
+    parts.append(("Rule", fig.get("verdict_rule")))
+    return [(k, str(v)) for k, v in parts if v]
+
+
 def _md(v: Any) -> str:
     return str(v).replace("|", "\\|").replace("\n", " ")
 
@@ -565,12 +572,8 @@ def markdown_summary(run: str | Path) -> str:
     for n, (f, _) in sorted(figs.items()):
         out += ["", f"### Fig. {n}: {_md(f.get('title', ''))}", ""]
         out.append(f"**Verdict: {_md(f.get('verdict', 'not judged'))}.**")
-        if f.get("verdict_evidence"):
-            out.append(f"Measured: {_md(f['verdict_evidence'])}.")
-        if f.get("verdict_rule"):
-            out.append(f"Rule: {_md(f['verdict_rule'])}.")
-        if f.get("notes"):
-            out += ["", _md(f["notes"])]
+        for label, text in verdict_parts(f):
+            out += [f"{label}: {_md(text)}."] if label else ["", _md(text)]
         rows = [r for r in f.get("compare", []) if isinstance(r, dict)]
         if rows:
             out += ["", "| quantity | paper | ours |", "|---|---|---|"]
