@@ -7,9 +7,9 @@ import sys
 from collections.abc import Callable, Sequence
 
 from morphdistill import __version__
-from morphdistill.errors import UsageError
+from morphdistill.errors import MorphdistillError, UsageError
 
-__all__ = ["UsageError", "build_parser", "main"]
+__all__ = ["MorphdistillError", "UsageError", "build_parser", "main"]
 
 
 def _body_check(args: argparse.Namespace) -> int:
@@ -102,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
-    except UsageError as exc:
+    except MorphdistillError as exc:  # bad input or a run that cannot go on: one line
         print(str(exc), file=sys.stderr)
         return 2
     except BrokenPipeError:

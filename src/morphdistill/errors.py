@@ -1,7 +1,15 @@
-"""Errors shared across stages."""
+"""The one error base of morphdistill, and the errors shared across stages."""
 
 
-class UsageError(Exception):
+class MorphdistillError(Exception):
+    """Base of every error morphdistill raises about bad input or a run that cannot go on.
+
+    The CLI prints any of them as one line and exits with code 2. Subclasses keep a builtin base
+    as well (ValueError, RuntimeError) so `except ValueError` clauses keep catching them.
+    """
+
+
+class UsageError(MorphdistillError):
     """Bad user input: the CLI prints it as one line and exits with code 2."""
 
 

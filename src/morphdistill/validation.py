@@ -17,13 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from morphdistill.errors import UsageError
+from morphdistill.names import BACKENDS, CONTROLLER_KINDS, DEFAULT_BACKEND, EXECUTORS
 
-# Known names (as morphdistill.sim / controllers / evaluation define them; not imported here because
-# those pull in numpy). tests/test_validation.py checks they agree.
-BACKENDS = ("evogym", "engine")
-DEFAULT_BACKEND = "engine"
-EXECUTORS = ("serial", "process", "dask")
-CONTROLLERS = ("global_fc", "global_tx", "modular_fc")
+CONTROLLERS = CONTROLLER_KINDS  # the name the option checks have always used
 DEFAULT_CONNECT_TIMEOUT = 10.0
 SEED_MAX = 2**32 - 1
 LOCK_FILE = ".lock"

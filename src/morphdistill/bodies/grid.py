@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from morphdistill.errors import MorphdistillError
+
 SHAPE = (5, 5)
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
 N_MATERIALS = 5
@@ -13,7 +15,7 @@ ACTIVE_MATERIALS = (H_ACT, V_ACT)
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
 
 
-class InvalidBodyError(ValueError):
+class InvalidBodyError(MorphdistillError, ValueError):
     """A body that cannot be simulated; the message names the problem."""
 
 

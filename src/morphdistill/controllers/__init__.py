@@ -12,8 +12,7 @@ from morphdistill.controllers.params import (
     set_flat,
     unique_rows,
 )
-
-KINDS = ("global_fc", "modular_fc", "global_tx")
+from morphdistill.names import CONTROLLER_KINDS as KINDS
 
 __all__ = [
     "KINDS",

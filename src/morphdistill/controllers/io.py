@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from morphdistill.controllers.params import n_params
+from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import atomic_write_bytes
 
 
-class ControllerFileError(ValueError):
+class ControllerFileError(MorphdistillError, ValueError):
     """A controller file that is missing, unreadable or inconsistent."""
 
 

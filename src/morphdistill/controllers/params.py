@@ -6,8 +6,10 @@ import functools
 
 import numpy as np
 
+from morphdistill.errors import MorphdistillError
 
-class UnknownControllerError(ValueError):
+
+class UnknownControllerError(MorphdistillError, ValueError):
     """A controller kind that does not exist."""
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from contextlib import contextmanager
 
+from morphdistill.names import DEFAULT_RECIPE, RECIPES, RUN_PRESETS
+
 # Options that define a run; with --resume the run's own config is used instead.
 _RUN_OPTIONS = (
     "map",
@@ -55,8 +57,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--recipe",
         default=None,
-        help="named recipe over the preset: paper (default) or one of presets/distill.toml "
-        "[recipe.NAME]",
+        help=f"named recipe over the preset: {', '.join(RECIPES)} (default {DEFAULT_RECIPE}; the "
+        "tables [recipe.NAME] of presets/distill.toml)",
     )
     p.add_argument("--dtype", default=None, choices=("float64", "float32"))
     p.add_argument(
@@ -92,7 +94,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--preset",
         default=None,
-        choices=("smoke", "demo", "paper"),
+        choices=RUN_PRESETS,
         help="budget preset (default paper)",
     )
     p.add_argument(
@@ -143,26 +145,6 @@ def _executor_options(p: argparse.ArgumentParser) -> None:
     add_executor_options(p)
 
 
-def _errors():
-    from morphdistill.controllers import ControllerFileError
-    from morphdistill.distill.config import DistillConfigError
-    from morphdistill.distill.dataset import DatasetError
-    from morphdistill.distill.run import DistillRunError
-    from morphdistill.distill.teachers import TeacherError
-    from morphdistill.distill.train import TrainError
-    from morphdistill.evaluation.executors import ExecutorError
-
-    return (
-        ExecutorError,
-        DistillConfigError,
-        DistillRunError,
-        TeacherError,
-        DatasetError,
-        TrainError,
-        ControllerFileError,
-    )
-
-
 def _distill(args: argparse.Namespace) -> int:
     from morphdistill.errors import UsageError, reject_options_with_resume
 
@@ -173,7 +155,7 @@ def _distill(args: argparse.Namespace) -> int:
 
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import resume_distill, run_distill
-    from morphdistill.evaluation.executors import connect_timeout_default
+    from morphdistill.evaluation.executors import ExecutorError, connect_timeout_default
     from morphdistill.progress import progress
     from morphdistill.validation import check_new_folder, check_writable, run_lock
 
@@ -223,13 +205,11 @@ def _distill(args: argparse.Namespace) -> int:
                 check_new_folder(args.recordings, "--recordings")
             with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out), bars:
                 result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
-    except _errors() as exc:
-        from morphdistill.evaluation.executors import ExecutorError
-
+    except ExecutorError as exc:  # a lost scheduler mid-run: the run can go on
         run = args.resume or args.out
-        if isinstance(exc, ExecutorError) and (Path(run) / "config.json").is_file():
+        if (Path(run) / "config.json").is_file():
             raise UsageError(f"{exc}; {run} is kept: continue it with --resume {run}") from None
-        raise UsageError(str(exc)) from None
+        raise
     print(f"{result.student}: step {result.step}, validation MSE {result.val_loss:.6g}")
     return 0
 
@@ -278,21 +258,18 @@ def _assess(args: argparse.Namespace) -> int:
     from morphdistill.evaluation.executors import make_executor
     from morphdistill.validation import run_lock
 
+    _check_distill_run(args.run, "RUN")
+    ex = make_executor(
+        args.executor,
+        workers=args.workers,
+        address=args.address,
+        connect_timeout=args.connect_timeout,
+    )
     try:
-        _check_distill_run(args.run, "RUN")
-        ex = make_executor(
-            args.executor,
-            workers=args.workers,
-            address=args.address,
-            connect_timeout=args.connect_timeout,
-        )
-        try:
-            with run_lock(args.run):  # assess writes assessment.json/png into the run
-                doc = assess(args.run, runs=args.runs, executor=ex)
-        finally:
-            ex.close()
-    except _errors() as exc:
-        raise UsageError(str(exc)) from None
+        with run_lock(args.run):  # assess writes assessment.json/png into the run
+            doc = assess(args.run, runs=args.runs, executor=ex)
+    finally:
+        ex.close()
     s = doc["summary"]
     mean = "n/a" if s["mean_ratio"] is None else f"{s['mean_ratio']:.3f}"
     p = "n/a" if s["p_ttest"] is None else f"{s['p_ttest']:.3g}"

@@ -11,12 +11,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from morphdistill.sim.backend import DEFAULT_BACKEND
+from morphdistill.errors import MorphdistillError
+from morphdistill.names import BACKENDS, DEFAULT_BACKEND, DEFAULT_CONTROLLER, DEFAULT_RECIPE
+from morphdistill.names import CONTROLLER_KINDS as MODELS
+from morphdistill.names import RUN_PRESETS as PRESETS
 
-PRESETS = ("smoke", "demo", "paper")
-BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
-MODELS = ("global_fc", "global_tx", "modular_fc")
-# Wider / deeper Global FC students: global_fc_w{width}_d{depth} (see controllers.models).
+# Beside MODELS: wider / deeper Global FC students, global_fc_w{width}_d{depth} (see models.py).
 DTYPES = ("float64", "float32")
 DEVICES = ("cpu", "cuda", "auto")
 LOSSES = ("all", "actuators")
@@ -26,7 +26,7 @@ SAMPLINGS = ("pooled", "per_teacher")
 _WIDE = re.compile(r"^global_fc_w([1-9]\d{0,3})_d([1-8])$")
 
 
-class DistillConfigError(ValueError):
+class DistillConfigError(MorphdistillError, ValueError):
     """A config value, preset or TOML file that cannot be used; the message says why."""
 
 
@@ -86,7 +86,7 @@ class DistillConfig:
     """
 
     teachers: str = "all"
-    model: str = "global_fc"
+    model: str = DEFAULT_CONTROLLER
     episodes: int = 100
     max_decisions: int = 0
     train_fraction: float = 0.8
@@ -103,7 +103,7 @@ class DistillConfig:
     backend: str = DEFAULT_BACKEND
     assess_runs: int = 10
     ratio_offset: float = -10.0
-    recipe: str = "paper"
+    recipe: str = DEFAULT_RECIPE
     dtype: str = "float64"
     device: str = "cpu"
     loss: str = "all"

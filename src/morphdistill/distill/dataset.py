@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from morphdistill.distill.teachers import Teachers
+from morphdistill.errors import MorphdistillError
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -44,7 +45,7 @@ _WRITE_ROWS = 1 << 16  # rows per slice written to HDF5
 _EMPTY = np.array([1, 0, 0, 0, 0, 0, 0, 0], dtype=np.float64)
 
 
-class DatasetError(RuntimeError):
+class DatasetError(MorphdistillError, RuntimeError):
     """A dataset that cannot be collected or read; the message names the file or teacher."""
 
 

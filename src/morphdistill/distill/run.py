@@ -29,6 +29,7 @@ from morphdistill.distill.config import (
     versions,
 )
 from morphdistill.distill.train import DATASET_FILE, TrainResult, checkpoint_steps, train
+from morphdistill.errors import MorphdistillError
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -37,7 +38,7 @@ LOG_FILE = "log.txt"
 KIND = "distill"
 
 
-class DistillRunError(ValueError):
+class DistillRunError(MorphdistillError, ValueError):
     """A run folder that cannot be created, read or resumed; the message says what to do."""
 
 

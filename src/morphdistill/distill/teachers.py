@@ -30,10 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from morphdistill.errors import MorphdistillError
+
 _SPEC = re.compile(r"^(?:(all)|top:(\d+(?:\.\d+)?)%|(best|spread):(\d+))$")
 
 
-class TeacherError(ValueError):
+class TeacherError(MorphdistillError, ValueError):
     """A bad teacher spec, an empty selection or a map run that cannot be read."""
 
 

@@ -6,13 +6,19 @@ import argparse
 import json
 import sys
 
+from morphdistill.names import DEFAULT_TASK, TASKS
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `evaluate` subcommand."""
     from morphdistill import validation as V
 
     p = sub.add_parser("evaluate", help="evaluate a controller on bodies in a task")
-    p.add_argument("--task", default="walker", help="walker or bridgewalker (default: walker)")
+    p.add_argument(
+        "--task",
+        default=DEFAULT_TASK,
+        help=f"{' or '.join(TASKS)} (default: {DEFAULT_TASK})",
+    )
     p.add_argument(
         "--body",
         action="append",
@@ -61,19 +67,11 @@ def resolve_common(args: argparse.Namespace, bodies: list[str]):
     import numpy as np
 
     from morphdistill import bodies as B
-    from morphdistill.controllers import (
-        ControllerFileError,
-        UnknownControllerError,
-        init_params,
-        load_controller,
-    )
+    from morphdistill.controllers import init_params, load_controller
     from morphdistill.errors import UsageError
-    from morphdistill.sim import BACKENDS, DEFAULT_BACKEND, UnknownTaskError, get_task
+    from morphdistill.sim import BACKENDS, DEFAULT_BACKEND, get_task
 
-    try:
-        task = get_task(args.task)
-    except UnknownTaskError as exc:
-        raise UsageError(str(exc)) from None
+    task = get_task(args.task)  # UnknownTaskError: exit 2 with its one line
     backend = args.backend or DEFAULT_BACKEND
     if backend not in BACKENDS:
         raise UsageError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
@@ -81,19 +79,16 @@ def resolve_common(args: argparse.Namespace, bodies: list[str]):
         body_list = [B.resolve_body(b) for b in bodies]
     except B.InvalidBodyError as exc:
         raise UsageError(f"invalid body: {exc}") from None
-    try:
-        if args.controller == "random":
-            kind = args.kind or "global_fc"
-            params = init_params(kind, np.random.default_rng(args.seed))
-        else:
-            kind, params, _ = load_controller(args.controller)
-            if args.kind is not None and args.kind != kind:
-                raise UsageError(
-                    f"--kind {args.kind} conflicts with {args.controller}, which holds a {kind} "
-                    "controller (--kind is for --controller random)"
-                )
-    except (ControllerFileError, UnknownControllerError) as exc:
-        raise UsageError(str(exc)) from None
+    if args.controller == "random":
+        kind = args.kind or "global_fc"
+        params = init_params(kind, np.random.default_rng(args.seed))
+    else:
+        kind, params, _ = load_controller(args.controller)
+        if args.kind is not None and args.kind != kind:
+            raise UsageError(
+                f"--kind {args.kind} conflicts with {args.controller}, which holds a {kind} "
+                "controller (--kind is for --controller random)"
+            )
     return task, backend, body_list, kind, params
 
 

@@ -17,13 +17,15 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any, Protocol
 
+from morphdistill.errors import MorphdistillError
+from morphdistill.names import EXECUTORS
+
 log = logging.getLogger(__name__)
 
-EXECUTORS = ("serial", "process", "dask")
 DEFAULT_CONNECT_TIMEOUT = 10.0  # seconds to reach a Dask scheduler (`--connect-timeout`)
 
 
-class ExecutorError(RuntimeError):
+class ExecutorError(MorphdistillError, RuntimeError):
     """The executor itself failed (an unreachable or lost Dask scheduler); one line, says why."""
 
 

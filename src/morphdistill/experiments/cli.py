@@ -6,6 +6,8 @@ import argparse
 from contextlib import contextmanager
 from pathlib import Path
 
+from morphdistill.names import STUDY_PRESETS
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `unseen`, `study` and `reproduce`."""
@@ -47,11 +49,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _unseen(args: argparse.Namespace) -> int:
-    from morphdistill.controllers import ControllerFileError
-    from morphdistill.distill.teachers import TeacherError
     from morphdistill.errors import UsageError
     from morphdistill.evaluation import make_executor
-    from morphdistill.evaluation.executors import ExecutorError
     from morphdistill.experiments.unseen import run_unseen
     from morphdistill.validation import (
         check_new_folder,
@@ -101,7 +100,7 @@ def _unseen(args: argparse.Namespace) -> int:
                 executor=ex,
                 backend=args.backend,
             )
-    except (ControllerFileError, TeacherError, ValueError, ExecutorError) as exc:
+    except ValueError as exc:  # also a plain one from the inputs, not only our errors
         raise UsageError(str(exc)) from None
     p = s["p_ttest_greater"]
     mean = "n/a" if s["mean_ratio"] is None else f"{s['mean_ratio']:.3f}"
@@ -125,14 +124,12 @@ def _locked_out(out: Path, run_lock):
 
 # ---- study / reproduce ---------------------------------------------------------------------------
 
-_PRESETS = ("smoke", "demo", "laptop", "paper")
-
 
 def _study_options(p: argparse.ArgumentParser) -> None:
     from morphdistill import validation as V
 
     p.add_argument("--task", default=None, help="walker (default) or bridgewalker")
-    p.add_argument("--preset", default=None, choices=_PRESETS, help="budget (default smoke)")
+    p.add_argument("--preset", default=None, choices=STUDY_PRESETS, help="budget (default smoke)")
     p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
     V.add_executor_options(p)
     p.add_argument(
@@ -173,7 +170,7 @@ def _add_studies(sub: argparse._SubParsersAction) -> None:
 
 def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -> int:
     from morphdistill.errors import UsageError, reject_options_with_resume
-    from morphdistill.experiments.framework import StudyError, run_studies
+    from morphdistill.experiments.framework import run_studies
 
     if args.plan:
         return _print_plan(args, kind, names)
@@ -185,52 +182,45 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
         "address": args.address,
         "connect_timeout": getattr(args, "connect_timeout", None),
     }
-    try:
-        if args.resume:
-            reject_options_with_resume(
-                args, ("task", "preset", "seed", "map"), "--executor/--workers/--address"
-            )
-            if kind == "study" and args.name is not None:
-                raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
-            run_studies(args.resume, resume=True, executor=ex)
-            root = args.resume
-        else:
-            run_studies(
-                args.out,
-                names,
-                kind=kind,
-                preset=args.preset or "smoke",
-                task=args.task or (None if args.map else "walker"),
-                seed=0 if args.seed is None else args.seed,
-                executor=ex,
-                map_run=args.map,
-            )
-            root = args.out
-    except StudyError as exc:
-        raise UsageError(str(exc)) from None
+    if args.resume:
+        reject_options_with_resume(
+            args, ("task", "preset", "seed", "map"), "--executor/--workers/--address"
+        )
+        if kind == "study" and args.name is not None:
+            raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
+        run_studies(args.resume, resume=True, executor=ex)
+        root = args.resume
+    else:
+        run_studies(
+            args.out,
+            names,
+            kind=kind,
+            preset=args.preset or "smoke",
+            task=args.task or (None if args.map else "walker"),
+            seed=0 if args.seed is None else args.seed,
+            executor=ex,
+            map_run=args.map,
+        )
+        root = args.out
     print(f"{root}: done; `morphdistill report {root}` writes the page")
     return 0
 
 
 def _print_plan(args: argparse.Namespace, kind: str, names: list[str] | None) -> int:
     from morphdistill.errors import UsageError
-    from morphdistill.experiments.framework import StudyError
     from morphdistill.experiments.plan import format_plan, make_plan
 
     if args.out is not None or args.resume is not None:
         raise UsageError(f"{kind} --plan runs nothing: drop --out / --resume")
     preset, task = args.preset or "smoke", args.task or "walker"
-    try:
-        rows = make_plan(
-            list(names or []),
-            kind=kind,
-            preset=preset,
-            task=task,
-            seed=0 if args.seed is None else args.seed,
-            map_run=args.map,
-        )
-    except StudyError as exc:
-        raise UsageError(str(exc)) from None
+    rows = make_plan(
+        list(names or []),
+        kind=kind,
+        preset=preset,
+        task=task,
+        seed=0 if args.seed is None else args.seed,
+        map_run=args.map,
+    )
     print(format_plan(rows, preset, task))
     return 0
 

@@ -34,19 +34,20 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from morphdistill.errors import UsageError
+from morphdistill.errors import MorphdistillError, UsageError
 from morphdistill.fileio import atomic_write_text
+from morphdistill.names import STUDY_PRESETS
 
 CONFIG_FILE = "config.json"
 STAGES_FILE = "stages.jsonl"
 STUDY_FILE = "study.json"
 STATS_FILE = "stats.json"
 COMMANDS_FILE = "commands.txt"
-PRESETS = ("smoke", "demo", "laptop", "paper")
+PRESETS = STUDY_PRESETS
 STAGE_OVERHEAD = 2.0  # cost units (about CPU seconds) every stage pays: imports, files, pools
 
 
-class StudyError(ValueError):
+class StudyError(MorphdistillError, ValueError):
     """A study run that cannot be created or resumed; the message says what to do."""
 
 
@@ -365,39 +366,6 @@ def _check_map(run: Path, task: str | None) -> tuple[Path, str]:
     return run.resolve(), cfg.task
 
 
-def _stage_errors() -> tuple[type[BaseException], ...]:
-    """The libraries' errors about their inputs (a selection larger than the map, an unreachable
-    scheduler, ...): a stage that hits one stops the run with a one-line message."""
-    from morphdistill.controllers import ControllerFileError
-    from morphdistill.distill.config import DistillConfigError
-    from morphdistill.distill.dataset import DatasetError
-    from morphdistill.distill.run import DistillRunError
-    from morphdistill.distill.teachers import TeacherError
-    from morphdistill.distill.train import TrainError
-    from morphdistill.evaluation.executors import ExecutorError
-    from morphdistill.search.config import ConfigError
-    from morphdistill.search.runfolder import RunError
-
-    errors: list[type[BaseException]] = [
-        ControllerFileError,
-        DistillConfigError,
-        DatasetError,
-        DistillRunError,
-        TeacherError,
-        TrainError,
-        ExecutorError,
-        ConfigError,
-        RunError,
-    ]
-    try:
-        from morphdistill.rl import TD3ConfigError, TD3RunError
-
-        errors += [TD3ConfigError, TD3RunError]
-    except ImportError:  # pragma: no cover - rl is part of the package
-        pass
-    return tuple(errors)
-
-
 def _write_stages(root: Path, records: list[dict]) -> None:
     atomic_write_text(root / STAGES_FILE, "".join(json.dumps(r) + "\n" for r in records))
 
@@ -576,7 +544,9 @@ def run_studies(
             t0 = time.monotonic()
             try:
                 result = stage.run(ctx)
-            except _stage_errors() as exc:
+            except (StudyError, UsageError):
+                raise  # already names the run and the fix
+            except MorphdistillError as exc:  # a library's error about its input or its run
                 raise StudyError(
                     f"stage {stage.name}: {exc}; the finished stages are kept: fix the cause and "
                     f"continue with --resume {root}"

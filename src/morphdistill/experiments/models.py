@@ -12,6 +12,7 @@ from morphdistill.experiments import shared as S
 from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.paper import figure_entry, paper_compare
+from morphdistill.names import CONTROLLER_KINDS
 
 NAME = "models"
 FIGURES = (8,)
@@ -23,7 +24,7 @@ def _spec(ctx: Context) -> str:
 
 
 def _models(ctx: Context) -> list[str]:
-    return list(ctx.settings(NAME).get("models", ["global_fc", "global_tx", "modular_fc"]))
+    return list(ctx.settings(NAME).get("models", list(CONTROLLER_KINDS)))
 
 
 def stages(ctx: Context) -> list[Stage]:

@@ -14,6 +14,7 @@ from morphdistill.experiments import shared as S
 from morphdistill.experiments import verdicts as V
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.paper import figure_entry, paper_compare
+from morphdistill.names import CONTROLLER_KINDS
 
 NAME = "scaling"
 FIGURES = (9,)
@@ -22,9 +23,7 @@ _LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Mod
 
 def _grid(ctx: Context) -> tuple[list[int], list[str]]:
     s = ctx.settings(NAME)
-    return list(s.get("percents", [10, 40, 75, 100])), list(
-        s.get("models", ["global_fc", "global_tx", "modular_fc"])
-    )
+    return list(s.get("percents", [10, 40, 75, 100])), list(s.get("models", list(CONTROLLER_KINDS)))
 
 
 def _remedies(ctx: Context) -> dict[str, dict[str, Any]]:

@@ -32,10 +32,11 @@ import numpy as np
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.shared import map_stage, student_stage
 from morphdistill.fileio import atomic_write_text
+from morphdistill.names import CONTROLLER_KINDS
 
 NAME = "unseen"
 FIGURES = (10, 11)
-MODELS = ("global_fc", "global_tx", "modular_fc")
+MODELS = CONTROLLER_KINDS
 MODEL_LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Modular FC"}
 BASELINE = "closest"
 

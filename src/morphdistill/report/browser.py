@@ -13,6 +13,8 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from morphdistill.errors import MorphdistillError
+
 # Flags that work as root in a container without a GPU or network.
 CHROMIUM_FLAGS = (
     "--no-sandbox",
@@ -30,7 +32,7 @@ _DECODE_ALL = """async () => Promise.all([...document.images].map(img => img.dec
     e => ({src: img.src.slice(0, 40), ok: false, width: 0, error: String(e)}))))"""
 
 
-class BrowserUnavailable(RuntimeError):
+class BrowserUnavailable(MorphdistillError, RuntimeError):
     """No Chromium or no playwright here; the message says how to install them."""
 
 

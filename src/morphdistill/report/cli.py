@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from morphdistill.names import DEFAULT_TASK, TASKS
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `render` and `report` subcommands."""
@@ -34,7 +36,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
-    p.add_argument("--task", default="walker", help="walker (default) or bridgewalker")
+    p.add_argument(
+        "--task",
+        default=DEFAULT_TASK,
+        help=f"{' or '.join(TASKS)} (default: {DEFAULT_TASK})",
+    )
     p.add_argument("--body", required=True, help="a body name or text form")
     p.add_argument("--controller", default="random", help="'random' or a controller .npz file")
     p.add_argument(
@@ -69,7 +75,6 @@ def _report(args: argparse.Namespace) -> int:
     from morphdistill.errors import UsageError
     from morphdistill.report.html import build_report
     from morphdistill.report.paper_page import build_paper_report, is_study_run
-    from morphdistill.search.runner import RunError
 
     if args.gifs < 0:
         raise UsageError(f"--gifs must be an integer >= 0; got {args.gifs}")
@@ -112,7 +117,7 @@ def _report(args: argparse.Namespace) -> int:
                 print(args.markdown)
         else:
             path = build_report(args.runs, out, gifs=args.gifs)
-    except (FileNotFoundError, RunError) as exc:
+    except FileNotFoundError as exc:  # its one line, not the OSError form
         raise UsageError(str(exc)) from None
     print(path)
     return 0

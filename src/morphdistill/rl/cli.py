@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from morphdistill.names import RUN_PRESETS
+
 # Options that define a run; with --resume the run's own config is used instead.
 _RUN_OPTIONS = (
     "task",
@@ -42,7 +44,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--preset",
         default=None,
-        choices=("smoke", "demo", "paper"),
+        choices=RUN_PRESETS,
         help="budget preset (default paper: CleanRL's defaults, 1e6 steps)",
     )
     p.add_argument(
@@ -104,14 +106,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.set_defaults(func=_plot_td3)
 
 
-def _errors():
-    from morphdistill.rl.config import TD3ConfigError
-    from morphdistill.rl.plots import CurveError
-    from morphdistill.rl.run import TD3RunError
-
-    return (TD3ConfigError, TD3RunError, CurveError)
-
-
 def _one_engine_thread() -> None:
     """NUMBA_NUM_THREADS=1 unless the user set it, before numba loads (see rl.run: numba's
     OpenMP threads spin after every engine call and take the core torch trains on; setting the
@@ -133,32 +127,29 @@ def _train_td3(args: argparse.Namespace) -> int:
 
     progress = not args.no_progress
     _one_engine_thread()
-    try:
-        if args.resume:
-            reject_options_with_resume(args, _RUN_OPTIONS, "--steps and --no-progress")
-            from morphdistill.validation import check_run_folder
+    if args.resume:
+        reject_options_with_resume(args, _RUN_OPTIONS, "--steps and --no-progress")
+        from morphdistill.validation import check_run_folder
 
-            check_run_folder(args.resume, "--resume")
-            res = resume_td3(args.resume, steps=args.steps, progress=progress)
-        else:
-            if not args.body:
-                raise UsageError("train-td3: give at least one --body (a name or text form)")
-            from morphdistill.validation import check_new_folder, check_writable
+        check_run_folder(args.resume, "--resume")
+        res = resume_td3(args.resume, steps=args.steps, progress=progress)
+    else:
+        if not args.body:
+            raise UsageError("train-td3: give at least one --body (a name or text form)")
+        from morphdistill.validation import check_new_folder, check_writable
 
-            check_new_folder(args.out, "--out")
-            check_writable(args.out, "--out", folder=True)
-            overrides = {
-                "steps": args.steps,
-                "seed": args.seed,
-                "eval_every": args.eval_every,
-                "learning_starts": args.learning_starts,
-                "max_decisions": args.max_decisions,
-                "backend": args.backend,
-            }
-            cfg = build_td3_config(args.preset or "paper", args.config, overrides)
-            res = run_td3(args.out, args.task or "walker", args.body, cfg, progress=progress)
-    except _errors() as exc:
-        raise UsageError(str(exc)) from None
+        check_new_folder(args.out, "--out")
+        check_writable(args.out, "--out", folder=True)
+        overrides = {
+            "steps": args.steps,
+            "seed": args.seed,
+            "eval_every": args.eval_every,
+            "learning_starts": args.learning_starts,
+            "max_decisions": args.max_decisions,
+            "backend": args.backend,
+        }
+        cfg = build_td3_config(args.preset or "paper", args.config, overrides)
+        res = run_td3(args.out, args.task or "walker", args.body, cfg, progress=progress)
     fit = ", ".join(
         f"{b} {'failed' if f is None else format(f, '.4g')}" for b, f in res.fitness.items()
     )
@@ -167,15 +158,11 @@ def _train_td3(args: argparse.Namespace) -> int:
 
 
 def _plot_td3(args: argparse.Namespace) -> int:
-    from morphdistill.errors import UsageError
     from morphdistill.validation import check_new_file
 
     check_new_file(args.out, "--out", (".png", ".pdf", ".svg"))
     from morphdistill.rl.plots import plot_td3_curves
 
-    try:
-        path = plot_td3_curves(args.runs, args.out, x=args.x)
-    except _errors() as exc:
-        raise UsageError(str(exc)) from None
+    path = plot_td3_curves(args.runs, args.out, x=args.x)
     print(path)
     return 0

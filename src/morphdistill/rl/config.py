@@ -10,13 +10,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-PRESETS = ("smoke", "demo", "paper")
-BACKENDS = ("evogym", "engine")  # as morphdistill.sim.BACKENDS (not imported: it pulls in numpy)
+from morphdistill.errors import MorphdistillError
+from morphdistill.names import BACKENDS, DEFAULT_BACKEND
+from morphdistill.names import RUN_PRESETS as PRESETS
+
 BUDGETS = ("per_body", "total")
 PRESET_FILE = "td3.toml"
 
 
-class TD3ConfigError(ValueError):
+class TD3ConfigError(MorphdistillError, ValueError):
     """A config value, preset or TOML file that cannot be used; the message says why."""
 
 
@@ -81,7 +83,7 @@ class TD3Config:
     keep_checkpoints: int = 2
     torch_threads: int = 1
     seed: int = 0
-    backend: str = "engine"
+    backend: str = DEFAULT_BACKEND
 
     def __post_init__(self) -> None:
         for name in (

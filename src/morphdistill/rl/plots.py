@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
+from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import read_jsonl
 
 METRICS_FILE = "metrics.jsonl"
 X_AXES = ("step", "body_steps")
 
 
-class CurveError(ValueError):
+class CurveError(MorphdistillError, ValueError):
     """Run folders whose curves cannot be read or combined; the message says which."""
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from morphdistill.names import RUN_PRESETS
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `explore`, `evolve` and `archive`."""
@@ -75,7 +77,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--preset",
         default=None,
-        choices=("smoke", "demo", "paper"),
+        choices=RUN_PRESETS,
         help="budget preset (default paper)",
     )
     p.add_argument(
@@ -164,9 +166,8 @@ def _overrides(args: argparse.Namespace, kind: str) -> dict:
 
 def _run(args: argparse.Namespace, kind: str) -> int:
     from morphdistill.errors import UsageError, reject_options_with_resume
-    from morphdistill.evaluation.executors import ExecutorError
-    from morphdistill.search.config import ConfigError, EvolveConfig, ExploreConfig, build_config
-    from morphdistill.search.runner import RunError, run_search
+    from morphdistill.search.config import EvolveConfig, ExploreConfig, build_config
+    from morphdistill.search.runner import run_search
     from morphdistill.validation import check_new_folder, check_writable
 
     if (args.out is None) == (args.resume is None):
@@ -175,36 +176,30 @@ def _run(args: argparse.Namespace, kind: str) -> int:
         check_new_folder(args.out, "--out")
         check_writable(args.out, "--out", folder=True)
     cfg = None
+    if args.resume:
+        reject_options_with_resume(
+            args, _RUN_OPTIONS, "--generations, the executor options and --no-progress"
+        )
+    else:
+        from morphdistill.sim import get_task
+
+        cls = ExploreConfig if kind == "explore" else EvolveConfig
+        cfg = build_config(cls, args.preset or "paper", args.config, _overrides(args, kind))
+        get_task(cfg.task)  # UnknownTaskError: exit 2 with its one line
+        if kind == "evolve":
+            _check_bodies(cfg.bodies)
+    import logging
+    import sys
+
+    # warnings and errors (a corrupt checkpoint, failed evaluations) also reach the terminal
+    echo = logging.StreamHandler(sys.stderr)
+    echo.setLevel(logging.WARNING)
+    echo.setFormatter(logging.Formatter("morphdistill: %(message)s"))
+    logging.getLogger("morphdistill.search").addHandler(echo)
     try:
-        if args.resume:
-            reject_options_with_resume(
-                args, _RUN_OPTIONS, "--generations, the executor options and --no-progress"
-            )
-        else:
-            from morphdistill.sim import UnknownTaskError, get_task
-
-            cls = ExploreConfig if kind == "explore" else EvolveConfig
-            cfg = build_config(cls, args.preset or "paper", args.config, _overrides(args, kind))
-            try:
-                get_task(cfg.task)
-            except UnknownTaskError as exc:
-                raise UsageError(str(exc)) from None
-            if kind == "evolve":
-                _check_bodies(cfg.bodies)
-        import logging
-        import sys
-
-        # warnings and errors (a corrupt checkpoint, failed evaluations) also reach the terminal
-        echo = logging.StreamHandler(sys.stderr)
-        echo.setLevel(logging.WARNING)
-        echo.setFormatter(logging.Formatter("morphdistill: %(message)s"))
-        logging.getLogger("morphdistill.search").addHandler(echo)
-        try:
-            result = _call_run(run_search, kind, args, cfg)
-        finally:
-            logging.getLogger("morphdistill.search").removeHandler(echo)
-    except (ConfigError, RunError, ExecutorError) as exc:
-        raise UsageError(str(exc)) from None
+        result = _call_run(run_search, kind, args, cfg)
+    finally:
+        logging.getLogger("morphdistill.search").removeHandler(echo)
     _summary(kind, result)
     return 0
 

@@ -14,13 +14,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
-from morphdistill.sim.backend import DEFAULT_BACKEND
+from morphdistill.errors import MorphdistillError
+from morphdistill.names import DEFAULT_BACKEND, DEFAULT_CONTROLLER, DEFAULT_TASK
+from morphdistill.names import RUN_PRESETS as PRESETS
 
-PRESETS = ("smoke", "demo", "paper")
 JOINT = ("min", "mean", "max")
 
 
-class ConfigError(ValueError):
+class ConfigError(MorphdistillError, ValueError):
     """A config, preset or TOML file that cannot be used; the message says why."""
 
 
@@ -46,7 +47,7 @@ class ExploreConfig:
         keep_checkpoints: how many recent checkpoints to keep.
     """
 
-    task: str = "walker"
+    task: str = DEFAULT_TASK
     generations: int = 20000
     seed: int = 0
     repeats: int = 5
@@ -56,7 +57,7 @@ class ExploreConfig:
     body_mutation_prob: float = 0.5
     sigma: float = 0.1
     voxel_mutation_rate: float = 0.1
-    controller: str = "global_fc"
+    controller: str = DEFAULT_CONTROLLER
     backend: str = DEFAULT_BACKEND
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
@@ -95,7 +96,7 @@ class EvolveConfig:
         keep_checkpoints: how many recent checkpoints to keep.
     """
 
-    task: str = "walker"
+    task: str = DEFAULT_TASK
     bodies: tuple[str, ...] = ("biped",)
     joint: str = "min"
     generations: int = 300
@@ -105,7 +106,7 @@ class EvolveConfig:
     population: int = 16
     n_random: int = 1
     sigma: float = 0.1
-    controller: str = "global_fc"
+    controller: str = DEFAULT_CONTROLLER
     init_params: str = ""
     backend: str = DEFAULT_BACKEND
     checkpoint_every: int = 10

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import read_run_doc
 from morphdistill.search.config import (
     ConfigError,
@@ -19,7 +20,7 @@ LOG_FILE = "log.txt"
 CKPT_DIR = "checkpoints"
 
 
-class RunError(ValueError):
+class RunError(MorphdistillError, ValueError):
     """A run folder that cannot be created or resumed; the message says what to do."""
 
 

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from morphdistill.names import BACKENDS, DEFAULT_BACKEND
 from morphdistill.sim.physics import BackendUnavailableError, PhysicsBatch, StepResult
 
 __all__ = [
@@ -21,11 +22,6 @@ __all__ = [
     "StepResult",
     "make_batch",
 ]
-
-BACKENDS = ("evogym", "engine")
-# The batched port, proven equal to evogym by the parity suite (tests/sim/engine, docs/engine.md);
-# evogym stays the reference, one `--backend evogym` away.
-DEFAULT_BACKEND = "engine"
 
 
 def make_batch(backend: str, env_id: str, bodies: Sequence[np.ndarray]) -> PhysicsBatch:

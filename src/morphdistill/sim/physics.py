@@ -10,6 +10,8 @@ from typing import Protocol
 
 import numpy as np
 
+from morphdistill.errors import MorphdistillError
+
 
 @dataclass
 class StepResult:
@@ -49,5 +51,5 @@ class PhysicsBatch(Protocol):
         """Free resources."""
 
 
-class BackendUnavailableError(RuntimeError):
+class BackendUnavailableError(MorphdistillError, RuntimeError):
     """The backend's compiled part is not installed."""

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from morphdistill.errors import MorphdistillError
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -67,7 +69,7 @@ _ALIASES = {
 }
 
 
-class UnknownTaskError(ValueError):
+class UnknownTaskError(MorphdistillError, ValueError):
     """A task name that is not registered."""
 
 
