@@ -445,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
         log.info("%s: %s", name, rows[-1])
         _write_summary(out, rows, timing, args)
     for name in [n for n in args.unseen.split(",") if n]:
-        from morphdistill.experiments.unseen import run_unseen
+        from morphdistill.distill.unseen import run_unseen
 
         target = remedy_folder(out, name) / "unseen"
         if (target / "unseen.json").exists():

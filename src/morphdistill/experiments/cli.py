@@ -49,9 +49,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _unseen(args: argparse.Namespace) -> int:
+    from morphdistill.distill.unseen import run_unseen
     from morphdistill.errors import UsageError
     from morphdistill.evaluation import make_executor
-    from morphdistill.experiments.unseen import run_unseen
     from morphdistill.validation import (
         check_new_folder,
         check_writable,

@@ -73,7 +73,7 @@ def bodies_stage(ctx: Context) -> Stage:
     def run(c: Context) -> dict[str, Any]:
         from morphdistill import bodies as B
         from morphdistill.distill.teachers import load_map
-        from morphdistill.experiments.unseen import unseen_bodies
+        from morphdistill.distill.unseen import unseen_bodies
 
         elites = load_map(c.map_dir)
         rng = np.random.default_rng(np.random.SeedSequence(c.seed, spawn_key=(0,)))
@@ -301,8 +301,8 @@ def _gifs(ctx: Context, doc, k: int, out: Path) -> list[str]:
     from morphdistill import bodies as B
     from morphdistill.controllers import load_controller
     from morphdistill.distill.teachers import load_map
-    from morphdistill.report.robots import episode_gif  # drawing only, not the page
     from morphdistill.sim import get_task
+    from morphdistill.viz.robots import episode_gif
 
     s = settings(ctx)
     idx = [i for i, b in enumerate(doc["bodies"]) if b["pair"] == k]

@@ -157,9 +157,9 @@ def _render(args: argparse.Namespace) -> int:
     from morphdistill.evaluation.cli import resolve_common
     from morphdistill.evaluation.evaluate import item_seed
     from morphdistill.evaluation.policies import make_policy
-    from morphdistill.report.gif import save_gif
     from morphdistill.sim import rollout
     from morphdistill.validation import check_new_file, check_writable, max_decisions_arg
+    from morphdistill.viz.gif import save_gif
 
     check_new_file(args.out, "--out", (".gif",))
     check_writable(args.out, "--out")

@@ -56,8 +56,8 @@ def _figure(path: Path, caption: str) -> str:
 def _elite_gifs(run: Path, table: dict, cfg, n: int, gif_dir: Path) -> list[tuple[Path, str]]:
     from morphdistill.evaluation.evaluate import item_seed
     from morphdistill.evaluation.policies import make_policy
-    from morphdistill.report.gif import save_gif
     from morphdistill.sim import get_task, rollout
+    from morphdistill.viz.gif import save_gif
 
     task = get_task(cfg.task)
     out = []
