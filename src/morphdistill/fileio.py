@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import errno
 import json
+import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -126,3 +127,55 @@ def read_run_doc(
     if doc["kind"] not in kinds:
         raise error(f"{run} is a {doc['kind']!r} run, not {what} (`{command}`)")
     return doc, path
+
+
+def load_newest_checkpoint(
+    found: Sequence[Path],
+    read: Callable[[Path], Any],
+    *,
+    error: type[Exception],
+    log: logging.Logger,
+    accept: Callable[[Any], None] | None = None,
+    quarantine: bool = True,
+) -> tuple[Any, Path] | None:
+    """The newest checkpoint that reads and fits, as (what `read` returned, its path); None if
+    `found` is empty. The one fallback of every run kind (search, distill, TD3).
+
+    Args:
+        found: checkpoint files or folders, oldest first.
+        read: reads one; raises `error` (its message names the file) when it cannot.
+        error: the run kind's error; raised when there are checkpoints but none is good.
+        log: where each bad checkpoint is named.
+        accept: may raise (any exception) to reject a checkpoint that reads but does not fit the
+            run (shapes, counts, NaN or infinite values); it is then treated like a corrupt one.
+        quarantine: rename each bad one `*.corrupt` (a resume: kept for inspection, never
+            overwritten by the resumed run); read-only views pass False.
+    """
+    errors = []
+    for path in reversed(found):
+        try:
+            value = read(path)
+            if accept is not None:
+                try:
+                    accept(value)
+                except Exception as exc:
+                    raise error(
+                        f"checkpoint {path} does not fit this run ({type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:200]})"
+                    ) from None
+        except error as exc:
+            log.error("%s; falling back to the previous checkpoint", exc)
+            errors.append(str(exc))
+            if quarantine:
+                bad = path.with_name(path.name + ".corrupt")
+                n = 1
+                while bad.exists():  # an earlier quarantined one keeps its name
+                    n += 1
+                    bad = path.with_name(f"{path.name}.corrupt-{n}")
+                os.replace(path, bad)
+                log.error("kept the unreadable file as %s", bad)
+            continue
+        return value, path
+    if errors:
+        raise error("no readable checkpoint: " + "; ".join(errors))
+    return None

@@ -34,7 +34,13 @@ import numpy as np
 
 from morphdistill.distill.config import DistillConfig
 from morphdistill.distill.dataset import StudentData, load_dataset
-from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl, save_figure
+from morphdistill.fileio import (
+    atomic_write_bytes,
+    atomic_write_text,
+    load_newest_checkpoint,
+    read_jsonl,
+    save_figure,
+)
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -380,35 +386,44 @@ def checkpoint_steps(run: Path) -> list[int]:
 
 
 def load_latest_checkpoint(run: Path, accept=None) -> dict | None:
-    """The newest readable checkpoint's state, or None if there is none.
+    """The newest good checkpoint's state, or None if there is none.
 
-    An unreadable one is logged by name, renamed `*.corrupt` (kept) and the previous one is tried.
+    One that does not load is named, renamed `*.corrupt` (kept) and the previous one is tried.
     `accept(state)` may raise to reject one that reads but does not fit the run (tensor shapes,
-    optimizer groups): it is treated exactly like a corrupt one.
+    optimizer groups, NaN or infinite values): it is treated exactly like a corrupt one.
+
+    Raises:
+        TrainError: there are checkpoints but none is good (all are renamed `*.corrupt`).
     """
+    steps = checkpoint_steps(run)
+    try:
+        found = load_newest_checkpoint(
+            [checkpoint_path(run, s) for s in steps],
+            _read_checkpoint,
+            error=TrainError,
+            log=log,
+            accept=accept,
+        )
+    except TrainError as exc:
+        raise TrainError(
+            f"{exc}. The unreadable files were renamed *.corrupt; run --resume again to start "
+            "over from step 0"
+        ) from None
+    return None if found is None else found[0]
+
+
+def _read_checkpoint(path: Path) -> dict:
     import torch
 
-    folder = Path(run) / CKPT_DIR
-    if not folder.is_dir():
-        return None
-    for path in sorted((p for p in folder.iterdir() if _CKPT.match(p.name)), reverse=True):
-        try:
-            state = torch.load(path, weights_only=True, map_location="cpu")
-            if state.get("format") != CKPT_FORMAT or state["step"] != int(
-                _CKPT.match(path.name).group(1)
-            ):
-                raise ValueError("not a distillation checkpoint of this step")
-            if accept is not None:
-                accept(state)
-            return state
-        except Exception as exc:  # any unreadable file: report it, keep it, fall back
-            log.warning(
-                "checkpoint %s is truncated or corrupt (%s); falling back to the previous one",
-                path,
-                exc,
-            )
-            path.rename(path.with_name(path.name + ".corrupt"))
-    return None
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as exc:  # torch raises many kinds on a damaged file (zip, pickle, EOF)
+        raise TrainError(f"checkpoint {path} is truncated or corrupt ({exc})") from None
+    if not isinstance(state, dict) or state.get("format") != CKPT_FORMAT:
+        raise TrainError(f"checkpoint {path} is not a distillation checkpoint ({CKPT_FORMAT})")
+    if state.get("step") != int(_CKPT.match(path.name).group(1)):
+        raise TrainError(f"checkpoint {path} holds step {state.get('step')!r}, not its name's")
+    return state
 
 
 def _fits(model, optimizer):
@@ -419,6 +434,9 @@ def _fits(model, optimizer):
 
         trial = copy.deepcopy(model)
         trial.load_state_dict(state["model"])  # strict: names and shapes
+        for name, tensor in state["model"].items():
+            if tensor.is_floating_point() and not bool(tensor.isfinite().all()):
+                raise ValueError(f"model tensor {name} holds NaN or infinite values")
         opt = type(optimizer)(trial.parameters(), **optimizer.defaults)
         opt.load_state_dict(state["optimizer"])  # group and parameter counts
         for param in trial.parameters():  # Adam's moments must match their parameter
@@ -429,9 +447,12 @@ def _fits(model, optimizer):
                         f"optimizer {name} has shape {tuple(moments[name].shape)} for a "
                         f"parameter of shape {tuple(param.shape)}"
                     )
+                if name in moments and not bool(moments[name].isfinite().all()):
+                    raise ValueError(f"optimizer {name} holds NaN or infinite values")
         np.random.default_rng(0).bit_generator.state = json.loads(state["rng"])
-        int(state["step"]), float(state["loss_sum"]), int(state["loss_count"])
-        float(state["wall_time"])
+        int(state["step"]), int(state["loss_count"]), float(state["wall_time"])
+        if not math.isfinite(float(state["loss_sum"])):
+            raise ValueError(f"loss_sum is {state['loss_sum']!r}; expected a finite number")
 
     return check
 

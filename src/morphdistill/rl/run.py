@@ -35,7 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl, read_run_doc
+from morphdistill.fileio import (
+    atomic_write_bytes,
+    atomic_write_text,
+    load_newest_checkpoint,
+    read_jsonl,
+    read_run_doc,
+)
 from morphdistill.rl.config import (
     TD3Config,
     TD3ConfigError,
@@ -223,23 +229,46 @@ def _save_checkpoint(run: Path, model, env, meta: dict[str, Any], keep: int) -> 
     return final
 
 
-def _load_checkpoint(path: Path, env, cfg: TD3Config):
-    """(model, run meta, physics restored?) from a checkpoint folder."""
+def _read_checkpoint(path: Path, env) -> tuple[Any, dict, dict]:
+    """(SB3 model, state.npz arrays, header) of a checkpoint folder; TD3RunError if unreadable."""
     import zipfile
 
     from stable_baselines3 import TD3
 
-    from morphdistill.rl.agent import load_buffer_arrays, set_rng_state
-
     try:
         with np.load(path / "state.npz", allow_pickle=False) as z:
-            members = {k: z[k] for k in z.files}
+            members = {k: z[k] for k in z.files}  # reads every member: CRC checked
         header = json.loads(bytes(members.pop("__meta__")).decode())
         if header.get("format") != CKPT_FORMAT:
             raise ValueError(f"format {header.get('format')!r}, expected {CKPT_FORMAT}")
-        model = TD3.load(path / "model.zip", env=env, device="cpu", force_reset=False)
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        raise TD3RunError(f"checkpoint {path} is unreadable ({exc})") from None
+        raise TD3RunError(f"checkpoint {path} is truncated or corrupt ({exc})") from None
+    try:
+        model = TD3.load(path / "model.zip", env=env, device="cpu", force_reset=False)
+    except Exception as exc:  # SB3 raises many kinds on a damaged archive (zip, pickle, torch)
+        raise TD3RunError(
+            f"checkpoint {path} is truncated or corrupt (model.zip: {type(exc).__name__}: {exc})"
+        ) from None
+    return model, members, header
+
+
+def _restore(path: Path, env, model, members: dict, header: dict) -> bool:
+    """Check a checkpoint's content and restore the replay buffer, the environments and the
+    random generators from it; raises (any exception) when it does not fit the run. Returns
+    whether the physics of the episodes in progress was restored."""
+    from morphdistill.rl.agent import load_buffer_arrays, set_rng_state
+
+    step = int(_CKPT.match(path.name).group(1))
+    if header.get("step") != step or int(model.num_timesteps) != step:
+        raise ValueError(
+            f"holds step {header.get('step')!r} (model: {model.num_timesteps}), not {step}"
+        )
+    for name, tensor in model.policy.state_dict().items():
+        if tensor.is_floating_point() and not bool(tensor.isfinite().all()):
+            raise ValueError(f"model.zip tensor {name} holds NaN or infinite values")
+    for name, a in members.items():  # the replay buffer and the observations in progress
+        if name.startswith(("buf_", "env_")) and a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise ValueError(f"state.npz array {name} holds NaN or infinite values")
     load_buffer_arrays(
         model.replay_buffer,
         {k[4:]: v for k, v in members.items() if k.startswith("buf_")},
@@ -250,12 +279,43 @@ def _load_checkpoint(path: Path, env, cfg: TD3Config):
         env_state[k] = members[f"env_{k}"]
     if header["physics"]:
         env_state["sim"] = {k: members[f"sim_{k}"] for k in header["physics"]}
-    physics = env.load_state_dict(env_state)
+    physics = env.load_state_dict(env_state)  # a rejected checkpoint's is overwritten by the next
     if not physics:
         # evogym: the episodes in progress cannot be restored; SB3 resets the env (new episodes).
         model._last_obs = None
     set_rng_state(model, header["rng"], members)
-    return model, header["run"], physics
+    return physics
+
+
+def _load_checkpoint(run: Path, env) -> tuple[Any, dict, bool, Path] | None:
+    """(model, run meta, physics restored?, folder) of the newest good checkpoint, or None.
+
+    One that does not load (a damaged model.zip or state.npz) or does not fit the run is named,
+    renamed `*.corrupt` (kept) and the previous one is tried.
+    """
+    restored: dict[Path, bool] = {}
+
+    def accept(read: tuple[Path, Any, dict, dict]) -> None:
+        path, model, members, header = read
+        restored[path] = _restore(path, env, model, members, header)
+
+    try:
+        found = load_newest_checkpoint(
+            [p for _, p in list_checkpoints(run)],
+            lambda path: (path, *_read_checkpoint(path, env)),
+            error=TD3RunError,
+            log=log,
+            accept=accept,
+        )
+    except TD3RunError as exc:
+        raise TD3RunError(
+            f"{exc}. The unreadable files were renamed *.corrupt; run --resume again to start "
+            "over from step 0"
+        ) from None
+    if found is None:
+        return None
+    (_, model, _, header), path = found
+    return model, header["run"], restored[path], path
 
 
 # ---------------------------------------------------------------------- evaluation
@@ -383,11 +443,11 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
         max_decisions=cfg.max_decisions or None,
     )
     try:
-        ckpts = list_checkpoints(run) if resume else []
+        found = _load_checkpoint(run, env) if resume else None
         metrics = run / METRICS_FILE
-        if ckpts:
-            step0, path = ckpts[-1]
-            model, meta, physics = _load_checkpoint(path, env, cfg)
+        if found is not None:
+            model, meta, physics, path = found
+            step0 = int(model.num_timesteps)
             wall0, n_evals = float(meta["wall_time"]), int(meta["n_evals"])
             kept = [r for r in read_jsonl(metrics) if r.get("step", -1) <= step0]
             atomic_write_text(metrics, "".join(json.dumps(r) + "\n" for r in kept))

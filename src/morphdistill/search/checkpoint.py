@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 import zipfile
 from collections.abc import Callable
@@ -20,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from morphdistill.fileio import atomic_write_bytes
+from morphdistill.fileio import atomic_write_bytes, load_newest_checkpoint
 
 FORMAT = "morphdistill.search.checkpoint/1"
 _NAME = re.compile(r"^ckpt-(\d{8})\.npz$")
@@ -133,31 +132,18 @@ def load_latest(
     Raises:
         CheckpointError: there are checkpoints but none is readable.
     """
-    found = list_checkpoints(folder)
-    errors = []
-    for _, path in reversed(found):
-        try:
-            state, meta = read_checkpoint(path)
-            if accept is not None:
-                try:
-                    accept(state)
-                except Exception as exc:
-                    raise CheckpointError(
-                        f"checkpoint {path} does not fit this run ({type(exc).__name__}: "
-                        f"{' '.join(str(exc).split())[:200]})"
-                    ) from None
-        except CheckpointError as exc:
-            log.error("%s; falling back to the previous checkpoint", exc)
-            errors.append(str(exc))
-            if quarantine:
-                bad = path.with_name(path.name + ".corrupt")
-                os.replace(path, bad)
-                log.error("kept the unreadable file as %s", bad)
-            continue
-        return state, meta, path
-    if errors:
-        raise CheckpointError("no readable checkpoint: " + "; ".join(errors))
-    return None
+    found = load_newest_checkpoint(
+        [path for _, path in list_checkpoints(folder)],
+        read_checkpoint,
+        error=CheckpointError,
+        log=log,
+        accept=None if accept is None else (lambda state_meta: accept(state_meta[0])),
+        quarantine=quarantine,
+    )
+    if found is None:
+        return None
+    (state, meta), path = found
+    return state, meta, path
 
 
 def check_search_state(state: dict[str, Any], kind: str, n_par: int, n_bodies: int = 1) -> None:
