@@ -135,3 +135,24 @@ def test_fig11_verdict_needs_both_tests_and_enough_bodies():
     assert v.verdict == "differs" and "Modular FC: above the diagonal on" in v.evidence
     v = _verdict_11({"global_fc": better, "global_tx": few})
     assert v.verdict == "inconclusive" and "fewer than 20 bodies" in v.evidence
+
+
+def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
+    from morphdistill.experiments.maturity import main, snapshot, table
+
+    row = snapshot(unseen_finetune_run)
+    bodies = json.loads((unseen_finetune_run / "unseen" / "data" / "bodies.json").read_text())
+    assert row["unseen"] == len(bodies["bodies"]) and row["cells"] >= 2
+    assert set(row["students"]) == {"full_global_fc", "full_modular_fc"}
+    for name, s in row["students"].items():
+        rets = json.loads((unseen_finetune_run / "unseen" / "data" / f"{name}.json").read_text())
+        base = json.loads((unseen_finetune_run / "unseen" / "data" / "closest.json").read_text())
+        fit = np.nanmean(np.array(rets["returns"], float), axis=1)
+        bfit = np.nanmean(np.array(base["returns"], float), axis=1)
+        assert s["won"] == int((fit > bfit).sum()) and s["n"] == len(fit)
+        assert sum(g["n"] for g in s["by_distance"].values()) == s["n"]
+        assert sum(g["won"] for g in s["by_distance"].values()) == s["won"]
+        assert 0.0 <= s["match_or_better"] <= 1.0
+    text = table([row])
+    assert text.count("\n") == 2 + len(row["students"]) and "full_global_fc" in text
+    assert main([]) == 2
