@@ -34,6 +34,7 @@ import numpy as np
 
 from morphdistill.distill.config import DistillConfig
 from morphdistill.distill.dataset import StudentData, load_dataset
+from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import (
     atomic_write_bytes,
     atomic_write_text,
@@ -55,7 +56,7 @@ _CKPT = re.compile(r"^ckpt-(\d{9})\.pt$")
 _EVAL_CHUNK = 2048  # validation samples per forward pass (bounds the transformer's memory)
 
 
-class TrainError(ValueError):
+class TrainError(MorphdistillError, ValueError):
     """Training that cannot start: no samples, or a run asked to shrink below its checkpoint."""
 
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import (
     atomic_write_bytes,
     atomic_write_text,
@@ -63,7 +64,7 @@ CKPT_FORMAT = "morphdistill.rl.checkpoint/1"
 _CKPT = re.compile(r"^ckpt-(\d{10})$")
 
 
-class TD3RunError(ValueError):
+class TD3RunError(MorphdistillError, ValueError):
     """A run that cannot be created, read or resumed; the message says what to do."""
 
 

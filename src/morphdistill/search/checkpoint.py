@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import atomic_write_bytes, load_newest_checkpoint
 
 FORMAT = "morphdistill.search.checkpoint/1"
@@ -28,7 +29,7 @@ _META = "__meta__"
 log = logging.getLogger("morphdistill.search")
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(MorphdistillError, RuntimeError):
     """A checkpoint that cannot be read; the message names the file."""
 
 
