@@ -13,6 +13,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -446,3 +447,146 @@ def test_generated_distill_configs_are_rejected_or_round_trip(ws, table):
         assert code == 2
         return
     assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
+
+
+# ---- the long-running commands: train-td3, study, reproduce, compare ---------------------------
+# Each either fails validation (exit 2, one line, nothing written) or finishes in seconds: TD3 runs
+# of a few transitions, `study` / `reproduce` with --plan (a cost projection that writes nothing,
+# on the smoke preset when it would run), `compare` only with a bad map or a bad number (a valid
+# one records and trains for minutes).
+NOT_ZERO = [v for v in INTS if v != "0"]  # every value here is out of bounds
+SEED = o("--seed", ["0", "4294967295"], [*NOT_ZERO, "4294967296"])
+EXECUTOR = [
+    o("--executor", ["serial"], ["mpi", ""]),
+    o("--workers", ["1", "1024"], [*INTS, "1025"]),
+    o("--connect-timeout", ["0.1", "3600"], [*FLOATS, "0.09", "3601"]),
+]
+STUDY = [
+    o("--task", ["walker", "bridgewalker"], ["swimmer", ""]),
+    o("--preset", ["smoke", "demo", "laptop", "paper"], ["huge", ""]),
+    SEED,
+    *EXECUTOR,
+    o("--map", ["{r}/map"], PATHS),
+    o("--out", [], NEW),  # with --plan: an error; without, only beside a bad number
+    o("--resume", [], ["{r}/map", *PATHS]),
+]
+NUMBERS = ("--seed", "--workers", "--connect-timeout")
+LONG = {
+    "train-td3": [
+        o("--task", ["walker", "bridgewalker"], ["swimmer", ""]),
+        o("--body", ["biped"], ["dragon", "33/33", "", "worm"]),
+        o("--preset", ["smoke"], ["huge", ""]),
+        o("--config", ["{r}/td3.toml"], ["{r}/bad.toml", "{r}/empty", "{r}/missing.toml"]),
+        o("--steps", ["2", "4"], INTS),
+        SEED,
+        o("--eval-every", ["2", "3"], INTS),
+        o("--learning-starts", ["0", "2"], NOT_ZERO),
+        o("--max-decisions", ["1", "2"], NOT_ZERO),
+        o("--backend", ["engine"], ["physx", ""]),
+        o("--out", NEW, BAD_OUT),
+        o("--resume", ["{r}/td3"], [*PATHS, "{r}/map", "{r}/dist"]),
+    ],
+    "study": STUDY,
+    "reproduce": [*STUDY, o("--studies", ["map", "map,unseen"], ["nope", "map,,x", ""])],
+    "compare": [
+        o("--map", [], [*PATHS, "{r}/dist"]),
+        o("--episodes", ["1", "10000"], [*INTS, "10001"]),
+        o("--runs", ["1", "1000"], [*INTS, "1001"]),
+        SEED,
+        o("--workers", ["1", "1024"], [*INTS, "1025"]),
+        o("--assess-bodies", ["0", "100000"], [*NOT_ZERO, "100001"]),
+        o("--unseen-runs", ["1", "1000"], [*INTS, "1001"]),
+        o("--max-decisions", ["0", "100"], [*NOT_ZERO, "101"]),
+        o("--steps", ["1", "100000000"], [*INTS, "100000001"]),
+        o("--remedies", ["paper", "recipe:wider"], ["nope", "recipe:nope"]),
+        o("--single", ["", "0,1"], ["x", "-1"]),
+    ],
+}
+LONG_BASE = {
+    "train-td3": [
+        "--body", "worm", "--preset", "smoke", "--steps", "4", "--eval-every", "2",
+        "--learning-starts", "2", "--max-decisions", "2", "--config", "{r}/td3.toml",
+        "--no-progress",
+    ],
+    "study": ["map", "--preset", "smoke"],
+    "reproduce": ["--preset", "smoke"],
+    "compare": ["--map", "{r}/map", "--out", "{r}/cmp{n}"],
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def ws_long(ws):
+    """The workspace plus a tiny finished TD3 run (`{r}/td3`) and its TOML."""
+    pytest.importorskip("stable_baselines3")
+    (ws / "td3.toml").write_text("[td3]\neval_episodes = 1\n")
+    argv = ["train-td3", *LONG_BASE["train-td3"], "--out", "{r}/td3"]
+    code, _, err = _call([a.replace("{r}", str(ws)) for a in argv])
+    assert code == 0, err
+    return ws
+
+
+def _call_compare(argv: list[str]) -> tuple[int, str, str]:
+    """`python -m morphdistill.distill.compare ARGV` in this process (its `__main__` block)."""
+    from morphdistill.distill import compare
+    from morphdistill.errors import UsageError
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = compare.main(argv)
+        except UsageError as exc:
+            print(str(exc), file=sys.stderr)
+            code = 2
+        except SystemExit as exc:
+            code = int(exc.code or 0)
+    return code, out.getvalue(), err.getvalue()
+
+
+@st.composite
+def long_cases(draw):
+    """A long command, its tiny base, then options; a case that would really run is a TD3 run of
+    a few transitions or a --plan."""
+    cmd = draw(st.sampled_from(sorted(LONG)))
+    n_bad = draw(st.sampled_from([0, 1, 1, 2]))
+    if cmd == "compare":
+        n_bad = max(n_bad, 1)
+    specs = LONG[cmd]
+    chosen = draw(st.lists(st.sampled_from(specs), max_size=5, unique_by=lambda s: s[0]))
+    bad_idx = set(draw(st.lists(st.integers(0, len(chosen)), min_size=n_bad, max_size=n_bad)))
+    if cmd == "compare" and not any(chosen[i][2] for i in bad_idx if i < len(chosen)):
+        chosen.insert(0, specs[0])  # no bad option drawn: a bad map makes it fail fast
+        bad_idx = {0}
+    resume = any(flag == "--resume" for flag, _, _ in chosen)
+    argv = cmd.split() if cmd != "compare" else []
+    if cmd == "train-td3" and resume and not bad_idx:
+        chosen = [c for c in chosen if c[0] in ("--resume", "--steps", "--no-progress")]
+    else:
+        argv += LONG_BASE[cmd]
+    # a number out of its bounds: argparse refuses it before any work
+    bad_number = any(i < len(chosen) and chosen[i][0] in NUMBERS for i in bad_idx)
+    for i, (flag, good, bad) in enumerate(chosen):
+        values = bad if (i in bad_idx and bad) else good
+        if values:
+            argv += [flag, draw(st.sampled_from(values))]
+    if cmd == "train-td3" and not resume and "--out" not in argv:
+        argv += ["--out", "{r}/new{n}"]
+    if cmd in ("study", "reproduce") and not (bad_number and draw(st.booleans())):
+        argv.append("--plan")  # runs and writes nothing
+    return cmd, argv
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(case=long_cases(), n=st.integers(0, 10**6))
+def test_generated_long_commands_exit_0_or_2_and_write_nothing_on_2(ws_long, case, n):
+    cmd, raw = case
+    argv = [a.replace("{r}", str(ws_long)).replace("{n}", str(n)) for a in raw]
+    if cmd != "compare":
+        code, err = _check(ws_long, argv)
+        if cmd in ("study", "reproduce") and "--plan" not in argv:
+            assert code == 2, argv  # only a bad number gets past the generator without --plan
+        return
+    before = _tree(ws_long)
+    code, _out, err = _call_compare(argv)
+    assert code == 2, (argv, code, err)
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, (argv, err)
+    assert _tree(ws_long) == before, argv
