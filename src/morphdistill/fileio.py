@@ -164,8 +164,9 @@ def load_newest_checkpoint(
                         f"{' '.join(str(exc).split())[:200]})"
                     ) from None
         except error as exc:
-            log.error("%s; falling back to the previous checkpoint", exc)
-            errors.append(str(exc))
+            said = " ".join(str(exc).split())  # one line, whatever the reader's exception said
+            log.error("%s; falling back to the previous checkpoint", said)
+            errors.append(said)
             if quarantine:
                 bad = path.with_name(path.name + ".corrupt")
                 n = 1
