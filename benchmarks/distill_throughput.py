@@ -96,7 +96,9 @@ def plain_loop(kind: str, obs: np.ndarray, act: np.ndarray, steps: int) -> float
     return steps / (time.perf_counter() - t0)
 
 
-def distill_rate(base: Path, folder: Path, kind: str, steps: int, tag="", **changes) -> float:
+def distill_rate(
+    base: Path, folder: Path, kind: str, steps: int, tag="", val_every: int = 100, **changes
+) -> float:
     """steps/s of `train`, its validation (every 100 steps and at the end, on 512 pairs, so a
     short Global Tx measurement is not dominated by one validation) and one final checkpoint
     included."""
@@ -109,7 +111,7 @@ def distill_rate(base: Path, folder: Path, kind: str, steps: int, tag="", **chan
         model=kind,
         steps=steps,
         checkpoint_every=steps,
-        val_every=100,
+        val_every=val_every,
         val_samples=512,
         **changes,
     )

@@ -54,13 +54,13 @@ def episode_s(task: str, kind: str, n: int, decisions: int) -> float:
 
 
 def train_s(base: Path, folder: Path, model: str, dtype: str, steps: int) -> float:
-    """Wall seconds of one step of the real distillation loop (validation included)."""
+    """Wall seconds of one step of the real distillation loop (one validation, at the end)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from distill_throughput import distill_rate
 
-    return 1.0 / distill_rate(
-        base, folder, model, steps, tag=f"-{time.monotonic_ns()}", dtype=dtype
-    )
+    tag = f"-{time.monotonic_ns()}"
+    # validation as a study's students see it: rarely (every 1,000 steps at the laptop preset)
+    return 1.0 / distill_rate(base, folder, model, steps, tag=tag, val_every=steps, dtype=dtype)
 
 
 def td3_s(folder: Path, steps: int) -> float:
@@ -101,7 +101,7 @@ def measure(rounds: int, quick: bool) -> dict[str, dict[str, float]]:
     with tempfile.TemporaryDirectory() as tmp:
         base = _dataset(Path(tmp))
         for model, dtype in TRAIN_KEYS:
-            steps = 100 if "tx" in model else 1000
+            steps = 200 if "tx" in model else 2000
             out["train"][f"{model}_{dtype}"] = med(train_s, base, Path(tmp), model, dtype, steps)
         out["td3"]["transition"] = med(lambda: td3_s(Path(tmp) / f"td3-{time.monotonic_ns()}", 200))
     return out

@@ -114,6 +114,8 @@ class Context:
     executor_kw: dict[str, Any] = field(default_factory=dict)
     results: dict[str, Any] = field(default_factory=dict)
     external_map: Path | None = None  # an existing explore run used read-only instead of RUN/map
+    # teachers whose recordings a planned stage already counts, per recording settings (plan)
+    recorded: dict[str, int] = field(default_factory=dict)
 
     # -- places ---------------------------------------------------------------------------------
     def study_dir(self, name: str) -> Path:

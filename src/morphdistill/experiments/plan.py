@@ -68,13 +68,16 @@ def search_s(task: str, generations: int, repeats: int, md: int | None, n_bodies
     return generations * 17 * repeats * n_bodies * episode_s(task, "global_fc", md)
 
 
-def student_s(task: str, cfg: Any, n_teachers: int, assess_runs: int) -> float:
+def student_s(
+    task: str, cfg: Any, n_teachers: int, assess_runs: int, n_recorded: int | None = None
+) -> float:
     """One distill stage: record the teachers, train, run DAgger rounds, assess.
 
-    `cfg` is the resolved DistillConfig; recordings shared with other students are counted in
-    each (an upper bound)."""
+    `cfg` is the resolved DistillConfig; `n_recorded` the teachers this stage records itself
+    (default all: students of a run share one store of recordings, so later ones record fewer)."""
     md = cfg.max_decisions or None
-    record = n_teachers * cfg.episodes * episode_s(task, "global_fc", md)
+    n_rec = n_teachers if n_recorded is None else n_recorded
+    record = n_rec * cfg.episodes * episode_s(task, "global_fc", md)
     train = cfg.steps * train_step_s(cfg.model, cfg.dtype)
     rounds = getattr(cfg, "dagger_iters", 0) or 0
     if rounds:

@@ -136,7 +136,13 @@ def student_cost(ctx: Context, ov: dict[str, Any], n_teachers: int) -> float:
 
     keys = {k: v for k, v in ov.items() if k not in ("assess_runs", "recipe", "teachers")}
     cfg = build_config("paper", None, keys, recipe=ov.get("recipe"))
-    return P.student_s(ctx.task, cfg, n_teachers, int(ov.get("assess_runs") or 10))
+    # the run's students share one store of recordings: count a teacher's recording once (the
+    # largest selection so far stands for the union; top-k selections are nested)
+    key = f"{cfg.episodes}/{cfg.max_decisions}/{cfg.seed}"
+    done = ctx.recorded.get(key, 0)
+    ctx.recorded[key] = max(done, n_teachers)
+    n_new = max(0, n_teachers - done)
+    return P.student_s(ctx.task, cfg, n_teachers, int(ov.get("assess_runs") or 10), n_new)
 
 
 def student_stage(
