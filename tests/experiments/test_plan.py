@@ -66,3 +66,10 @@ def test_cli_plan_prints_and_writes_nothing(tmp_path):
         text=True,
     )
     assert r.returncode == 2 and "runs nothing" in r.stderr and not (tmp_path / "R").exists()
+
+
+def test_plan_checks_its_map(tmp_path):
+    from morphdistill.experiments.framework import StudyError
+
+    with pytest.raises(StudyError, match="--map"):
+        P.make_plan(["teachers"], preset="laptop", map_run=str(tmp_path / "missing"))

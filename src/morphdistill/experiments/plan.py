@@ -154,10 +154,12 @@ def make_plan(
     """`plan_rows` of a run that is not made: nothing is written."""
     from pathlib import Path
 
-    from morphdistill.experiments.framework import Context, load_settings, study_module
+    from morphdistill.experiments.framework import Context, _check_map, load_settings, study_module
 
     for s in studies:
         study_module(s)
+    if map_run is not None:  # a finished explore run of the task, as a real run requires
+        map_run, task = _check_map(Path(map_run), task)
     ctx = Context(Path("RUN"), kind, tuple(studies), preset, task, seed, load_settings(preset))
     if map_run is not None:
         ctx.external_map = Path(map_run)
