@@ -72,3 +72,16 @@ def test_compare_bad_input_is_one_line_before_anything_is_written(
     with pytest.raises(UsageError, match="does not exist"):
         main(["--map", str(tmp_path / "nothing"), "--out", str(out)])
     assert not out.exists()
+
+
+def test_compare_is_a_subcommand_on_the_validation_layer(tmp_path, capsys):
+    from morphdistill.cli import main
+
+    out = tmp_path / "cmp"
+    assert (
+        main(["compare", "--map", str(tmp_path / "nomap"), "--out", str(out), "--runs", "0"]) == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert err == "morphdistill compare: --runs must be in [1, 1000]; got '0'" and not out.exists()
+    assert main(["compare", "--map", str(tmp_path / "nomap"), "--out", str(out)]) == 2
+    assert "nomap" in capsys.readouterr().err and not out.exists()

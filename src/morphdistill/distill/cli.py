@@ -33,7 +33,7 @@ _RUN_OPTIONS = (
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Register `distill` and `assess`."""
+    """Register `distill`, `assess` and `compare`."""
     from morphdistill import validation as V
 
     p = sub.add_parser(
@@ -137,6 +137,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     _executor_options(a)
     a.set_defaults(func=_assess)
+    from morphdistill.distill import compare
+
+    c = sub.add_parser(
+        "compare",
+        help="distillation recipes side by side on one map: same dataset, bodies and teacher "
+        "runs (docs/distill.md)",
+    )
+    compare.add_options(c)
+    c.set_defaults(func=lambda args: compare.run(args, c.error))
 
 
 def _executor_options(p: argparse.ArgumentParser) -> None:

@@ -1,6 +1,6 @@
 """Side-by-side comparison of distillation recipes on one map, and the diagnosis of issue 12.
 
-    python -m morphdistill.distill.compare --map MAP --out DIR [--episodes 10] [--runs 10]
+    morphdistill compare --map MAP --out DIR [--episodes 10] [--runs 10]
         [--assess-bodies 0] [--remedies paper,actuators,...] [--diagnose] [--unseen paper,best]
         [--workers 2] [--seed 0]
 
@@ -298,11 +298,18 @@ def single_teacher(
 
 
 def build_parser():
-    """The options of `python -m morphdistill.distill.compare`, on the validation layer (bounds
-    in `validation.LIMITS["compare"]`): bad input is one line and exit 2 before any work."""
+    """The options of `python -m morphdistill.distill.compare` (= `morphdistill compare`)."""
     from morphdistill import validation as V
 
     p = V.ArgumentParser(prog="compare", description=__doc__.split("\n\n")[0])
+    return add_options(p)
+
+
+def add_options(p):
+    """Add compare's options to parser `p`, on the validation layer (bounds in
+    `validation.LIMITS["compare"]`): bad input is one line and exit 2 before any work."""
+    from morphdistill import validation as V
+
     p.add_argument("--map", required=True, help="the explore run whose elites teach")
     p.add_argument("--out", required=True, help="the comparison folder (new, or one to continue)")
     p.add_argument(
@@ -329,13 +336,17 @@ def build_parser():
 
 
 def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
+    return run(p.parse_args(argv), p.error)
+
+
+def run(args, error) -> int:
+    """Run the comparison of parsed options `args`; `error(message)` reports bad input (exit 2)."""
     from morphdistill.distill.assess import assess
     from morphdistill.distill.config import build_config
     from morphdistill.distill.run import fork_run, read_run, resume_distill, run_distill
     from morphdistill.validation import check_new_folder, check_writable
 
-    p = build_parser()
-    args = p.parse_args(argv)
     out = Path(args.out)
     # bad input is one line and exit 2 before anything is written or recorded (an unknown
     # remedy would otherwise surface only after the dataset's recording)
@@ -367,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{args.single!r}"
             )
     except (DistillConfigError, TeacherError) as exc:
-        p.error(str(exc))
+        error(str(exc))
     check_new_folder(out, "--out")
     check_writable(out, "--out", folder=True)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
