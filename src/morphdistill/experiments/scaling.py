@@ -64,21 +64,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             n_by_p[p] = cmp["n"]
             labels.add(cmp["rel"].label)
             stats += [cmp["ttest"].as_dict(), cmp["signed_rank"].as_dict()]
-            rows.append(
-                [
-                    m,
-                    p,
-                    cmp["n"],
-                    mean,
-                    se,
-                    cmp["ttest"].p,
-                    cmp["signed_rank"].p,
-                    cmp["match"],
-                    cmp["worse"],
-                    cmp["better"],
-                    cmp["rel"].kind,
-                ]
-            )
+            rows.append([m, p, *_stats_row(cmp, mean, se), cmp["rel"].kind])
             part = V.teacher_level(
                 cmp["ttest"].p,
                 cmp["signed_rank"].p,
@@ -101,19 +87,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         cmp = S.student_comparison(S.read_assessment(ctx.student_dir(name)), name)
         mean, se = St.mean_se(cmp["rel"].values)
         stats += [cmp["ttest"].as_dict(), cmp["signed_rank"].as_dict()]
-        remedy_rows.append(
-            [
-                rname,
-                cmp["n"],
-                mean,
-                se,
-                cmp["ttest"].p,
-                cmp["signed_rank"].p,
-                cmp["match"],
-                cmp["worse"],
-                cmp["better"],
-            ]
-        )
+        remedy_rows.append([rname, *_stats_row(cmp, mean, se)])
         ours[f"remedy {rname} (Global FC, full map)"] = _ours_text(mean, se, cmp)
         ax.errorbar(
             [cmp["n"]],
@@ -191,6 +165,21 @@ def summarize(ctx: Context) -> dict[str, Any]:
         "runs": runs,
         "configs": {"distill": ctx.settings("distill"), "remedies": _remedies(ctx)},
     }
+
+
+def _stats_row(cmp: dict, mean: float, se: float) -> list:
+    """A student's cells of scaling.csv / scaling_remedies.csv after its name: teachers, mean
+    ratio, SE, the two tests' p and the rank-sum counts."""
+    return [
+        cmp["n"],
+        mean,
+        se,
+        cmp["ttest"].p,
+        cmp["signed_rank"].p,
+        cmp["match"],
+        cmp["worse"],
+        cmp["better"],
+    ]
 
 
 def _ours_text(mean: float, se: float, cmp: dict) -> str:
