@@ -29,6 +29,7 @@ SCRIPTS = (
     "explore_throughput",
     "distill_throughput",
     "td3_throughput",
+    "study_costs",
 )
 KEYS = ("figure", "value", "unit", "goal", "met", "note")
 
@@ -72,7 +73,11 @@ def _value(r: dict) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "n/a"
     unit = r.get("unit") or ""
-    text = f"{v:,.2f}".rstrip("0").rstrip(".") if isinstance(v, float) else str(v)
+    if isinstance(v, float):
+        # unit costs are fractions of a second: 3 significant digits, not 2 decimals
+        text = f"{v:.3g}" if 0 < abs(v) < 1 else f"{v:,.2f}".rstrip("0").rstrip(".")
+    else:
+        text = str(v)
     return f"{text}{unit}" if unit in ("x", "%") else f"{text} {unit}".strip()
 
 
