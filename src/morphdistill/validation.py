@@ -11,18 +11,19 @@ import argparse
 import dataclasses
 import math
 import os
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from morphdistill.errors import UsageError
 from morphdistill.names import BACKENDS, CONTROLLER_KINDS, DEFAULT_BACKEND, EXECUTORS
 
+# the run-folder lock lives in `runs`; re-exported here, where it has always been imported from
+from morphdistill.runs import LOCK_FILE, RunLockedError, run_lock
+
 CONTROLLERS = CONTROLLER_KINDS  # the name the option checks have always used
 DEFAULT_CONNECT_TIMEOUT = 10.0
 SEED_MAX = 2**32 - 1
-LOCK_FILE = ".lock"
 
 __all__ = [
     "BACKENDS",
@@ -31,6 +32,7 @@ __all__ = [
     "DEFAULT_CONNECT_TIMEOUT",
     "EXECUTORS",
     "LIMITS",
+    "LOCK_FILE",
     "ArgumentParser",
     "RunLockedError",
     "add_executor_options",
@@ -707,48 +709,3 @@ def check_run_folder(path: str | Path, option: str = "RUN") -> Path:
     if not (path / "config.json").is_file():
         raise UsageError(f"{option} {path}: not a run folder (no config.json)")
     return path
-
-
-# ---- the run-folder lock -------------------------------------------------------------------------
-
-
-class RunLockedError(UsageError):
-    """Another process holds the run folder's lock."""
-
-
-@contextmanager
-def run_lock(folder: str | Path) -> Iterator[Path]:
-    """Hold an exclusive OS lock (`fcntl.flock`) on `folder/.lock` for the block.
-
-    The file holds the holder's pid. The kernel releases the lock when the process ends, however
-    it ends (SIGKILL included), so a stale `.lock` file never blocks anyone. Locks are per open
-    file: a second `run_lock` on the same folder fails even within one process.
-
-    Raises:
-        RunLockedError: another writer holds the lock; the message names its pid.
-    """
-    import fcntl
-
-    folder = Path(folder)
-    path = folder / LOCK_FILE
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        try:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
-        finally:
-            os.close(fd)
-        raise RunLockedError(
-            f"{folder} is in use by process {holder} (lock {path}); wait for it to finish or "
-            "stop it, then try again"
-        ) from None
-    try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        yield path
-    finally:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-        finally:
-            os.close(fd)

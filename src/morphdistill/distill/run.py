@@ -54,7 +54,7 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], DistillConfig]:
     Raises:
         DistillRunError: not a distillation run folder, or its config is unreadable.
     """
-    from morphdistill.fileio import read_run_doc
+    from morphdistill.runs import read_run_doc
 
     doc, path = read_run_doc(
         run, KIND, "a distillation run", "morphdistill distill --out", DistillRunError

@@ -35,13 +35,8 @@ import numpy as np
 from morphdistill.distill.config import DistillConfig
 from morphdistill.distill.dataset import StudentData, load_dataset
 from morphdistill.errors import MorphdistillError
-from morphdistill.fileio import (
-    atomic_write_bytes,
-    atomic_write_text,
-    load_newest_checkpoint,
-    read_jsonl,
-    save_figure,
-)
+from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl, save_figure
+from morphdistill.runs import load_newest_checkpoint
 
 log = logging.getLogger("morphdistill.distill")
 

@@ -36,13 +36,7 @@ from typing import Any
 import numpy as np
 
 from morphdistill.errors import MorphdistillError
-from morphdistill.fileio import (
-    atomic_write_bytes,
-    atomic_write_text,
-    load_newest_checkpoint,
-    read_jsonl,
-    read_run_doc,
-)
+from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl
 from morphdistill.rl.config import (
     TD3Config,
     TD3ConfigError,
@@ -50,6 +44,7 @@ from morphdistill.rl.config import (
     config_to_dict,
     versions,
 )
+from morphdistill.runs import load_newest_checkpoint, read_run_doc
 
 log = logging.getLogger("morphdistill.rl")
 

@@ -19,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill import runs
 from morphdistill.errors import MorphdistillError
-from morphdistill.fileio import atomic_write_bytes, load_newest_checkpoint
+from morphdistill.fileio import atomic_write_bytes
+from morphdistill.runs import load_newest_checkpoint
 
 FORMAT = "morphdistill.search.checkpoint/1"
 _NAME = re.compile(r"^ckpt-(\d{8})\.npz$")
@@ -51,15 +53,7 @@ def checkpoint_path(folder: Path, generation: int) -> Path:
 
 def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
     """(generation, path) of the checkpoints in `folder`, oldest first."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        return []
-    out = []
-    for p in folder.iterdir():
-        m = _NAME.match(p.name)
-        if m:
-            out.append((int(m.group(1)), p))
-    return sorted(out)
+    return runs.list_checkpoints(folder, _NAME)
 
 
 def save_checkpoint(
@@ -82,8 +76,7 @@ def save_checkpoint(
     blob = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     path = checkpoint_path(folder, int(state["generation"]))
     atomic_write_bytes(path, lambda f: np.savez(f, **{_META: blob}, **arrays))
-    for _, old in list_checkpoints(folder)[:-keep]:
-        old.unlink(missing_ok=True)
+    runs.prune_checkpoints(list_checkpoints(folder), keep)
     return path
 
 

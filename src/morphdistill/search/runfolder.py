@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from morphdistill.errors import MorphdistillError
-from morphdistill.fileio import read_run_doc
+from morphdistill.runs import CKPT_DIR, CONFIG_FILE, LOG_FILE, METRICS_FILE, read_run_doc
 from morphdistill.search.config import (
     ConfigError,
     EvolveConfig,
@@ -14,10 +14,7 @@ from morphdistill.search.config import (
     config_from_dict,
 )
 
-CONFIG_FILE = "config.json"
-METRICS_FILE = "metrics.jsonl"
-LOG_FILE = "log.txt"
-CKPT_DIR = "checkpoints"
+__all__ = ["CKPT_DIR", "CONFIG_FILE", "LOG_FILE", "METRICS_FILE", "RunError", "read_run_config"]
 
 
 class RunError(MorphdistillError, ValueError):

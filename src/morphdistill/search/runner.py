@@ -16,7 +16,6 @@ the executor, so a resumed run is bit-for-bit the uninterrupted one.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import signal
@@ -31,7 +30,14 @@ from typing import Any
 import numpy as np
 
 from morphdistill.evaluation.executors import ExecutorError
-from morphdistill.fileio import atomic_write_text
+from morphdistill.runs import (
+    append_metrics,
+    run_lock,
+    run_log,
+    truncate_metrics,
+    versions,
+    write_config,
+)
 from morphdistill.search.checkpoint import (
     CheckpointError,
     check_search_state,
@@ -50,7 +56,6 @@ from morphdistill.search.config import (
 from morphdistill.search.runfolder import (
     CKPT_DIR,
     CONFIG_FILE,
-    LOG_FILE,
     METRICS_FILE,
     RunError,
     read_run_config,
@@ -81,12 +86,6 @@ def searcher_seed(seed: int) -> np.random.SeedSequence:
 def eval_seed(seed: int, generation: int) -> np.random.SeedSequence:
     """The evaluation noise of one generation."""
     return np.random.SeedSequence(int(seed), spawn_key=(EVAL_KEY, int(generation)))
-
-
-def _versions() -> dict[str, str]:
-    from morphdistill.fileio import package_versions
-
-    return package_versions("morphdistill", "numpy", "ribs", "torch", "evogym")
 
 
 def _validate(kind: str, cfg: Any) -> None:
@@ -144,34 +143,6 @@ def _make_searcher(kind: str, cfg: Any) -> Any:
         fixed_bodies=bodies,
         start_params=start,
     )
-
-
-def _attach_log(run: Path) -> logging.Handler:
-    handler = logging.FileHandler(run / LOG_FILE)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-    log.addHandler(handler)
-    log.setLevel(logging.INFO)
-    return handler
-
-
-def _truncate_metrics(path: Path, generation: int) -> int:
-    """Keep only well-formed lines with generation <= `generation` (drops a torn last line)."""
-    if not path.exists():
-        return 0
-    kept, dropped = [], 0
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            dropped += 1
-            continue
-        if rec.get("generation", math.inf) <= generation:
-            kept.append(line)
-        else:
-            dropped += 1
-    if dropped:
-        atomic_write_text(path, "".join(k + "\n" for k in kept))
-    return dropped
 
 
 def _clean(v: Any) -> Any:
@@ -256,11 +227,9 @@ def run_search(
         plots: write the map and fitness PNGs at the end.
         connect_timeout: seconds to reach a Dask scheduler (`make_executor`).
 
-    The run folder is locked (`RUN/.lock`, `morphdistill.validation.run_lock`) while the run
+    The run folder is locked (`RUN/.lock`, `morphdistill.runs.run_lock`) while the run
     writes into it; a second writer gets a RunLockedError naming the holder's pid.
     """
-    from morphdistill.validation import run_lock
-
     run = Path(run)
     if run.exists() and not run.is_dir():
         raise RunError(f"{run} is a file; a run folder was expected")
@@ -300,14 +269,10 @@ def run_search(
                 _write_config(run, kind, config)
             else:
                 ex = _open_executor(executor, workers, address, connect_timeout)
-            handler = _attach_log(run)
-            try:
+            with run_log(run, log):
                 return _loop(
                     kind, run, config, resume, ex, evaluate_fn, progress, stop_after, plots
                 )
-            finally:
-                log.removeHandler(handler)
-                handler.close()
     finally:
         if ex is not None:
             ex.close()
@@ -351,9 +316,9 @@ def _write_config(run: Path, kind: str, config: Any) -> None:
         "kind": kind,
         "config": config_to_dict(config),
         "seed": config.seed,
-        "versions": _versions(),
+        "versions": versions("search"),
     }
-    atomic_write_text(run / CONFIG_FILE, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    write_config(run, doc)
 
 
 def _loop(
@@ -412,7 +377,7 @@ def _loop(
         if cfg != read_run_config(run)[1]:  # --generations extended the run
             _write_config(run, kind, cfg)
             log.info("generations set to %d", cfg.generations)
-        dropped = _truncate_metrics(run / METRICS_FILE, searcher.generation)
+        dropped = truncate_metrics(run / METRICS_FILE, "generation", searcher.generation)
         if dropped:
             log.info("dropped %d metrics line(s) after generation %d", dropped, searcher.generation)
     else:
@@ -443,7 +408,7 @@ def _loop(
 
     max_dec = cfg.max_decisions or None
     try:
-        with _StopSignals() as stop, open(run / METRICS_FILE, "a") as metrics:
+        with _StopSignals() as stop:
             while searcher.generation < end:
                 gen = searcher.generation + 1
                 batch = searcher.ask()
@@ -482,8 +447,7 @@ def _loop(
                         **searcher.stats(),
                         "wall_time": round(wall0 + time.monotonic() - t0, 3),
                     }
-                    metrics.write(json.dumps({k: _clean(v) for k, v in rec.items()}) + "\n")
-                    metrics.flush()
+                    append_metrics(run / METRICS_FILE, [{k: _clean(v) for k, v in rec.items()}])
                     if gen % cfg.checkpoint_every == 0 or gen == end:
                         checkpoint()
                 if bar is not None:
