@@ -241,7 +241,8 @@ def single_teacher(
     error on the same teacher."""
     from morphdistill.distill.assess import assess
     from morphdistill.distill.dataset import Recorded, load_dataset, write_dataset
-    from morphdistill.distill.run import _write_json, read_run, resume_distill
+    from morphdistill.distill.run import read_run, resume_distill
+    from morphdistill.runs import write_config
 
     doc, cfg = read_run(run)
     data = load_dataset(run / "dataset.h5")
@@ -271,8 +272,8 @@ def single_teacher(
                 {"task": doc["task"], "spec": f"single:{t}"},
             )
             c = dataclasses.replace(cfg, dtype="float32", steps=steps, teachers="best:1")
-            _write_json(
-                folder / "config.json",
+            write_config(
+                folder,
                 dict(doc, n_teachers=1, config=dataclasses.asdict(c), single_teacher=int(t)),
             )
             resume_distill(folder)

@@ -252,10 +252,3 @@ def config_from_dict(values: dict[str, Any], source: str = "config") -> DistillC
 def to_json(cfg: DistillConfig) -> str:
     """Pretty JSON of a config."""
     return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
-
-
-def versions() -> dict[str, str]:
-    """Python and package versions, written into every run folder and dataset."""
-    from morphdistill.fileio import package_versions
-
-    return package_versions("morphdistill", "numpy", "torch", "h5py", "scipy", "evogym")

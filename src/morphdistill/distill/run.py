@@ -15,7 +15,6 @@ A run folder holds::
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,26 +25,18 @@ from morphdistill.distill.config import (
     DistillConfigError,
     config_from_dict,
     config_to_dict,
-    versions,
 )
 from morphdistill.distill.train import DATASET_FILE, TrainResult, checkpoint_steps, train
 from morphdistill.errors import MorphdistillError
+from morphdistill.runs import CONFIG_FILE, run_log, versions, write_config
 
 log = logging.getLogger("morphdistill.distill")
 
-CONFIG_FILE = "config.json"
-LOG_FILE = "log.txt"
 KIND = "distill"
 
 
 class DistillRunError(MorphdistillError, ValueError):
     """A run folder that cannot be created, read or resumed; the message says what to do."""
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    from morphdistill.fileio import atomic_write_text
-
-    atomic_write_text(path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
 
 
 def read_run(run: str | Path) -> tuple[dict[str, Any], DistillConfig]:
@@ -63,15 +54,6 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], DistillConfig]:
         return doc, config_from_dict(doc["config"], str(path))
     except (KeyError, TypeError, DistillConfigError) as exc:
         raise DistillRunError(f"cannot read {path}: {exc}") from None
-
-
-def _attach_log(run: Path) -> logging.Handler:
-    handler = logging.FileHandler(run / LOG_FILE)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-    logger = logging.getLogger("morphdistill.distill")
-    logger.addHandler(handler)
-    logger.setLevel(logging.INFO)
-    return handler
 
 
 def _record(run: Path, doc: dict, cfg: DistillConfig, teachers, executor: Any) -> None:
@@ -215,13 +197,12 @@ def run_distill(
         "task": task,
         "n_teachers": len(teachers),
         "config": config_to_dict(cfg),
-        "versions": versions(),
+        "versions": versions("distill"),
     }
     if recordings is not None:
         doc["recordings"] = str(Path(recordings).resolve())
-    _write_json(out / CONFIG_FILE, doc)
-    handler = _attach_log(out)
-    try:
+    write_config(out, doc)
+    with run_log(out, log):
         log.info("new run: %d teachers (%s) from %s", len(teachers), cfg.teachers, doc["map"])
         from morphdistill.distill.dataset import DatasetError
 
@@ -236,9 +217,6 @@ def run_distill(
             return _train_run(out, doc, cfg, resume=False, executor=ex)
         finally:
             ex.close()
-    finally:
-        logging.getLogger("morphdistill.distill").removeHandler(handler)
-        handler.close()
 
 
 def resume_distill(
@@ -282,9 +260,8 @@ def resume_distill(
     check_before_writing(cfg, int(doc.get("n_teachers") or 0), doc.get("recordings"))
     if changes:
         doc["config"] = config_to_dict(cfg)
-        _write_json(run / CONFIG_FILE, doc)
-    handler = _attach_log(run)
-    try:
+        write_config(run, doc)
+    with run_log(run, log):
         ex = _executor(executor, workers, address)
         try:
             if not (run / DATASET_FILE).is_file():
@@ -294,9 +271,6 @@ def resume_distill(
             return _train_run(run, doc, cfg, resume=True, executor=ex)
         finally:
             ex.close()
-    finally:
-        logging.getLogger("morphdistill.distill").removeHandler(handler)
-        handler.close()
 
 
 # Config fields that decide the recorded dataset: a forked run must share them with its source.
@@ -339,6 +313,6 @@ def fork_run(src: str | Path, out: str | Path, cfg: DistillConfig) -> Path:
         os.link(src / DATASET_FILE, out / DATASET_FILE)
     except OSError:
         shutil.copyfile(src / DATASET_FILE, out / DATASET_FILE)
-    new = dict(doc, config=config_to_dict(cfg), versions=versions(), dataset_from=str(src))
-    _write_json(out / CONFIG_FILE, new)
+    new = dict(doc, config=config_to_dict(cfg), versions=versions("distill"), dataset_from=str(src))
+    write_config(out, new)
     return out

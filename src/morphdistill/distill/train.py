@@ -32,17 +32,16 @@ from pathlib import Path
 
 import numpy as np
 
+from morphdistill import runs
 from morphdistill.distill.config import DistillConfig
 from morphdistill.distill.dataset import StudentData, load_dataset
 from morphdistill.errors import MorphdistillError
-from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl, save_figure
-from morphdistill.runs import load_newest_checkpoint
+from morphdistill.fileio import atomic_write_bytes, read_jsonl, save_figure
+from morphdistill.runs import CKPT_DIR, METRICS_FILE, append_metrics, load_newest_checkpoint
 
 log = logging.getLogger("morphdistill.distill")
 
 BATCH_KEY, VAL_KEY = 3, 4
-CKPT_DIR = "checkpoints"
-METRICS_FILE = "metrics.jsonl"
 STUDENT_FILE = "student.npz"
 LOSS_PNG = "loss.png"
 DATASET_FILE = "dataset.h5"
@@ -367,18 +366,13 @@ def save_checkpoint(run: Path, state: dict, keep: int) -> Path:
 
     path = checkpoint_path(run, state["step"])
     atomic_write_bytes(path, lambda f: torch.save(state, f))
-    found = sorted(p for p in path.parent.iterdir() if _CKPT.match(p.name))
-    for old in found[:-keep]:
-        old.unlink()
+    runs.prune_checkpoints(runs.list_checkpoints(path.parent, _CKPT), keep)
     return path
 
 
 def checkpoint_steps(run: Path) -> list[int]:
     """Steps of the checkpoint files in `RUN/checkpoints`, oldest first (by name; not read)."""
-    folder = Path(run) / CKPT_DIR
-    if not folder.is_dir():
-        return []
-    return sorted(int(m.group(1)) for p in folder.iterdir() if (m := _CKPT.match(p.name)))
+    return [step for step, _ in runs.list_checkpoints(Path(run) / CKPT_DIR, _CKPT)]
 
 
 def load_latest_checkpoint(run: Path, accept=None) -> dict | None:
@@ -455,22 +449,11 @@ def _fits(model, optimizer):
 
 def truncate_metrics(path: Path, step: int) -> None:
     """Drop metrics lines past `step` (and a torn last line): they are recomputed on resume."""
-    if not path.exists():
-        return
-    keep = []
-    for line in path.read_text().splitlines():
-        try:
-            if json.loads(line)["step"] <= step:
-                keep.append(line)
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue
-    atomic_write_text(path, "".join(k + "\n" for k in keep))
+    runs.truncate_metrics(path, "step", step)
 
 
 def _append_metrics(path: Path, row: dict) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
-        f.flush()
+    append_metrics(path, [row])
 
 
 # ---- the loop -----------------------------------------------------------------------------------
