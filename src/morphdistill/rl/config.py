@@ -194,12 +194,3 @@ def config_from_dict(values: dict[str, Any], source: str = "config") -> TD3Confi
 def to_json(cfg: TD3Config) -> str:
     """Pretty JSON of a config."""
     return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
-
-
-def versions() -> dict[str, str]:
-    """Python and package versions, written into every run folder."""
-    from morphdistill.fileio import package_versions
-
-    return package_versions(
-        "morphdistill", "numpy", "torch", "stable-baselines3", "gymnasium", "evogym"
-    )

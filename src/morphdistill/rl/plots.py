@@ -10,8 +10,8 @@ import numpy as np
 
 from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import read_jsonl
+from morphdistill.runs import METRICS_FILE
 
-METRICS_FILE = "metrics.jsonl"
 X_AXES = ("step", "body_steps")
 
 

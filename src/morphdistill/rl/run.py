@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill import runs
 from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import atomic_write_bytes, atomic_write_text, read_jsonl
 from morphdistill.rl.config import (
@@ -42,19 +43,25 @@ from morphdistill.rl.config import (
     TD3ConfigError,
     config_from_dict,
     config_to_dict,
-    versions,
 )
-from morphdistill.runs import load_newest_checkpoint, read_run_doc
+from morphdistill.runs import (
+    CKPT_DIR,
+    CONFIG_FILE,
+    METRICS_FILE,
+    append_metrics,
+    load_newest_checkpoint,
+    read_run_doc,
+    run_lock,
+    run_log,
+    versions,
+    write_config,
+)
 
 log = logging.getLogger("morphdistill.rl")
 
 KIND = "td3"
-CONFIG_FILE = "config.json"
-METRICS_FILE = "metrics.jsonl"
 ACTOR_FILE = "actor.npz"
 CURVES_FILE = "curves.png"
-LOG_FILE = "log.txt"
-CKPT_DIR = "checkpoints"
 CKPT_FORMAT = "morphdistill.rl.checkpoint/1"
 _CKPT = re.compile(r"^ckpt-(\d{10})$")
 
@@ -100,18 +107,6 @@ def eval_steps(cfg: TD3Config, n_bodies: int) -> list[int]:
 
 
 # ---------------------------------------------------------------------- folder helpers
-def _write_json(path: Path, doc: dict) -> None:
-    atomic_write_text(path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
-
-
-def _append_rows(path: Path, rows: Sequence[dict]) -> None:
-    with open(path, "a") as f:
-        for r in rows:
-            f.write(json.dumps(r) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-
-
 def read_run(run: str | Path) -> tuple[dict[str, Any], TD3Config]:
     """(config.json document, config) of a TD3 run folder.
 
@@ -123,14 +118,6 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], TD3Config]:
         return doc, config_from_dict(doc["config"], str(path))
     except (KeyError, TypeError, TD3ConfigError) as exc:
         raise TD3RunError(f"cannot read {path}: {exc}") from None
-
-
-def _attach_log(run: Path) -> logging.Handler:
-    handler = logging.FileHandler(run / LOG_FILE)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-    log.addHandler(handler)
-    log.setLevel(logging.INFO)
-    return handler
 
 
 def _require_sb3() -> None:
@@ -170,15 +157,11 @@ def _resolve(task: str, bodies: Sequence[str]):
 # ---------------------------------------------------------------------- checkpoints
 def list_checkpoints(run: str | Path) -> list[tuple[int, Path]]:
     """(step, folder) of the run's complete checkpoints, oldest first."""
-    folder = Path(run) / CKPT_DIR
-    if not folder.is_dir():
-        return []
-    out = []
-    for p in folder.iterdir():
-        m = _CKPT.match(p.name)
-        if m and p.is_dir() and (p / "state.npz").is_file() and (p / "model.zip").is_file():
-            out.append((int(m.group(1)), p))
-    return sorted(out)
+    return runs.list_checkpoints(Path(run) / CKPT_DIR, _CKPT, complete=_complete)
+
+
+def _complete(p: Path) -> bool:
+    return p.is_dir() and (p / "state.npz").is_file() and (p / "model.zip").is_file()
 
 
 def _save_checkpoint(run: Path, model, env, meta: dict[str, Any], keep: int) -> Path:
@@ -220,8 +203,7 @@ def _save_checkpoint(run: Path, model, env, meta: dict[str, Any], keep: int) -> 
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
-    for _, old in list_checkpoints(run)[:-keep]:
-        shutil.rmtree(old, ignore_errors=True)
+    runs.prune_checkpoints(list_checkpoints(run), keep)
     return final
 
 
@@ -445,8 +427,7 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
             model, meta, physics, path = found
             step0 = int(model.num_timesteps)
             wall0, n_evals = float(meta["wall_time"]), int(meta["n_evals"])
-            kept = [r for r in read_jsonl(metrics) if r.get("step", -1) <= step0]
-            atomic_write_text(metrics, "".join(json.dumps(r) + "\n" for r in kept))
+            runs.truncate_metrics(metrics, "step", step0)
             log.info(
                 "resumed from %s (step %d%s)",
                 path.name,
@@ -493,7 +474,7 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
                     rows, params = _eval_rows(
                         doc, cfg, model, env, bodies, step, model._n_updates, wall
                     )
-                    _append_rows(metrics, rows)
+                    append_metrics(metrics, rows, fsync=True)
                     _write_actor(run, doc, params, step)
                 last_rows = rows
                 n_evals += 1
@@ -560,8 +541,6 @@ def run_td3(
         TD3RunError: `out` already holds a run, a bad task or body, or SB3 is missing. Nothing is
             written then.
     """
-    from morphdistill.validation import run_lock
-
     _require_sb3()
     spec, _, texts = _resolve(task, bodies)
     out = Path(out)
@@ -582,23 +561,17 @@ def run_td3(
             "bodies": [str(b).strip() for b in bodies],
             "body_texts": texts,
             "config": config_to_dict(cfg),
-            "versions": versions(),
+            "versions": versions("td3"),
         }
-        _write_json(out / CONFIG_FILE, doc)
-        handler = _attach_log(out)
-        try:
+        write_config(out, doc)
+        with run_log(out, log):
             log.info("new run: %s on %s", spec.task_id, ", ".join(doc["bodies"]))
             return _train(out, doc, cfg, resume=False, progress=progress)
-        finally:
-            log.removeHandler(handler)
-            handler.close()
 
 
 def resume_td3(run: str | Path, *, steps: int | None = None, progress: bool = False) -> TD3Result:
     """Continue a run from its newest checkpoint (no checkpoint: from the start) with its own
     config; `steps` raises the run's total (never below its newest checkpoint)."""
-    from morphdistill.validation import run_lock
-
     _require_sb3()
     run = Path(run)
     doc, cfg = read_run(run)
@@ -618,10 +591,6 @@ def resume_td3(run: str | Path, *, steps: int | None = None, progress: bool = Fa
             except TD3ConfigError as exc:
                 raise TD3RunError(str(exc)) from None
             doc["config"] = config_to_dict(cfg)
-            _write_json(run / CONFIG_FILE, doc)
-        handler = _attach_log(run)
-        try:
+            write_config(run, doc)
+        with run_log(run, log):
             return _train(run, doc, cfg, resume=True, progress=progress)
-        finally:
-            log.removeHandler(handler)
-            handler.close()
