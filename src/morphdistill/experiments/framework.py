@@ -37,8 +37,8 @@ from typing import Any
 from morphdistill.errors import MorphdistillError, UsageError
 from morphdistill.fileio import atomic_write_text
 from morphdistill.names import STUDY_PRESETS
+from morphdistill.runs import CONFIG_FILE, run_lock, versions, write_config
 
-CONFIG_FILE = "config.json"
 STAGES_FILE = "stages.jsonl"
 STUDY_FILE = "study.json"
 STATS_FILE = "stats.json"
@@ -76,15 +76,6 @@ def load_settings(preset: str) -> dict[str, dict[str, Any]]:
         raise StudyError(f"--preset must be one of {', '.join(PRESETS)}; got {preset!r}")
     text = (resources.files("morphdistill") / "presets" / "studies.toml").read_text()
     return {k: dict(v) for k, v in tomllib.loads(text).get(preset, {}).items()}
-
-
-def versions() -> dict[str, str]:
-    """Python and the versions of the packages a study's numbers depend on."""
-    from morphdistill.fileio import package_versions
-
-    return package_versions(
-        "morphdistill", "numpy", "scipy", "ribs", "torch", "h5py", "matplotlib", "evogym"
-    )
 
 
 def _now() -> str:
@@ -496,7 +487,7 @@ def run_studies(
             "seed": seed,
             "settings": settings,
             "executor": executor,
-            "versions": versions(),
+            "versions": versions("study"),
         }
         if map_run is not None:
             doc["map"] = str(map_run)
@@ -504,12 +495,10 @@ def run_studies(
     if map_run is not None:
         ctx.external_map = Path(map_run)
     stages = plan(ctx)  # before anything is written: a study's stages() may check its inputs
-    from morphdistill.validation import run_lock
-
     root.mkdir(parents=True, exist_ok=True)
     with run_lock(root):
         if not resume:
-            atomic_write_text(root / CONFIG_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+            write_config(root, doc, indent=1)
         records = _read_stages(root)
         done = {r["stage"]: r for r in records}
         for name in [n for n in done if n.endswith("/study")]:
