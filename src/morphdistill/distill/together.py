@@ -32,11 +32,9 @@ from morphdistill.distill.train import (
     BATCH_KEY,
     CKPT_FORMAT,
     LOSS_PNG,
-    METRICS_FILE,
     STUDENT_FILE,
     TrainError,
     TrainResult,
-    _append_metrics,
     _Batches,
     mse_over,
     plot_losses,
@@ -45,6 +43,7 @@ from morphdistill.distill.train import (
     training_pairs,
     validation_subset,
 )
+from morphdistill.runs import METRICS_FILE, append_metrics
 
 SHARED = ("model", "steps", "batch_size", "lr", "dtype", "device", "val_every", "torch_threads")
 
@@ -148,7 +147,7 @@ def _together(runs: list[Path], cfgs: list[DistillConfig]) -> list[TrainResult]:
                     "val_loss": val_loss[i],
                     "wall_time": time.perf_counter() - t0,
                 }
-                _append_metrics(run / METRICS_FILE, row)
+                append_metrics(run / METRICS_FILE, [row])
             loss_sum[:] = 0.0
     results = []
     state = optimizer.state

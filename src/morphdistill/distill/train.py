@@ -447,15 +447,6 @@ def _fits(model, optimizer):
     return check
 
 
-def truncate_metrics(path: Path, step: int) -> None:
-    """Drop metrics lines past `step` (and a torn last line): they are recomputed on resume."""
-    runs.truncate_metrics(path, "step", step)
-
-
-def _append_metrics(path: Path, row: dict) -> None:
-    append_metrics(path, [row])
-
-
 # ---- the loop -----------------------------------------------------------------------------------
 
 
@@ -554,7 +545,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
             )
         log.info("resumed from step %d", step)
     if resume:
-        truncate_metrics(metrics, step)
+        runs.truncate_metrics(metrics, "step", step)  # lines past the checkpoint come again
     else:
         metrics.unlink(missing_ok=True)
 
@@ -590,7 +581,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
                 "val_loss": val_loss,
                 "wall_time": time.perf_counter() - t0,
             }
-            _append_metrics(metrics, row)
+            append_metrics(metrics, [row])
             log.info("step %d: train %.6g, val %.6g", step, row["train_loss"], val_loss)
             loss_sum.zero_()
             loss_count = 0
