@@ -33,6 +33,7 @@ import numpy as np
 
 from morphdistill.distill.teachers import Teachers
 from morphdistill.errors import MorphdistillError
+from morphdistill.names import DEFAULT_BACKEND
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -67,7 +68,7 @@ def collect(
     episodes: int,
     seed: int,
     max_decisions: int | None = None,
-    backend: str = "evogym",
+    backend: str = DEFAULT_BACKEND,
     executor: Any = None,
     block: int = 32,
 ) -> Recorded:
@@ -177,7 +178,7 @@ def build_dataset(
     seed: int,
     train_fraction: float = 0.8,
     max_decisions: int | None = None,
-    backend: str = "evogym",
+    backend: str = DEFAULT_BACKEND,
     executor: Any = None,
     block: int = 32,
     attrs: dict[str, Any] | None = None,

@@ -36,6 +36,7 @@ from morphdistill.distill.dataset import (
     write_dataset,
 )
 from morphdistill.distill.teachers import Teachers
+from morphdistill.names import DEFAULT_BACKEND
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -161,7 +162,7 @@ def record_teachers(
     episodes: int,
     seed: int,
     max_decisions: int | None = None,
-    backend: str = "engine",
+    backend: str = DEFAULT_BACKEND,
     executor: Any = None,
     block: int = 8,
 ) -> list[str]:
