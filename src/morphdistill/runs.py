@@ -4,7 +4,8 @@ Every run kind (explore and evolve in `search`, distill, TD3 in `rl`, the studie
 `experiments`) keeps its bookkeeping here::
 
     RUN/config.json       kind, resolved config, package versions (`write_config`, `read_run_doc`)
-    RUN/.lock             held while a process writes into the folder (`run_lock`)
+    RUN/.lock             held while a process writes into the folder (`run_lock`,
+                          `new_run_lock`)
     RUN/log.txt           the run's log, appended across resumes (`run_log`)
     RUN/metrics.jsonl     one JSON object per line (`append_metrics`, `truncate_metrics`)
     RUN/checkpoints/      files or folders named by their step (`list_checkpoints`,
@@ -157,6 +158,24 @@ def run_lock(folder: str | Path) -> Iterator[Path]:
             fcntl.flock(fd, fcntl.LOCK_UN)
         finally:
             os.close(fd)
+
+
+@contextmanager
+def new_run_lock(folder: str | Path) -> Iterator[Path]:
+    """Create `folder` and hold its lock while a new run writes into it; if the block ends before
+    the run wrote its config.json, remove what this made (a rejected request leaves nothing)."""
+    path = Path(folder)
+    created = not path.exists()
+    path.mkdir(parents=True, exist_ok=True)
+    try:
+        with run_lock(path) as lock:
+            yield lock
+    finally:
+        if path.is_dir() and not (path / CONFIG_FILE).exists():
+            if created and {p.name for p in path.iterdir()} <= {LOCK_FILE}:
+                shutil.rmtree(path, ignore_errors=True)
+            elif not created:
+                (path / LOCK_FILE).unlink(missing_ok=True)
 
 
 # ---- the log -------------------------------------------------------------------------------------

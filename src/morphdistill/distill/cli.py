@@ -6,7 +6,6 @@ Imports nothing heavy at module import; numpy, h5py, torch and scipy load inside
 from __future__ import annotations
 
 import argparse
-from contextlib import contextmanager
 
 from morphdistill.names import DEFAULT_RECIPE, RECIPES, RUN_PRESETS
 
@@ -166,7 +165,8 @@ def _distill(args: argparse.Namespace) -> int:
     from morphdistill.distill.run import resume_distill, run_distill
     from morphdistill.evaluation.executors import ExecutorError, connect_timeout_default
     from morphdistill.progress import progress
-    from morphdistill.validation import check_new_folder, check_writable, run_lock
+    from morphdistill.runs import CONFIG_FILE, new_run_lock, run_lock
+    from morphdistill.validation import check_new_folder, check_writable
 
     ex = {"executor": args.executor, "workers": args.workers, "address": args.address}
     bars = progress(False if args.no_progress else None)
@@ -212,11 +212,11 @@ def _distill(args: argparse.Namespace) -> int:
             check_writable(args.out, "--out", folder=True)
             if args.recordings is not None:
                 check_new_folder(args.recordings, "--recordings")
-            with connect_timeout_default(args.connect_timeout), _new_run_lock(args.out), bars:
+            with connect_timeout_default(args.connect_timeout), new_run_lock(args.out), bars:
                 result = run_distill(args.out, maps, cfg, recordings=args.recordings, **ex)
     except ExecutorError as exc:  # a lost scheduler mid-run: the run can go on
         run = args.resume or args.out
-        if (Path(run) / "config.json").is_file():
+        if (Path(run) / CONFIG_FILE).is_file():
             raise UsageError(f"{exc}; {run} is kept: continue it with --resume {run}") from None
         raise
     print(f"{result.student}: step {result.step}, validation MSE {result.val_loss:.6g}")
@@ -235,29 +235,6 @@ def _check_distill_run(run: str, option: str) -> None:
     read_run(run)  # DistillRunError: missing, not a run folder, another kind of run
 
 
-@contextmanager
-def _new_run_lock(out: str):
-    """Create `out` and hold its lock while `run_distill` writes into it; if the run fails before
-    writing its config, remove what this made (nothing is left behind by a rejected request)."""
-    import shutil
-    from pathlib import Path
-
-    from morphdistill.validation import LOCK_FILE, run_lock
-
-    path = Path(out)
-    created = not path.exists()
-    path.mkdir(parents=True, exist_ok=True)
-    try:
-        with run_lock(path):
-            yield
-    finally:
-        if path.is_dir() and not (path / "config.json").exists():
-            if created and {p.name for p in path.iterdir()} <= {LOCK_FILE}:
-                shutil.rmtree(path, ignore_errors=True)
-            elif not created:
-                (path / LOCK_FILE).unlink(missing_ok=True)
-
-
 def _assess(args: argparse.Namespace) -> int:
     from morphdistill.errors import UsageError
 
@@ -265,7 +242,7 @@ def _assess(args: argparse.Namespace) -> int:
         raise UsageError(f"--runs must be >= 1; got {args.runs}")
     from morphdistill.distill.assess import assess
     from morphdistill.evaluation.executors import make_executor
-    from morphdistill.validation import run_lock
+    from morphdistill.runs import run_lock
 
     _check_distill_run(args.run, "RUN")
     ex = make_executor(
