@@ -19,7 +19,7 @@ from morphdistill.errors import UsageError
 from morphdistill.names import BACKENDS, CONTROLLER_KINDS, DEFAULT_BACKEND, EXECUTORS
 
 # the run-folder lock lives in `runs`; re-exported here, where it has always been imported from
-from morphdistill.runs import LOCK_FILE, RunLockedError, run_lock
+from morphdistill.runs import CONFIG_FILE, LOCK_FILE, RunLockedError, run_lock
 
 CONTROLLERS = CONTROLLER_KINDS  # the name the option checks have always used
 DEFAULT_CONNECT_TIMEOUT = 10.0
@@ -581,7 +581,7 @@ def read_toml(path: str | Path, error: type[Exception] = UsageError) -> dict[str
 
 # A folder holding one of these is a run (config.json: explore, evolve, distill, TD3; study.json:
 # a study or reproduce run): its files belong to the command that made it.
-RUN_MARKERS = ("config.json", "study.json")
+RUN_MARKERS = (CONFIG_FILE, "study.json")
 
 
 def enclosing_run(path: str | Path) -> Path | None:
@@ -706,6 +706,6 @@ def check_run_folder(path: str | Path, option: str = "RUN") -> Path:
         raise UsageError(f"{option} {path}: no such run folder")
     if not path.is_dir():
         raise UsageError(f"{option} {path}: expected a run folder; it is a file")
-    if not (path / "config.json").is_file():
+    if not (path / CONFIG_FILE).is_file():
         raise UsageError(f"{option} {path}: not a run folder (no config.json)")
     return path

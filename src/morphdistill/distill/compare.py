@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from morphdistill.runs import CONFIG_FILE, METRICS_FILE
+
 log = logging.getLogger("morphdistill.distill")
 
 # Each remedy: config values over the paper recipe (the dataset is shared, so no recording field).
@@ -388,7 +390,7 @@ def run(args, error) -> int:
     timing: dict[str, float] = {}
     if not (base / "student.npz").exists():
         t0 = time.perf_counter()
-        if (base / "config.json").exists():
+        if (base / CONFIG_FILE).exists():
             resume_distill(base, executor="process", workers=args.workers)
         else:
             run_distill(base, args.map, base_cfg, executor="process", workers=args.workers)
@@ -411,7 +413,7 @@ def run(args, error) -> int:
         folder = remedy_folder(out, name)
         if name != "paper":
             cfg = dataclasses.replace(base_cfg, **remedy_values(name, base_cfg.steps))
-            if not (folder / "config.json").exists():
+            if not (folder / CONFIG_FILE).exists():
                 fork_run(base, folder, cfg)
             if not (folder / "student.npz").exists() or _unfinished(folder):
                 t0 = time.perf_counter()
@@ -436,7 +438,7 @@ def run(args, error) -> int:
             teacher_returns = np.array(
                 [[np.nan if v is None else v for v in b["teacher_returns"]] for b in a["bodies"]]
             )
-        metrics = [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+        metrics = [json.loads(x) for x in (folder / METRICS_FILE).read_text().splitlines()]
         s = a["summary"]
         rows.append(
             {

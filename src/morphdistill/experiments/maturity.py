@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.runs import CONFIG_FILE
+
 DISTANCES = ((1, 1), (2, 2), (3, 25))  # Hamming-distance groups: 1, 2, 3 or more
 
 
@@ -35,7 +37,7 @@ def snapshot(study: str | Path) -> dict[str, Any]:
 
     root = Path(study)  # a `study unseen` run, or a reproduce run holding unseen/
     folder = root / "unseen" if (root / "unseen" / "data").is_dir() else root
-    cfg = json.loads((root / "config.json").read_text())
+    cfg = json.loads((root / CONFIG_FILE).read_text())
     map_run = Path(cfg["map"]) if cfg.get("map") else root / "map"
     elites = load_map(map_run)
     bodies = json.loads((folder / "data" / "bodies.json").read_text())["bodies"]

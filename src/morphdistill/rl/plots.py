@@ -10,7 +10,7 @@ import numpy as np
 
 from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import read_jsonl
-from morphdistill.runs import METRICS_FILE
+from morphdistill.runs import CONFIG_FILE, METRICS_FILE
 
 X_AXES = ("step", "body_steps")
 
@@ -21,7 +21,7 @@ class CurveError(MorphdistillError, ValueError):
 
 def _bodies(run: Path) -> tuple[list[str], list[str]]:
     """(labels as given, canonical text forms) of a TD3 run."""
-    path = run / "config.json"
+    path = run / CONFIG_FILE
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
