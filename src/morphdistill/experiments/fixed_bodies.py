@@ -249,6 +249,7 @@ def _draw_bodies(out: Path) -> str:
 
 def _afpo_curves(ctx: Context) -> dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
     """{"isolated"|"joint": {body: [(generations, fitness) per repetition]}}."""
+    from morphdistill.runs import CKPT_DIR
     from morphdistill.search.archive_view import read_metrics
     from morphdistill.search.checkpoint import list_checkpoints, read_checkpoint
 
@@ -262,7 +263,7 @@ def _afpo_curves(ctx: Context) -> dict[str, dict[str, list[tuple[np.ndarray, np.
             f = np.array([np.nan if x.get("max_fitness") is None else x["max_fitness"] for x in m])
             iso[b].append((g, f))
         gens, det = [], []
-        for gen, path in list_checkpoints(_joint_dir(ctx, "afpo", r) / "checkpoints"):
+        for gen, path in list_checkpoints(_joint_dir(ctx, "afpo", r) / CKPT_DIR):
             state, _ = read_checkpoint(path)
             if not state.get("has_pop"):
                 continue

@@ -103,9 +103,10 @@ def td3_s(
 
 def map_cells(ctx: Any) -> int:
     """The shared map's filled cells: counted if the map has a checkpoint, else estimated."""
+    from morphdistill.runs import CKPT_DIR
     from morphdistill.search.checkpoint import list_checkpoints
 
-    if list_checkpoints(ctx.map_dir / "checkpoints"):
+    if list_checkpoints(ctx.map_dir / CKPT_DIR):
         from morphdistill.distill.teachers import load_map
 
         return len(load_map(ctx.map_dir))
