@@ -562,7 +562,7 @@ def run_studies(
                 f"about {_fmt_s(left)} left)"
             )
         if len(done) == n:
-            say(f"{root}: all {n} stages done in {_fmt_s(time.monotonic() - t_start)} this session")
+            say(f"{root}: all {n} stages done in {_fmt_s(time.monotonic() - t_start)} by this process")
     return ctx
 
 
