@@ -348,7 +348,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
     iso, joint = _final(curves, "isolated"), _final(curves, "joint")
     images, ours = [], {}
     td3_note = ""
-    still = -0.05 * (int(_cfg(ctx).get("max_decisions", 0)) or 100)
+    still = S.standing_still(ctx, int(_cfg(ctx).get("max_decisions", 0)))
     parts = [V.fig3_afpo(iso, joint, still)]
     if _td3_available(ctx):
         from morphdistill.rl import plot_td3_curves
@@ -456,18 +456,9 @@ def summarize(ctx: Context) -> dict[str, Any]:
         ["body", "n", "mean_ratio", "se", "p_ttest", "p_signed_rank"],
         bar_rows,
     )
-    differs = [
-        r[0]
-        for r in bar_rows
-        if r[4] is not None
-        and r[5] is not None
-        and np.isfinite([r[4], r[5]]).all()
-        and r[4] < 0.05
-        and r[5] < 0.05
-        and r[2] < 1
-    ]
+    differs = V.fig4_below(v4_rows)
     d = ctx.settings("distill")
-    md4 = int(_cfg(ctx).get("max_decisions", d.get("max_decisions", 0))) or 100
+    still4 = S.standing_still(ctx, int(_cfg(ctx).get("max_decisions", d.get("max_decisions", 0))))
     ours4 = {
         "combinations": f"{n_combo} (of {reps}^4 = {reps**4})",
         "replays per champion": str(d.get("episodes")),
@@ -485,7 +476,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
             sample_sizes={"combinations": n_combo, "runs_per_body": int(d.get("assess_runs", 10))},
             stats=stats,
             compare=paper_compare(4, ours4),
-            **V.fig4(v4_rows, n_combo, -0.05 * md4).fields(),
+            **V.fig4(v4_rows, n_combo, still4).fields(),
             notes=(
                 f"The student is significantly below its teacher on {', '.join(differs)} "
                 "(t-test and signed-rank p < .05), unlike the paper."

@@ -105,8 +105,10 @@ class Context:
     executor_kw: dict[str, Any] = field(default_factory=dict)
     results: dict[str, Any] = field(default_factory=dict)
     external_map: Path | None = None  # an existing explore run used read-only instead of RUN/map
-    # teachers whose recordings a planned stage already counts, per recording settings (plan)
+    # what the cost plan has counted: teachers whose recordings a planned stage already pays for
+    # (per recording settings), and the map's cells (experiments.plan)
     recorded: dict[str, int] = field(default_factory=dict)
+    planned_cells: int | None = None
 
     # -- places ---------------------------------------------------------------------------------
     def study_dir(self, name: str) -> Path:
@@ -562,7 +564,8 @@ def run_studies(
                 f"about {_fmt_s(left)} left)"
             )
         if len(done) == n:
-            say(f"{root}: all {n} stages done in {_fmt_s(time.monotonic() - t_start)} by this process")
+            took = _fmt_s(time.monotonic() - t_start)
+            say(f"{root}: all {n} stages done in {took} by this process")
     return ctx
 
 

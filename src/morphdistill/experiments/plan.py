@@ -79,11 +79,10 @@ def student_s(
     n_rec = n_teachers if n_recorded is None else n_recorded
     record = n_rec * cfg.episodes * episode_s(task, "global_fc", md)
     train = cfg.steps * train_step_s(cfg.model, cfg.dtype)
-    rounds = getattr(cfg, "dagger_iters", 0) or 0
-    if rounds:
-        ep = getattr(cfg, "dagger_episodes", 1) * n_teachers * episode_s(task, cfg.model, md)
-        train += rounds * (getattr(cfg, "dagger_steps", 0) * train_step_s(cfg.model, cfg.dtype))
-        record += rounds * ep
+    if cfg.dagger_iters:
+        ep = cfg.dagger_episodes * n_teachers * episode_s(task, cfg.model, md)
+        train += cfg.dagger_iters * cfg.dagger_steps * train_step_s(cfg.model, cfg.dtype)
+        record += cfg.dagger_iters * ep
     per_body = episode_s(task, cfg.model, md) + episode_s(task, "global_fc", md)
     return record + train + n_teachers * assess_runs * per_body
 
@@ -102,15 +101,19 @@ def td3_s(
 
 
 def map_cells(ctx: Any) -> int:
-    """The shared map's filled cells: counted if the map has a checkpoint, else estimated."""
-    from morphdistill.runs import CKPT_DIR
-    from morphdistill.search.checkpoint import list_checkpoints
+    """The shared map's filled cells: counted if the map has a checkpoint, else estimated. Read
+    once per run context (every student stage asks; the map is not read again for each)."""
+    if ctx.planned_cells is None:
+        from morphdistill.runs import CKPT_DIR
+        from morphdistill.search.checkpoint import list_checkpoints
 
-    if list_checkpoints(ctx.map_dir / CKPT_DIR):
-        from morphdistill.distill.teachers import load_map
+        if list_checkpoints(ctx.map_dir / CKPT_DIR):
+            from morphdistill.distill.teachers import load_map
 
-        return len(load_map(ctx.map_dir))
-    return expected_cells(int(ctx.settings("map").get("generations", 20_000)))
+            ctx.planned_cells = len(load_map(ctx.map_dir))
+        else:
+            ctx.planned_cells = expected_cells(int(ctx.settings("map").get("generations", 20_000)))
+    return ctx.planned_cells
 
 
 def n_teachers(ctx: Any, spec: str) -> int:

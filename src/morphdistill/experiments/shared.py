@@ -111,15 +111,16 @@ def distill_overrides(
 ) -> dict[str, Any]:
     """A shared student's distill config keys: [<preset>.distill], then [<preset>.distill_<model>]
     (e.g. fewer steps for the slow Global Tx), then teachers, model, seed and `extra`."""
+    extra = extra or {}
     ov = {
         **ctx.settings("distill"),
         **ctx.settings(f"distill_{model}"),
         "teachers": spec,
         "model": model,
         "seed": ctx.seed,
-        **(extra or {}),
+        **extra,
     }
-    if "recipe" in (extra or {}) and "model" not in (extra or {}):
+    if "recipe" in extra and "model" not in extra:
         del ov["model"]  # a named recipe brings its own student model
     return ov
 
@@ -352,7 +353,12 @@ def counts_text(cmp: dict[str, Any]) -> str:
     return f"{cmp['match']} / {cmp['worse']} / {cmp['better']}"
 
 
-def standing_still(ctx: Context) -> float:
-    """The standing-still return: -0.05 for each of the episode's decisions."""
-    md = ctx.settings("distill").get("max_decisions") or 100
-    return -0.05 * md
+def standing_still(ctx: Context, max_decisions: int | None = None) -> float:
+    """The standing-still return of the run's task: its penalty (-0.05) for each decision of an
+    episode of `max_decisions` (default: the students' episodes; 0 or None: the task's 100)."""
+    from morphdistill.sim import get_task
+
+    task = get_task(ctx.task)
+    if max_decisions is None:
+        max_decisions = ctx.settings("distill").get("max_decisions")
+    return -task.decision_penalty * (max_decisions or task.max_decisions)

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from morphdistill.experiments.framework import Context, Stage, student_name
-from morphdistill.experiments.shared import map_stage, student_stage
+from morphdistill.experiments.shared import map_stage, standing_still, student_stage
 from morphdistill.fileio import atomic_write_text
 from morphdistill.names import CONTROLLER_KINDS
 
@@ -403,7 +403,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
     }
     from morphdistill.experiments import verdicts as V
 
-    still = -0.05 * (_map_eval_options(ctx)["max_decisions"] or 100)
+    still = standing_still(ctx, _map_eval_options(ctx)["max_decisions"] or 0)
     pair_fits = [np.nanmean(base[idx], axis=1)] + [
         np.nanmean(rets[m][idx], axis=1) for m in s["models"]
     ]

@@ -196,16 +196,22 @@ def fig4(
     ev += f"; {n_combo} combinations"
     if not any(moving(t, still) for *_, t in rows):
         return Verdict(NOT_JUDGED, FIG4_RULE, ev)
-    below = [
-        b
-        for b, m, pt, pw, _ in rows
-        if _finite(pt) and _finite(pw) and pt < ALPHA and pw < ALPHA and m < 1
-    ]
+    below = fig4_below(rows)
     if below:
         return Verdict(DIFFERS, FIG4_RULE, ev + f"; below on {', '.join(below)}")
     if n_combo >= MIN_COMBINATIONS:
         return Verdict(AGREES, FIG4_RULE, ev)
     return Verdict(INCONCLUSIVE, FIG4_RULE, ev)
+
+
+def fig4_below(rows: Sequence[tuple[str, float, float | None, float | None, float]]) -> list[str]:
+    """The bodies of `fig4`'s rows on which the student is significantly below its teacher (both
+    tests p < .05 and a mean ratio < 1)."""
+    return [
+        b
+        for b, m, pt, pw, _ in rows
+        if _finite(pt) and _finite(pw) and pt < ALPHA and pw < ALPHA and m < 1
+    ]
 
 
 def all_teacher_level(parts: Sequence[Verdict], rule: str) -> Verdict:
