@@ -54,19 +54,18 @@ def unseen_bodies(
     all_pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)])
     chosen = all_pairs[rng.choice(len(all_pairs), size=min(n_pairs, len(all_pairs)), replace=False)]
 
-    def key(body: np.ndarray) -> bytes:
-        return B.body_key(B.shift_bottom_left(body))
-
-    seen = {key(b) for b in map_bodies}
-    flat = np.array([B.shift_bottom_left(b) for b in map_bodies]).reshape(n, -1)
+    shifted = np.array([B.shift_bottom_left(b) for b in map_bodies])
+    seen = {B.body_key(b) for b in shifted}
+    flat = shifted.reshape(n, -1)
     out_b, out_pair, out_step = [], [], []
     for k, (i, j) in enumerate(chosen):
         path = B.transition(map_bodies[i], map_bodies[j], rng, B.MIN_ACTUATORS)
         for s, body in path:
-            if key(body) in seen:
+            canon = B.shift_bottom_left(body)
+            if B.body_key(canon) in seen:
                 continue
-            seen.add(key(body))
-            out_b.append(B.shift_bottom_left(body))
+            seen.add(B.body_key(canon))
+            out_b.append(canon)
             out_pair.append(k)
             out_step.append(s)
     bodies = np.array(out_b, dtype=np.int8).reshape(-1, 5, 5)
@@ -83,6 +82,28 @@ def unseen_bodies(
         distance=dist[np.arange(len(bodies)), closest] if len(bodies) else np.zeros(0, np.int64),
         pairs=chosen,
     )
+
+
+def model_comparison(student: np.ndarray, baseline: np.ndarray, label: str) -> dict:
+    """Fig. 11 numbers of one student: bodies above the diagonal, the mean ratio (the paper's
+    student / baseline where every baseline fitness is > 0, else the named shifted fallback), the
+    one-sided t-test of the ratio > 1 and the one-sided signed-rank test of student - baseline."""
+    from morphdistill import stats as S
+
+    student, baseline = np.asarray(student, float), np.asarray(baseline, float)
+    ok = np.isfinite(student) & np.isfinite(baseline)
+    s, b = student[ok], baseline[ok]
+    rel = S.relative_performance(s, b)
+    return {
+        "n": int(ok.sum()),
+        "failed": int((~ok).sum()),
+        "above": int((s > b).sum()),
+        "mean_ratio": float(np.nanmean(rel.values)) if len(s) else float("nan"),
+        "ratio_label": rel.label,
+        "ratio_kind": rel.kind,
+        "ttest": S.ttest_1samp(rel.values, 1.0, "greater", name=f"{label}: ratio > 1"),
+        "signed_rank": S.signed_rank(s, b, "greater", name=f"{label}: student - closest > 0"),
+    }
 
 
 def run_unseen(
@@ -104,7 +125,6 @@ def run_unseen(
     from morphdistill.evaluation import evaluate
     from morphdistill.fileio import atomic_write_text
     from morphdistill.sim import DEFAULT_BACKEND
-    from morphdistill.stats import relative_performance, ttest_1samp
 
     out = Path(out)
     student_path = Path(student)
@@ -141,8 +161,7 @@ def run_unseen(
     )
     s_fit, b_fit = stu.fitness, base.fitness
     ok = np.isfinite(s_fit) & np.isfinite(b_fit)
-    rel = relative_performance(s_fit[ok], b_fit[ok])
-    test = ttest_1samp(rel.values, 1.0, alternative="greater", name="ratio > 1")
+    c = model_comparison(s_fit, b_fit, kind)  # the unseen study's numbers for this student
     summary = {
         "map": str(map_run),
         "student": str(student_path),
@@ -150,12 +169,12 @@ def run_unseen(
         "task": task,
         "pairs": len(u.pairs),
         "unseen_bodies": len(u.bodies),
-        "failed": int((~ok).sum()),
-        "student_better": int((s_fit[ok] > b_fit[ok]).sum()),
-        "mean_ratio": float(np.mean(rel.values)) if ok.any() else None,
-        "ratio": rel.label,
-        "ratio_kind": rel.kind,
-        "p_ttest_greater": test.as_dict()["p"],
+        "failed": c["failed"],
+        "student_better": c["above"],
+        "mean_ratio": c["mean_ratio"] if c["n"] else None,
+        "ratio": c["ratio_label"],
+        "ratio_kind": c["ratio_kind"],
+        "p_ttest_greater": c["ttest"].as_dict()["p"],
         "runs": runs,
         "seed": seed,
         "bodies": [

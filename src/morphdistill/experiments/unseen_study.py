@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from morphdistill.distill.unseen import model_comparison  # the numbers of `morphdistill unseen`
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.experiments.shared import map_stage, standing_still, student_stage
 from morphdistill.fileio import atomic_write_text
@@ -207,27 +208,6 @@ def example_pair(doc: dict[str, Any]) -> int:
     longest transition curve, as the paper's example (10 steps) was."""
     counts = np.bincount([b["pair"] for b in doc["bodies"]], minlength=len(doc["pairs"]))
     return int(np.argmax(counts))
-
-
-def model_comparison(student: np.ndarray, baseline: np.ndarray, label: str) -> dict[str, Any]:
-    """Fig. 11 numbers of one student: bodies above the diagonal, the mean ratio (the paper's
-    student / baseline where every baseline fitness is > 0, else the named shifted fallback), the
-    one-sided t-test of the ratio > 1 and the one-sided signed-rank test of student - baseline."""
-    from morphdistill import stats as S
-
-    ok = np.isfinite(student) & np.isfinite(baseline)
-    s, b = student[ok], baseline[ok]
-    rel = S.relative_performance(s, b)
-    return {
-        "n": int(ok.sum()),
-        "failed": int((~ok).sum()),
-        "above": int((s > b).sum()),
-        "mean_ratio": float(np.nanmean(rel.values)) if len(s) else float("nan"),
-        "ratio_label": rel.label,
-        "ratio_kind": rel.kind,
-        "ttest": S.ttest_1samp(rel.values, 1.0, "greater", name=f"{label}: ratio > 1"),
-        "signed_rank": S.signed_rank(s, b, "greater", name=f"{label}: student - closest > 0"),
-    }
 
 
 def _verdict_11(cmps: dict[str, dict[str, Any]]) -> Any:
