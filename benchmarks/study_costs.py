@@ -16,7 +16,6 @@ import argparse
 import datetime as dt
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -55,8 +54,7 @@ def episode_s(task: str, kind: str, n: int, decisions: int) -> float:
 
 def train_s(base: Path, folder: Path, model: str, dtype: str, steps: int) -> float:
     """Wall seconds of one step of the real distillation loop (one validation, at the end)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from distill_throughput import distill_rate
+    from distill_throughput import distill_rate  # benchmarks/ is on sys.path, as for table
 
     tag = f"-{time.monotonic_ns()}"
     # validation as a study's students see it: rarely (every 1,000 steps at the laptop preset)
@@ -85,7 +83,6 @@ def td3_s(folder: Path, steps: int) -> float:
 
 
 def measure(rounds: int, quick: bool) -> dict[str, dict[str, float]]:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from distill_throughput import _dataset
 
     def med(f, *a) -> float:
