@@ -19,8 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from morphdistill.runs import CONFIG_FILE
-
 DISTANCES = ((1, 1), (2, 2), (3, 25))  # Hamming-distance groups: 1, 2, 3 or more
 
 
@@ -32,12 +30,25 @@ def _returns(folder: Path, name: str) -> np.ndarray:
 def snapshot(study: str | Path) -> dict[str, Any]:
     """One unseen-study folder's row: the map, then per full-map student its numbers."""
     from morphdistill.distill.teachers import load_map
+    from morphdistill.errors import MorphdistillError
     from morphdistill.experiments.unseen_study import BASELINE, model_comparison
+    from morphdistill.runs import read_run_doc
     from morphdistill.search.archive_view import load_run_state
 
     root = Path(study)  # a `study unseen` run, or a reproduce run holding unseen/
+    cfg, _ = read_run_doc(
+        root,
+        ("study", "reproduce"),
+        "an unseen study run",
+        "morphdistill study unseen --map MAP --out",
+        MorphdistillError,
+    )
     folder = root / "unseen" if (root / "unseen" / "data").is_dir() else root
-    cfg = json.loads((root / CONFIG_FILE).read_text())
+    if not (folder / "data" / "bodies.json").is_file():
+        raise MorphdistillError(
+            f"{root}: the unseen study has not made its bodies yet (no data/bodies.json); "
+            f"continue it with `morphdistill study --resume {root}`"
+        )
     map_run = Path(cfg["map"]) if cfg.get("map") else root / "map"
     elites = load_map(map_run)
     bodies = json.loads((folder / "data" / "bodies.json").read_text())["bodies"]
@@ -100,7 +111,14 @@ def main(argv: list[str] | None = None) -> int:
     if not args:
         print(__doc__.strip().splitlines()[-1].strip(), file=sys.stderr)
         return 2
-    print(table([snapshot(a) for a in args]), end="")
+    from morphdistill.errors import MorphdistillError
+
+    try:
+        rows = [snapshot(a) for a in args]
+    except MorphdistillError as exc:  # not an unseen study run: one line, as the CLI prints
+        print(exc, file=sys.stderr)
+        return 2
+    print(table(rows), end="")
     return 0
 
 
