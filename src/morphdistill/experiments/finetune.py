@@ -158,7 +158,7 @@ def inits_stage(ctx: Context) -> Stage:
         atomic_write_text(_data(c) / "chosen.json", json.dumps([int(i) for i in idx]))
         return {"bodies": len(idx)}
 
-    return Stage(f"{NAME}/inits", run, cost=0.1)
+    return Stage(f"{NAME}/inits", run, cost=0.1, needs=("map", bodies_stage(ctx).name))
 
 
 def read_chosen(ctx: Context) -> list[int]:
@@ -224,7 +224,8 @@ def task_stage(ctx: Context, task: str, t_index: int) -> Stage:
         f"--generations {s['generations']} --repeats {s['repeats']} --seed <per body> "
         f"--out {ctx.rel(ctx.study_dir(NAME) / 'runs' / task)}/body<i>_<start>",
     )
-    return Stage(f"{NAME}/{task}", run, cost=cost, commands=cmd)
+    needs = ("map", bodies_stage(ctx).name, f"{NAME}/inits", f"students/{STUDENT}")
+    return Stage(f"{NAME}/{task}", run, cost=cost, commands=cmd, needs=needs)
 
 
 def stages(ctx: Context) -> list[Stage]:

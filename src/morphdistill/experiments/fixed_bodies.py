@@ -206,6 +206,7 @@ def stages(ctx: Context) -> list[Stage]:
             return {"n_teachers": doc["n_teachers"], **doc["summary"]}
 
         cmd = S.distill_commands(ctx, folder, runs[0], ov)
+        champions = tuple(f"{NAME}/{x.name}" for x in runs)  # the AFPO stages it distills
         cmd = (
             cmd[0].replace(
                 f"--map {ctx.rel(runs[0])}", " ".join(f"--map {ctx.rel(x)}" for x in runs)
@@ -219,6 +220,7 @@ def stages(ctx: Context) -> list[Stage]:
                 run,
                 cost=S.student_cost(ctx, ov, len(BODIES)),
                 commands=cmd,
+                needs=champions,
             )
         )
     return out

@@ -15,12 +15,17 @@ explore / evolve / distill runs resume from their own checkpoints (bit for bit),
 is a deterministic function of finished stages, written atomically. Stages with the same name from
 different studies (the map, a student two studies share) run once. Each study ends with a stage
 `<study>/study` that writes its figures, tables, stats.json, commands.txt and, last, study.json.
+
+Each stage names the stages it reads (`Stage.needs`): the stages form a graph, checked before a
+run starts (`stage_order`), that says which stages may run at the same time (`reproduce --plan
+--workers N` projects that). The serial run goes in the studies' own order, which follows it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import heapq
 import importlib
 import json
 import shutil
@@ -28,7 +33,7 @@ import statistics
 import sys
 import time
 import tomllib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -62,12 +67,86 @@ class Stage:
         cost: relative cost (about CPU seconds: benchmarks/study_costs.py) for the estimate of
             the time left.
         commands: the equivalent `morphdistill ...` command lines, for commands.txt.
+        needs: names of the stages whose results (`Context.result`) or folders (the map, a
+            student, a study's data) this one reads; it runs only after they finished. Stages
+            that need nothing of each other may run at the same time (`stage_order`).
     """
 
     name: str
     run: Callable[[Context], Any]
     cost: float = 1.0
     commands: tuple[str, ...] = ()
+    needs: tuple[str, ...] = ()
+
+
+def stage_order(needs: Mapping[str, Sequence[str]]) -> list[str]:
+    """A topological order of a stage graph: every stage after the stages it needs.
+
+    Among the stages whose needs have finished the earliest in `needs`' own order goes first, so
+    an order that already puts every stage after its needs (a study's serial order) comes back
+    unchanged. Pure: looks at names only.
+
+    Args:
+        needs: stage name -> the names it needs, in the serial order of the stages.
+
+    Returns:
+        The stage names, len(needs) of them.
+
+    Raises:
+        StudyError: a need that names no stage, or a cycle (the message names its stages).
+    """
+    index = {name: i for i, name in enumerate(needs)}
+    for name, want in needs.items():
+        unknown = [w for w in want if w not in index]
+        if unknown:
+            raise StudyError(
+                f"stage {name!r} needs {', '.join(map(repr, unknown))}, which is no stage of this "
+                f"run; a stage can only need stages that its study (or an earlier one) lists"
+            )
+    waiting = {name: len(set(want)) for name, want in needs.items()}
+    users: dict[str, list[str]] = {name: [] for name in needs}
+    for name, want in needs.items():
+        for w in set(want):
+            users[w].append(name)
+    ready = [index[name] for name, k in waiting.items() if k == 0]
+    heapq.heapify(ready)
+    names = list(needs)
+    out: list[str] = []
+    while ready:
+        name = names[heapq.heappop(ready)]
+        out.append(name)
+        for u in users[name]:
+            waiting[u] -= 1
+            if waiting[u] == 0:
+                heapq.heappush(ready, index[u])
+    if len(out) < len(names):
+        raise StudyError(f"the stages form a cycle: {' -> '.join(_cycle(needs, set(out)))}")
+    return out
+
+
+def _cycle(needs: Mapping[str, Sequence[str]], placed: set[str]) -> list[str]:
+    """One cycle among the stages not in `placed` (each of those needs another such stage), as
+    a path that ends where it starts."""
+    name = next(n for n in needs if n not in placed)
+    path: list[str] = []
+    while name not in path:
+        path.append(name)
+        name = next(w for w in needs[name] if w not in placed)
+    return [*path[path.index(name) :], name]
+
+
+def order_stages(stages: Sequence[Stage]) -> list[Stage]:
+    """`stages` in `stage_order` (unchanged where each already follows its needs).
+
+    Raises:
+        StudyError: two stages with one name, an unknown need, a cycle.
+    """
+    by_name: dict[str, Stage] = {}
+    for s in stages:
+        if s.name in by_name:
+            raise StudyError(f"two stages are named {s.name!r}; stage names must be unique")
+        by_name[s.name] = s
+    return [by_name[n] for n in stage_order({s.name: s.needs for s in stages})]
 
 
 def load_settings(preset: str) -> dict[str, dict[str, Any]]:
@@ -318,12 +397,14 @@ def _finish_stage(mod: Any, stage_names: list[str], commands: list[str]) -> Stag
         atomic_write_text(out / STUDY_FILE, json.dumps(study, indent=1) + "\n")  # last
         return {"figures": [f.get("number") for f in figures]}
 
-    return Stage(f"{name}/study", finish, cost=1.0)
+    # the summary reads every stage of its study (their folders and results)
+    return Stage(f"{name}/study", finish, cost=1.0, needs=tuple(stage_names))
 
 
 def plan(ctx: Context) -> list[Stage]:
     """Every stage of ctx.studies in order, shared stages once, each study's `/study` stage last
-    among its own."""
+    among its own; in `order_stages` (checks the stage graph; the studies' order already follows
+    it, so this is the serial order)."""
     seen: dict[str, Stage] = {}
     order: list[Stage] = []
     for name in ctx.studies:
@@ -335,7 +416,7 @@ def plan(ctx: Context) -> list[Stage]:
                 continue
             seen[s.name] = s
             order.append(s)
-    return order
+    return order_stages(order)
 
 
 def _map_generation(run: Path) -> int:

@@ -168,11 +168,13 @@ def student_stage(
         return {"n_teachers": doc["n_teachers"], **doc["summary"]}
 
     cmd = distill_commands(ctx, folder, ctx.map_dir, ov)
+    # the recordings store is a cache (a missing recording is made), not an input
     return Stage(
         f"students/{name}",
         run,
         cost=cost,
         commands=(f"{cmd[0]} --recordings {ctx.rel(store)}", cmd[1]),
+        needs=("map",),
     )
 
 

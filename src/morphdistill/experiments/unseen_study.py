@@ -106,7 +106,7 @@ def bodies_stage(ctx: Context) -> Stage:
         atomic_write_text(out / "bodies.json", json.dumps(doc, indent=1))
         return {"pairs": len(u.pairs), "unseen_bodies": len(u.bodies)}
 
-    return Stage(f"{NAME}/bodies", run, cost=0.1)
+    return Stage(f"{NAME}/bodies", run, cost=0.1, needs=("map",))
 
 
 def read_bodies(ctx: Context) -> dict[str, Any]:
@@ -163,7 +163,9 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
         atomic_write_text(data_dir(c) / f"{name}.json", json.dumps(out))
         return {"bodies": len(bodies), "failed": int(sum(e is not None for e in res.errors))}
 
-    return Stage(f"{NAME}/{name}", run, cost=cost, commands=commands)
+    # the map's settings (and, for the baseline, its elites), the bodies, the student
+    needs = ("map", f"{NAME}/bodies") + (() if name == BASELINE else (f"students/{name}",))
+    return Stage(f"{NAME}/{name}", run, cost=cost, commands=commands, needs=needs)
 
 
 def remedy_student(rname: str) -> str:
