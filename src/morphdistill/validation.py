@@ -104,7 +104,9 @@ def _executor_conflict(ns: argparse.Namespace) -> str | None:
     if getattr(ns, "connect_timeout", None) is not None and ex != "dask":
         return f"--connect-timeout is for --executor dask; got --executor {ex}"
     if ex == "serial":
-        for opt in ("workers", "timeout"):
+        # `study/reproduce --plan --workers N` projects the run on N workers; nothing is executed
+        opts = ("timeout",) if getattr(ns, "plan", False) else ("workers", "timeout")
+        for opt in opts:
             if getattr(ns, opt, None) is not None:
                 return f"--{opt} is for --executor process or dask; got --executor serial"
     return None

@@ -1,4 +1,5 @@
-"""`reproduce --plan`: stage costs from the unit costs, adding up, before anything is written."""
+"""`reproduce --plan`: stage costs from the unit costs, adding up, before anything is written; the
+plan on N workers (list scheduling of the stage graph) on hand-made graphs and the paper preset."""
 
 from __future__ import annotations
 
@@ -73,3 +74,87 @@ def test_plan_checks_its_map(tmp_path):
 
     with pytest.raises(StudyError, match="--map"):
         P.make_plan(["teachers"], preset="laptop", map_run=str(tmp_path / "missing"))
+
+
+# ---- the plan on N workers ----------------------------------------------------------------------
+
+
+def _ends(times):
+    return {n: f for n, (_, f) in times.items()}
+
+
+def test_independent_stages_share_the_workers():
+    costs = {"a": 1.0, "b": 1.0, "c": 1.0}
+    needs = {"a": [], "b": [], "c": []}
+    assert max(_ends(P.schedule(costs, needs, 2)).values()) == 2.0
+    assert max(_ends(P.schedule(costs, needs, 3)).values()) == 1.0
+    assert max(_ends(P.schedule(costs, needs, 1)).values()) == 3.0
+
+
+def test_a_chain_takes_its_sum_on_any_number_of_workers():
+    costs = {"a": 1.0, "b": 2.5, "c": 0.5}
+    needs = {"a": [], "b": ["a"], "c": ["b"]}
+    for w in (1, 2, 64):
+        times = P.schedule(costs, needs, w)
+        assert times == {"a": (0.0, 1.0), "b": (1.0, 3.5), "c": (3.5, 4.0)}
+    assert P.critical_path(costs, needs) == (4.0, ["a", "b", "c"])
+
+
+def test_the_longest_remaining_path_goes_first():
+    # x and y are ready at once; y leads to the long z, so on one free worker y starts first
+    costs = {"root": 1.0, "x": 2.0, "y": 1.0, "z": 5.0, "end": 0.0}
+    needs = {"root": [], "x": ["root"], "y": ["root"], "z": ["y"], "end": ["x", "z"]}
+    times = P.schedule(costs, needs, 1)
+    assert [n for n, _ in sorted(times.items(), key=lambda kv: kv[1])] == [
+        "root",
+        "y",
+        "z",
+        "x",
+        "end",
+    ]
+    assert max(_ends(times).values()) == 9.0  # one worker: the sum
+    two = P.schedule(costs, needs, 2)
+    assert two["end"][1] == 7.0  # root, then y | x, then z: the critical path root -> y -> z
+    assert P.critical_path(costs, needs) == (7.0, ["root", "y", "z", "end"])
+
+
+def test_schedule_checks_its_input():
+    from morphdistill.experiments.framework import StudyError
+
+    with pytest.raises(StudyError, match="workers must be an integer >= 1; got 0"):
+        P.schedule({"a": 1.0}, {"a": []}, 0)
+    with pytest.raises(StudyError, match="cycle: a -> b -> a"):
+        P.schedule({"a": 1.0, "b": 1.0}, {"a": ["b"], "b": ["a"]}, 2)
+    with pytest.raises(StudyError, match="same stages"):
+        P.schedule({"a": 1.0}, {"a": [], "b": []}, 2)
+    assert P.schedule({}, {}, 4) == {} and P.critical_path({}, {}) == (0.0, [])
+
+
+def test_projection_of_the_paper_plan():
+    rows = P.make_plan(available_studies(), preset="paper")
+    cores = P.unit_costs()["machine"]["cores"]
+    cpu_s = sum(r["seconds"] for r in rows) * cores
+    one = P.projection(rows, 1)
+    assert one["wall_s"] == pytest.approx(cpu_s)  # one worker: every CPU second in a row
+    many = P.projection(rows, 10_000)
+    assert many["wall_s"] == pytest.approx(many["critical_s"])
+    for w in (16, 64, 256):
+        pr = P.projection(rows, w)
+        assert max(pr["critical_s"], pr["bound_s"]) <= pr["wall_s"] + 1e-6
+        assert pr["wall_s"] <= pr["critical_s"] + pr["bound_s"] + 1e-6  # list scheduling's bound
+        assert pr["studies"]["finetune"] == pytest.approx(pr["wall_s"])
+    assert many["critical"][0] == "map" and many["critical"][-1].endswith("/study")
+
+
+def test_cli_plan_on_workers(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "morphdistill", "study", "map", "--plan", "--workers", "4"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"^on 4 workers .*:$", r.stdout, re.M)
+    assert re.search(r"^  map: done after .+$", r.stdout, re.M)
+    assert re.search(r"^  total: .+ \(critical path .+: map -> map/study; CPU time", r.stdout, re.M)
+    assert list(tmp_path.iterdir()) == []

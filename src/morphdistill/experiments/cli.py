@@ -144,7 +144,8 @@ def _study_options(p: argparse.ArgumentParser) -> None:
         "--plan",
         action="store_true",
         help="print each stage's projected time and the total, from the measured unit costs "
-        "(presets/unit_costs.toml); runs and writes nothing",
+        "(presets/unit_costs.toml); with --workers N also the projected wall time on N workers "
+        "(stages that need nothing of each other at the same time); runs and writes nothing",
     )
 
 
@@ -221,7 +222,7 @@ def _print_plan(args: argparse.Namespace, kind: str, names: list[str] | None) ->
         seed=0 if args.seed is None else args.seed,
         map_run=args.map,
     )
-    print(format_plan(rows, preset, task))
+    print(format_plan(rows, preset, task, workers=args.workers))
     return 0
 
 

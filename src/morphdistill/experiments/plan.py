@@ -6,13 +6,19 @@ Adam steps and TD3 transitions counted from the preset's settings, times the mea
 one. Counts that depend on a map that does not exist yet are estimated: the map's cells from its
 generations (`expected_cells`, fitted to maps grown here), unseen bodies at the paper's 357 / 30
 per pair. The plan is an estimate; `stages.jsonl` records what each stage really took.
+
+With `--workers N` it also projects the wall time of the run on N workers: every stage a task on
+one worker (one core) that takes its CPU seconds, started as soon as the stages it needs
+(`Stage.needs`) have finished and a worker is free (`schedule`).
 """
 
 from __future__ import annotations
 
 import functools
+import heapq
 import math
 import tomllib
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from typing import Any
 
@@ -129,9 +135,14 @@ def n_teachers(ctx: Any, spec: str) -> int:
 
 
 def plan_rows(ctx: Any) -> list[dict[str, Any]]:
-    """One row per stage of the run's studies: {"study", "stage", "seconds"} (overhead included),
-    in run order; stages shared by studies count once, under the first study that needs them."""
-    from morphdistill.experiments.framework import _finish_stage, study_module
+    """One row per stage of the run's studies: {"study", "stage", "seconds", "needs"} (seconds
+    with the overhead; needs the stage names it reads), in run order; stages shared by studies
+    count once, under the first study that needs them.
+
+    Raises:
+        StudyError: the stages' graph has an unknown need or a cycle (`stage_order`).
+    """
+    from morphdistill.experiments.framework import _finish_stage, stage_order, study_module
 
     seen: set[str] = set()
     rows = []
@@ -142,7 +153,15 @@ def plan_rows(ctx: Any) -> list[dict[str, Any]]:
             if s.name in seen:
                 continue
             seen.add(s.name)
-            rows.append({"study": name, "stage": s.name, "seconds": s.cost + stage_overhead_s()})
+            rows.append(
+                {
+                    "study": name,
+                    "stage": s.name,
+                    "seconds": s.cost + stage_overhead_s(),
+                    "needs": list(s.needs),
+                }
+            )
+    stage_order({r["stage"]: r["needs"] for r in rows})  # checked as a run checks it
     return rows
 
 
@@ -170,14 +189,135 @@ def make_plan(
     return plan_rows(ctx)
 
 
+def _graph(
+    costs: Mapping[str, float], needs: Mapping[str, Sequence[str]]
+) -> tuple[list[str], dict[str, list[str]], dict[str, float]]:
+    """(a checked topological order, stage -> the stages that need it, stage -> the longest path
+    from its start to the end of the run, its own cost included)."""
+    from morphdistill.experiments.framework import StudyError, stage_order
+
+    if set(costs) != set(needs):
+        odd = sorted(set(costs) ^ set(needs))
+        raise StudyError(f"costs and needs must name the same stages; only one names {odd}")
+    order = stage_order(needs)
+    users: dict[str, list[str]] = {n: [] for n in order}
+    for n in order:
+        for w in dict.fromkeys(needs[n]):
+            users[w].append(n)
+    tail: dict[str, float] = {}
+    for n in reversed(order):
+        tail[n] = float(costs[n]) + max((tail[u] for u in users[n]), default=0.0)
+    return order, users, tail
+
+
+def critical_path(
+    costs: Mapping[str, float], needs: Mapping[str, Sequence[str]]
+) -> tuple[float, list[str]]:
+    """The longest chain of stages, each needing the one before: (its summed cost, its stages).
+    No number of workers runs the graph in less time.
+
+    Args:
+        costs: stage -> its cost (any unit, >= 0), in serial order.
+        needs: stage -> the stages it needs (`Stage.needs`).
+    """
+    order, users, tail = _graph(costs, needs)
+    if not order:
+        return 0.0, []
+    index = {n: i for i, n in enumerate(order)}
+    n = max(order, key=lambda x: (tail[x], -index[x]))
+    chain = [n]
+    while users[n]:
+        n = max(users[n], key=lambda x: (tail[x], -index[x]))
+        chain.append(n)
+    return tail[chain[0]], chain
+
+
+def schedule(
+    costs: Mapping[str, float], needs: Mapping[str, Sequence[str]], workers: int
+) -> dict[str, tuple[float, float]]:
+    """List scheduling of a stage graph on `workers` identical workers.
+
+    A stage runs on one worker for its cost, from the moment every stage it needs has finished and
+    a worker is free; of the stages ready at once, the one with the longest path to the end of the
+    run goes first (ties: the serial order). The makespan is the largest finish.
+
+    Args:
+        costs: stage -> its cost (any unit, >= 0), in serial order.
+        needs: stage -> the stages it needs (`Stage.needs`).
+        workers: how many stages may run at the same time, >= 1.
+
+    Returns:
+        stage -> (start, finish), in the unit of `costs`.
+
+    Raises:
+        StudyError: workers < 1; an unknown need or a cycle.
+    """
+    from morphdistill.experiments.framework import StudyError
+
+    if not isinstance(workers, int) or workers < 1:
+        raise StudyError(f"workers must be an integer >= 1; got {workers!r}")
+    order, users, tail = _graph(costs, needs)
+    index = {n: i for i, n in enumerate(costs)}
+    waiting = {n: len(set(needs[n])) for n in order}
+    ready = [(-tail[n], index[n], n) for n in order if waiting[n] == 0]
+    heapq.heapify(ready)
+    running: list[tuple[float, int, str]] = []  # (finish, index, stage)
+    out: dict[str, tuple[float, float]] = {}
+    t, free = 0.0, workers
+    while ready or running:
+        while free and ready:
+            _, i, n = heapq.heappop(ready)
+            out[n] = (t, t + float(costs[n]))
+            heapq.heappush(running, (out[n][1], i, n))
+            free -= 1
+        t = running[0][0]
+        while running and running[0][0] <= t:  # every stage that ends now frees its worker
+            _, _, n = heapq.heappop(running)
+            free += 1
+            for u in users[n]:
+                waiting[u] -= 1
+                if waiting[u] == 0:
+                    heapq.heappush(ready, (-tail[u], index[u], u))
+    return out
+
+
+def projection(rows: list[dict[str, Any]], workers: int) -> dict[str, Any]:
+    """The plan on `workers` one-core workers: every stage on one worker for its CPU seconds
+    (its projected seconds x the measuring machine's cores), scheduled by `schedule`.
+
+    Returns:
+        {"workers", "wall_s" (the makespan), "studies" (study -> seconds until its last stage
+        ends), "critical_s", "critical" (its stages), "bound_s" (CPU seconds / workers)}.
+    """
+    cores = int(unit_costs()["machine"]["cores"])
+    costs = {r["stage"]: r["seconds"] * cores for r in rows}
+    needs = {r["stage"]: r.get("needs", []) for r in rows}
+    times = schedule(costs, needs, workers)
+    studies: dict[str, float] = {}
+    for r in rows:
+        studies[r["study"]] = max(studies.get(r["study"], 0.0), times[r["stage"]][1])
+    crit_s, crit = critical_path(costs, needs)
+    return {
+        "workers": workers,
+        "wall_s": max((f for _, f in times.values()), default=0.0),
+        "studies": studies,
+        "critical_s": crit_s,
+        "critical": crit,
+        "bound_s": sum(costs.values()) / workers,
+    }
+
+
 def _fmt_h(seconds: float) -> str:
     h = seconds / 3600
     return f"{h:.2f} h" if h >= 0.1 else f"{seconds / 60:.1f} min"
 
 
-def format_plan(rows: list[dict[str, Any]], preset: str, task: str) -> str:
+def format_plan(
+    rows: list[dict[str, Any]], preset: str, task: str, workers: int | None = None
+) -> str:
     """The plan as text: per study its stages, then per study and in total the projected time on
-    the measuring machine and its CPU hours (time x cores)."""
+    the measuring machine and its CPU hours (time x cores); with `workers`, then per study and in
+    total the projected wall time on that many one-core workers (`projection`)."""
     costs = unit_costs()["machine"]
     cores = int(costs["cores"])
     out = [
@@ -194,4 +334,16 @@ def format_plan(rows: list[dict[str, Any]], preset: str, task: str) -> str:
                 out.append(f"    {r['stage']:48s} {_fmt_h(r['seconds']):>10s}")
     total = sum(totals.values())
     out.append(f"  total: {_fmt_h(total)} on {cores} cores ({total * cores / 3600:.4g} CPU h)")
+    if workers is not None:
+        pr = projection(rows, workers)
+        out.append(
+            f"on {workers} workers (one core each; a stage runs on one worker for its CPU time, "
+            "once the stages it needs are done, the longest remaining path first):"
+        )
+        for study, end in pr["studies"].items():
+            out.append(f"  {study}: done after {_fmt_h(end)}")
+        out.append(
+            f"  total: {_fmt_h(pr['wall_s'])} (critical path {_fmt_h(pr['critical_s'])}: "
+            f"{' -> '.join(pr['critical'])}; CPU time / workers {_fmt_h(pr['bound_s'])})"
+        )
     return "\n".join(out)
