@@ -138,6 +138,13 @@ def _study_options(p: argparse.ArgumentParser) -> None:
         metavar="MAP",
         help="use this finished explore run (read-only) instead of growing RUN/map",
     )
+    p.add_argument(
+        "--parallel-stages",
+        action="store_true",
+        help="with --executor dask: every stage a task on a Dask worker (of one thread), stages "
+        "that need nothing of each other at the same time, their episodes on that worker; the "
+        "same tables as a serial run",
+    )
     p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
     p.add_argument("--resume", default=None, metavar="RUN", help="continue the run in RUN")
     p.add_argument(
@@ -189,7 +196,7 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
         )
         if kind == "study" and args.name is not None:
             raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
-        run_studies(args.resume, resume=True, executor=ex)
+        run_studies(args.resume, resume=True, executor=ex, parallel_stages=args.parallel_stages)
         root = args.resume
     else:
         run_studies(
@@ -201,6 +208,7 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
             seed=0 if args.seed is None else args.seed,
             executor=ex,
             map_run=args.map,
+            parallel_stages=args.parallel_stages,
         )
         root = args.out
     print(f"{root}: done; `morphdistill report {root}` writes the page")

@@ -18,7 +18,9 @@ different studies (the map, a student two studies share) run once. Each study en
 
 Each stage names the stages it reads (`Stage.needs`): the stages form a graph, checked before a
 run starts (`stage_order`), that says which stages may run at the same time (`reproduce --plan
---workers N` projects that). The serial run goes in the studies' own order, which follows it.
+--workers N` projects that). The serial run goes in the studies' own order, which follows it;
+with `parallel_stages` (`--executor dask --parallel-stages`) every stage is a task on a Dask
+worker, started once the stages it needs are done, and the driver only schedules and records.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import statistics
 import sys
 import time
 import tomllib
+import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -133,6 +136,26 @@ def _cycle(needs: Mapping[str, Sequence[str]], placed: set[str]) -> list[str]:
         path.append(name)
         name = next(w for w in needs[name] if w not in placed)
     return [*path[path.index(name) :], name]
+
+
+def remaining_path(
+    costs: Mapping[str, float], needs: Mapping[str, Sequence[str]]
+) -> dict[str, float]:
+    """Stage -> the longest path from its start to the end of the run, its own cost included:
+    of the stages ready at once, the one with the longest is best started first (parallel
+    stages, `plan.schedule`).
+
+    Raises:
+        StudyError: an unknown need or a cycle (`stage_order`).
+    """
+    users: dict[str, list[str]] = {n: [] for n in needs}
+    for n, want in needs.items():
+        for w in dict.fromkeys(want):
+            users[w].append(n)
+    tail: dict[str, float] = {}
+    for n in reversed(stage_order(needs)):
+        tail[n] = float(costs[n]) + max((tail[u] for u in users[n]), default=0.0)
+    return tail
 
 
 def order_stages(stages: Sequence[Stage]) -> list[Stage]:
@@ -512,6 +535,7 @@ def run_studies(
     echo: Callable[[str], None] | None = None,
     stop_after: int | None = None,
     map_run: str | Path | None = None,
+    parallel_stages: bool = False,
 ) -> Context:
     """Run (or continue) studies in the folder `root`.
 
@@ -526,13 +550,22 @@ def run_studies(
         stop_after: stop after this many stages are finished in total (tests).
         map_run: an existing, finished explore run to use (read-only) instead of growing RUN/map;
             its task is the run's task (ignored with `resume`).
+        parallel_stages: with the dask executor, run every stage as a task on a Dask worker, as
+            soon as the stages it needs are done (`_run_on_dask`); the driver only schedules
+            and records. The tables are the serial run's.
 
     Raises:
-        StudyError: a bad name or preset, a folder that holds a run, or one that holds none.
+        StudyError: a bad name or preset, a folder that holds a run, or one that holds none;
+            `parallel_stages` without the dask executor.
     """
     root = Path(root)
     say = echo or (lambda m: print(m, file=sys.stderr, flush=True))
     executor = {k: v for k, v in (executor or {}).items() if v is not None}
+    if parallel_stages and executor.get("executor") != "dask":
+        raise StudyError(
+            f"parallel stages run on a Dask cluster: give --executor dask; got --executor "
+            f"{executor.get('executor', 'serial')}"
+        )
     if resume:
         if not (root / CONFIG_FILE).is_file():
             raise StudyError(f"--resume {root}: not a study run (no {CONFIG_FILE})")
@@ -610,44 +643,179 @@ def run_studies(
         n = len(stages)
         if done:
             say(f"resume {root}: {len(done)} of {n} stages done ({_fmt_s(spent)} spent)")
-        for k, stage in enumerate(stages, 1):
-            if stage.name in done:
-                continue
-            if stop_after is not None and len(done) >= stop_after:
-                break
-            t0 = time.monotonic()
-            try:
-                result = stage.run(ctx)
-            except (StudyError, UsageError):
-                raise  # already names the run and the fix
-            except MorphdistillError as exc:  # a library's error about its input or its run
-                raise StudyError(
-                    f"stage {stage.name}: {exc}; the finished stages are kept: fix the cause and "
-                    f"continue with --resume {root}"
-                ) from None
-            elapsed = time.monotonic() - t0
+        number = {s.name: k for k, s in enumerate(stages, 1)}
+
+        def finished(name: str, result: Any, elapsed: float) -> None:
+            """Record a finished stage in stages.jsonl and say how long it took."""
+            nonlocal spent, left_cost
             rec = {
-                "stage": stage.name,
+                "stage": name,
                 "elapsed_s": round(elapsed, 3),
                 "finished": _now(),
                 "result": result,
             }
             records.append(rec)
-            done[stage.name] = rec
-            ctx.results[stage.name] = json.loads(json.dumps(result))
+            done[name] = rec
+            ctx.results[name] = json.loads(json.dumps(result))
             _write_stages(root, records)
             spent += elapsed
-            left_cost -= cost[stage.name]
-            rates.append(elapsed / cost[stage.name])
+            left_cost -= cost[name]
+            rates.append(elapsed / cost[name])
             left = statistics.median(rates) * left_cost
             say(
-                f"[{k}/{n}] {stage.name}: {_fmt_s(elapsed)} (elapsed {_fmt_s(spent)}, "
+                f"[{number[name]}/{n}] {name}: {_fmt_s(elapsed)} (elapsed {_fmt_s(spent)}, "
                 f"about {_fmt_s(left)} left)"
             )
+
+        if parallel_stages:
+            _run_on_dask(ctx, stages, done, stop_after, finished)
+        else:
+            for stage in stages:
+                if stage.name in done:
+                    continue
+                if stop_after is not None and len(done) >= stop_after:
+                    break
+                t0 = time.monotonic()
+                try:
+                    result = stage.run(ctx)
+                except (StudyError, UsageError):
+                    raise  # already names the run and the fix
+                except MorphdistillError as exc:  # a library's error about its input or its run
+                    raise _stage_error(stage.name, exc, root) from None
+                finished(stage.name, result, time.monotonic() - t0)
         if len(done) == n:
             took = _fmt_s(time.monotonic() - t_start)
             say(f"{root}: all {n} stages done in {took} by this process")
     return ctx
+
+
+def _stage_error(name: str, exc: BaseException, root: Path) -> BaseException:
+    """What a run raises for a stage that raised `exc`: our own errors as they are (they name the
+    run and the fix), a library's error about its input or its run as a one-line StudyError,
+    anything else (a bug) unchanged."""
+    if isinstance(exc, StudyError | UsageError) or not isinstance(exc, MorphdistillError):
+        return exc
+    return StudyError(
+        f"stage {name}: {exc}; the finished stages are kept: fix the cause and continue with "
+        f"--resume {root}"
+    )
+
+
+# ---- stages as Dask tasks ------------------------------------------------------------------------
+
+_POLL_S = 0.2  # how often the driver looks at its stages and its scheduler while it waits
+
+
+def _stage_task(spec: dict[str, Any], name: str, results: dict[str, Any]) -> tuple[Any, float]:
+    """Run stage `name` of the run `spec` (Context's fields) on a Dask worker: the worker builds
+    the run's stages itself (stages hold closures; their names and settings are what travels),
+    episodes run on the worker. Returns (the stage's JSON-able result, seconds it took)."""
+    ctx = Context(
+        Path(spec["root"]),
+        spec["kind"],
+        tuple(spec["studies"]),
+        spec["preset"],
+        spec["task"],
+        int(spec["seed"]),
+        spec["settings"],
+        {"executor": "serial"},
+        dict(results),
+    )
+    if spec["map"] is not None:
+        ctx.external_map = Path(spec["map"])
+    stage = next((s for s in plan(ctx) if s.name == name), None)
+    if stage is None:
+        raise StudyError(f"stage {name!r} is no stage of the run in {spec['root']}")
+    t0 = time.monotonic()
+    result = stage.run(ctx)
+    return json.loads(json.dumps(result)), time.monotonic() - t0
+
+
+def _run_on_dask(
+    ctx: Context,
+    stages: list[Stage],
+    done: dict[str, Any],
+    stop_after: int | None,
+    finished: Callable[[str, Any, float], None],
+) -> None:
+    """Run the stages not in `done` as Dask tasks, each submitted once the stages it needs are
+    done, the longest remaining path first (`remaining_path`), and `finished(name, result,
+    seconds)` for each as it ends (in serial order among those that end together).
+
+    A stage that fails stops new submissions; the stages already running are waited for and
+    recorded, then its error is raised. Workers must have one thread each: stages share nothing
+    but their folders, and two in one process would share its plotting and torch state.
+
+    Raises:
+        StudyError: workers with several threads, a lost scheduler, a failed stage (a library
+            error; other errors as raised).
+        ExecutorError: no dask installed, no scheduler at the address.
+    """
+    spec = {
+        "root": str(ctx.root.resolve()),  # workers may start elsewhere: an absolute folder
+        "kind": ctx.kind,
+        "studies": list(ctx.studies),
+        "preset": ctx.preset,
+        "task": ctx.task,
+        "seed": ctx.seed,
+        "settings": ctx.all_settings,
+        "map": None if ctx.external_map is None else str(ctx.external_map.resolve()),
+    }
+    costs = {s.name: s.cost + STAGE_OVERHEAD for s in stages}
+    priority = remaining_path(costs, {s.name: s.needs for s in stages})
+    index = {s.name: i for i, s in enumerate(stages)}
+    where = ctx.executor_kw.get("address") or "the local cluster"
+    with ctx.executor() as ex:
+        client = ex.client
+        threads = {
+            w: info.get("nthreads", 1)
+            for w, info in client.scheduler_info().get("workers", {}).items()
+        }
+        many = {w: t for w, t in threads.items() if t > 1}
+        if many:
+            raise StudyError(
+                f"parallel stages need Dask workers of one thread each (`dask worker --nthreads "
+                f"1`); {where} has {len(many)} with more: {sorted(many.values())}"
+            )
+        running: dict[Any, str] = {}
+        submitted: set[str] = set(done)
+        error: BaseException | None = None
+        while True:
+            for s in stages if error is None else []:
+                if stop_after is not None and len(done) + len(running) >= stop_after:
+                    break
+                if s.name not in submitted and all(w in done for w in s.needs):
+                    fut = client.submit(
+                        _stage_task,
+                        spec,
+                        s.name,
+                        dict(ctx.results),
+                        key=f"stage-{s.name}-{uuid.uuid4().hex[:8]}",
+                        pure=False,
+                        priority=priority[s.name],
+                    )
+                    running[fut] = s.name
+                    submitted.add(s.name)
+            if not running:
+                break
+            ended = [f for f in running if f.done()]
+            if not ended:  # stages take seconds to days: a short sleep costs nothing
+                time.sleep(_POLL_S)
+            if client.status != "running":
+                raise StudyError(
+                    f"lost the Dask scheduler at {where}; the finished stages are kept: continue "
+                    f"with --resume {ctx.root}"
+                )
+            for fut in sorted(ended, key=lambda f: index[running[f]]):
+                name = running.pop(fut)
+                try:
+                    result, elapsed = fut.result()
+                except Exception as exc:  # the stage's own error, sent back by the worker
+                    error = error or _stage_error(name, exc, ctx.root)
+                    continue
+                finished(name, result, elapsed)
+        if error is not None:
+            raise error
 
 
 def usage(exc: Exception) -> UsageError:

@@ -194,7 +194,7 @@ def _graph(
 ) -> tuple[list[str], dict[str, list[str]], dict[str, float]]:
     """(a checked topological order, stage -> the stages that need it, stage -> the longest path
     from its start to the end of the run, its own cost included)."""
-    from morphdistill.experiments.framework import StudyError, stage_order
+    from morphdistill.experiments.framework import StudyError, remaining_path, stage_order
 
     if set(costs) != set(needs):
         odd = sorted(set(costs) ^ set(needs))
@@ -204,10 +204,7 @@ def _graph(
     for n in order:
         for w in dict.fromkeys(needs[n]):
             users[w].append(n)
-    tail: dict[str, float] = {}
-    for n in reversed(order):
-        tail[n] = float(costs[n]) + max((tail[u] for u in users[n]), default=0.0)
-    return order, users, tail
+    return order, users, remaining_path(costs, needs)
 
 
 def critical_path(
