@@ -54,13 +54,13 @@ sys.path.insert(0, str(ROOT / "tests" / "distill"))
 def _dataset(folder: Path) -> Path:
     from distill_synthetic import synthetic_dataset
 
-    from morphdistill.distill.config import build_config
+    from morphdistill.distill.config import DistillConfig, load_config
     from morphdistill.distill.run import CONFIG_FILE, KIND
 
     run = folder / "base"
     run.mkdir()
     synthetic_dataset(run / "dataset.h5", n_teachers=20, pairs_each=1000, seed=0)
-    cfg = build_config("paper")
+    cfg = load_config(DistillConfig, "paper")
     doc = {
         "kind": KIND,
         "map": "synthetic",

@@ -64,9 +64,10 @@ def train_s(base: Path, folder: Path, model: str, dtype: str, steps: int) -> flo
 def td3_s(folder: Path, steps: int) -> float:
     """Wall seconds per transition of a TD3 run on the four fixed bodies (the paper's networks and
     batch; a small buffer), its evaluations included."""
-    from morphdistill.rl import build_td3_config, run_td3
+    from morphdistill.rl import TD3Config, load_config, run_td3
 
-    cfg = build_td3_config(
+    cfg = load_config(
+        TD3Config,
         "paper",
         None,
         {

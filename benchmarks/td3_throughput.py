@@ -41,7 +41,7 @@ def main() -> None:
 
     from morphdistill import bodies as B
     from morphdistill.rl.agent import build_model
-    from morphdistill.rl.config import build_td3_config
+    from morphdistill.rl.config import TD3Config, load_config
     from morphdistill.rl.env import BodiesVecEnv
     from morphdistill.rl.run import eval_steps
 
@@ -49,8 +49,8 @@ def main() -> None:
     env_steps, grad_steps, loop_steps = (40, 200, 40) if args.quick else (200, 2000, 200)
     bodies = [B.resolve_body(b) for b in args.bodies]
     k = len(bodies)
-    paper = build_td3_config("paper")
-    cfg = build_td3_config("paper", overrides={"learning_starts": 0, "buffer_size": 100_000})
+    paper = load_config(TD3Config, "paper")
+    cfg = load_config(TD3Config, "paper", overrides={"learning_starts": 0, "buffer_size": 100_000})
     env = BodiesVecEnv("walker", bodies, seed=0, backend=args.backend)
     rng = np.random.default_rng(0)
     try:

@@ -345,9 +345,9 @@ def test_generated_config_files_are_rejected_or_fully_usable(ws, kind, table):
         ConfigError,
         EvolveConfig,
         ExploreConfig,
-        build_config,
         config_from_dict,
         config_to_dict,
+        load_config,
     )
     from morphdistill.search.runner import RunError, _validate
 
@@ -355,7 +355,7 @@ def test_generated_config_files_are_rejected_or_fully_usable(ws, kind, table):
     path = Path(ws) / f"gen-{kind}.toml"
     path.write_text("".join(f"{k} = {_toml_value(v)}\n" for k, v in table.items()))
     try:
-        cfg = build_config(cls, "smoke", path)
+        cfg = load_config(cls, "smoke", path)
     except ConfigError as exc:
         assert "\n" not in str(exc)
         code, _ = _check(ws, [kind, "--config", str(path), "--out", str(ws / "never")])
@@ -430,23 +430,24 @@ def test_generated_distill_configs_are_rejected_or_round_trip(ws, table):
     """The same property for `distill --config`: DistillConfigError, or a config the run folder's
     JSON gives back unchanged (so `--resume` reads it)."""
     from morphdistill.distill.config import (
+        DistillConfig,
         DistillConfigError,
-        build_config,
         config_from_dict,
         config_to_dict,
+        load_config,
     )
 
     path = Path(ws) / "gen-distill.toml"
     path.write_text("".join(f"{k} = {_toml_value(v)}\n" for k, v in table.items()))
     try:
-        cfg = build_config("smoke", path)
+        cfg = load_config(DistillConfig, "smoke", path)
     except DistillConfigError as exc:
         assert "\n" not in str(exc)
         argv = ["distill", "--map", str(ws / "map"), "--config", str(path), "--out", str(ws / "n")]
         code, _ = _check(ws, argv)
         assert code == 2
         return
-    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
+    assert config_from_dict(DistillConfig, json.loads(json.dumps(config_to_dict(cfg)))) == cfg
 
 
 # ---- the long-running commands: train-td3, study, reproduce, compare ---------------------------

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from morphdistill import names
 
 
@@ -48,13 +50,18 @@ def test_backends_executors_and_recipes_are_the_packages_own():
 
 
 def test_configs_and_the_cli_read_the_registry():
+    from morphdistill import configs
     from morphdistill.cli import build_parser
-    from morphdistill.distill.config import PRESETS as DISTILL_PRESETS
+    from morphdistill.distill.config import DistillConfig
     from morphdistill.experiments.framework import PRESETS as STUDY_PRESETS
-    from morphdistill.rl.config import PRESETS as TD3_PRESETS
-    from morphdistill.search.config import PRESETS as SEARCH_PRESETS
+    from morphdistill.rl.config import TD3Config
+    from morphdistill.search.config import EvolveConfig, ExploreConfig
 
-    assert DISTILL_PRESETS is TD3_PRESETS is SEARCH_PRESETS is names.RUN_PRESETS
+    for cls in (ExploreConfig, EvolveConfig, DistillConfig, TD3Config):
+        tables = set(configs.preset_file(cls)) - {cls.PRESETS_FROM.layer}
+        assert tables == set(names.RUN_PRESETS), cls.__name__
+        with pytest.raises(cls.PRESETS_FROM.error, match="unknown preset"):
+            configs.load_config(cls, "huge")
     assert STUDY_PRESETS is names.STUDY_PRESETS
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices
     for command in ("explore", "evolve", "distill", "train-td3"):

@@ -25,9 +25,12 @@ def test_the_section_has_a_block():
 
 def test_the_python_api_blocks_run(tmp_path):
     for code in _python_blocks("Python API"):
-        if "data = collect(" in code:  # the pipeline block: it ends with a real dataset
-            code += "\nassert len(data.obs) > 0 and data.obs.shape[1:] == (201,)"
-            code += "\nassert data.act.shape == (len(data.obs), 25)"
+        if "train_student(" in code:  # the pipeline block: it ends with a real assessment
+            code += "\nassert len(data.obs_train) > 0 and data.obs_train.shape[1:] == (201,)"
+            code += "\nassert data.act_train.shape == (len(data.obs_train), 25)"
+            code += "\nassert student.params.shape == (7289,) and np.isfinite(student.params).all()"
+            code += "\nassert len(report['verdict']) == len(teachers)"
+            code += "\nassert np.isfinite(report['mean_ratio'])"
         # `python -c`: spawned workers then do not re-run the block (it has no __main__ guard)
         out = subprocess.run(
             [sys.executable, "-c", code],

@@ -19,7 +19,7 @@ import pytest
 from morphdistill import validation as V
 from morphdistill.cli import main
 from morphdistill.controllers import ControllerFileError, load_controller, save_controller
-from morphdistill.search.config import ConfigError, ExploreConfig, build_config
+from morphdistill.search.config import ConfigError, ExploreConfig, load_config
 
 # ---- helpers ------------------------------------------------------------------------------------
 
@@ -138,7 +138,7 @@ def test_coerce_fields_a_bool_is_not_an_int():
 )
 def test_config_ranges_and_names(overrides, message):
     with pytest.raises(ConfigError, match=message):
-        build_config(ExploreConfig, "smoke", None, overrides)
+        load_config(ExploreConfig, "smoke", None, overrides)
 
 
 # ---- the examples -----------------------------------------------------------------------

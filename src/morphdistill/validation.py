@@ -35,7 +35,6 @@ __all__ = [
     "LOCK_FILE",
     "ArgumentParser",
     "RunLockedError",
-    "add_executor_options",
     "backend",
     "check_choice",
     "check_float",
@@ -396,45 +395,6 @@ controller_kind = one_of("controller kind", CONTROLLERS)
 def max_decisions_arg(n: int | None) -> int | None:
     """`--max-decisions`: 0 or None means the task's own length (None for `evaluate`/`rollout`)."""
     return None if not n else int(n)
-
-
-def add_executor_options(p: argparse.ArgumentParser, timeout: bool = False) -> None:
-    """--executor, --workers, --address, --connect-timeout (and --timeout), validated."""
-    p.add_argument(
-        "--executor",
-        default="serial",
-        choices=EXECUTORS,
-        help="where evaluations run: serial (default), process or dask",
-    )
-    p.add_argument(
-        "--workers",
-        type=positive_int,
-        default=None,
-        help="parallel workers for process/dask (default: the CPU count)",
-    )
-    p.add_argument(
-        "--address",
-        default=None,
-        help="Dask scheduler address, e.g. tcp://host:8786 (with --executor dask; default: a "
-        "local cluster)",
-    )
-    p.add_argument(
-        "--connect-timeout",
-        type=positive_float,
-        default=None,
-        metavar="SECONDS",
-        help=f"give up reaching the Dask scheduler after this long (default "
-        f"{DEFAULT_CONNECT_TIMEOUT:g})",
-    )
-    if timeout:
-        p.add_argument(
-            "--timeout",
-            type=positive_float,
-            default=None,
-            metavar="SECONDS",
-            help="seconds per work item before a worker counts as hung (process, dask; "
-            "default: none)",
-        )
 
 
 # ---- configs -------------------------------------------------------------------------------------

@@ -111,13 +111,13 @@ def test_failed_recording_is_reported_and_the_run_can_be_resumed(tiny_map, tmp_p
         return res
 
     monkeypatch.setattr(evaluation, "evaluate", broken)
-    from morphdistill.distill.config import build_config
+    from morphdistill.distill.config import DistillConfig, load_config
     from morphdistill.distill.run import run_distill
 
     run = tmp_path / "d"
     over = {"teachers": "best:2", "episodes": 1, "max_decisions": 5, "steps": 5}
     with pytest.raises(DatasetError, match=r"teacher 0 failed: RuntimeError: simulated.*--resume"):
-        run_distill(run, tiny_map, build_config("smoke", None, over))
+        run_distill(run, tiny_map, load_config(DistillConfig, "smoke", None, over))
     assert not (run / "dataset.h5").exists() and (run / "config.json").exists()
     monkeypatch.setattr(evaluation, "evaluate", real)
     assert main(["distill", "--resume", str(run)]) == 0  # the cause is gone: the run completes

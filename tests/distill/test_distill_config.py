@@ -8,23 +8,23 @@ from morphdistill.distill.config import (
     BACKENDS,
     DistillConfig,
     DistillConfigError,
-    build_config,
     config_from_dict,
     config_to_dict,
+    load_config,
 )
 
 
 def test_presets_and_precedence(tmp_path):
-    paper = build_config("paper")
+    paper = load_config(DistillConfig, "paper")
     assert (paper.steps, paper.episodes, paper.batch_size, paper.lr) == (100_000, 100, 128, 1e-3)
     assert paper.assess_runs == 10 and paper.train_fraction == 0.8
-    smoke = build_config("smoke")
+    smoke = load_config(DistillConfig, "smoke")
     assert smoke.steps == 200 and smoke.episodes == 2
     toml = tmp_path / "c.toml"
     toml.write_text('steps = 50\nteachers = "spread:35"\nlr = 1\n')
-    cfg = build_config("smoke", toml, {"steps": 70, "seed": None})
+    cfg = load_config(DistillConfig, "smoke", toml, {"steps": 70, "seed": None})
     assert (cfg.steps, cfg.teachers, cfg.lr, cfg.episodes) == (70, "spread:35", 1.0, 2)
-    assert config_from_dict(config_to_dict(cfg)) == cfg
+    assert config_from_dict(DistillConfig, config_to_dict(cfg)) == cfg
 
 
 @pytest.mark.parametrize(
@@ -41,18 +41,18 @@ def test_presets_and_precedence(tmp_path):
 )
 def test_bad_values(values, message):
     with pytest.raises((DistillConfigError, ValueError), match=message):
-        config_from_dict(values)
+        config_from_dict(DistillConfig, values)
 
 
 def test_bad_preset_and_toml(tmp_path):
     with pytest.raises(DistillConfigError, match="unknown preset 'huge'"):
-        build_config("huge")
+        load_config(DistillConfig, "huge")
     bad = tmp_path / "bad.toml"
     bad.write_text("[[[")
     with pytest.raises(DistillConfigError, match="bad TOML"):
-        build_config("smoke", bad)
+        load_config(DistillConfig, "smoke", bad)
     with pytest.raises(DistillConfigError, match="not found"):
-        build_config("smoke", tmp_path / "none.toml")
+        load_config(DistillConfig, "smoke", tmp_path / "none.toml")
 
 
 def test_backends_match_the_simulator():

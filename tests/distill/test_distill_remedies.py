@@ -209,17 +209,17 @@ def test_float32_student_is_no_worse_than_float64(tiny_map, tmp_path):
 
 
 def test_recipes_resolve_over_the_preset(tmp_path):
-    from morphdistill.distill.config import DistillConfigError, build_config, recipes
+    from morphdistill.distill.config import DistillConfig, DistillConfigError, load_config, recipes
 
     assert recipes()["paper"] == {}
-    assert build_config("paper", recipe="paper") == dataclasses.replace(
-        build_config("paper"), recipe="paper"
+    assert load_config(DistillConfig, "paper", None, {"recipe": "paper"}) == dataclasses.replace(
+        load_config(DistillConfig, "paper"), recipe="paper"
     )
-    cfg = build_config("smoke", recipe="dagger", overrides={"dagger_iters": 1})
+    cfg = load_config(DistillConfig, "smoke", None, {"recipe": "dagger", "dagger_iters": 1})
     assert cfg.recipe == "dagger" and cfg.dagger_iters == 1 and cfg.steps == 200
     assert cfg.model == recipes()["dagger"]["model"]
     with pytest.raises(DistillConfigError, match="unknown recipe 'nope'"):
-        build_config("paper", recipe="nope")
+        load_config(DistillConfig, "paper", None, {"recipe": "nope"})
     argv = ["distill", "--map", str(tmp_path), "--recipe", "nope", "--out", str(tmp_path / "x")]
     assert main(argv) == 2
     assert not (tmp_path / "x").exists()
@@ -231,7 +231,7 @@ def test_students_trained_together_equal_students_trained_alone(tmp_path):
     batched products), and each run folder is complete."""
     from distill_synthetic import synthetic_dataset
 
-    from morphdistill.distill.config import build_config
+    from morphdistill.distill.config import DistillConfig, load_config
     from morphdistill.distill.run import CONFIG_FILE, KIND, fork_run
     from morphdistill.distill.together import train_together
     from morphdistill.distill.train import TrainError, train
@@ -239,7 +239,9 @@ def test_students_trained_together_equal_students_trained_alone(tmp_path):
     base = tmp_path / "base"
     base.mkdir()
     synthetic_dataset(base / "dataset.h5", n_teachers=4, pairs_each=200)
-    cfg = build_config("smoke", overrides={"dtype": "float32", "steps": 60, "batch_size": 32})
+    cfg = load_config(
+        DistillConfig, "smoke", overrides={"dtype": "float32", "steps": 60, "batch_size": 32}
+    )
     doc = {
         "kind": KIND,
         "map": "synthetic",

@@ -102,7 +102,17 @@ FLOORS = {
     "__main__": 8,
 }
 # Used by every floor; they import only each other.
-COMMON = {"errors", "names", "runs", "validation", "fileio", "stats", "progress"}
+COMMON = {
+    "errors",
+    "names",
+    "runs",
+    "validation",
+    "fileio",
+    "stats",
+    "progress",
+    "configs",
+    "options",
+}
 
 
 def _floor(module: str) -> int | None:

@@ -11,14 +11,14 @@ import torch
 from morphdistill import bodies as B
 from morphdistill.controllers import global_fc_forward, make_model
 from morphdistill.rl.agent import actor_to_global_fc, build_model
-from morphdistill.rl.config import build_td3_config
+from morphdistill.rl.config import TD3Config, load_config
 from morphdistill.rl.env import BodiesVecEnv
 
 
 def test_actor_equals_global_fc_forward():
     env = BodiesVecEnv("walker", [B.named_body("biped"), B.named_body("worm")], max_decisions=3)
     try:
-        model = build_model(env, build_td3_config("smoke"))
+        model = build_model(env, load_config(TD3Config, "smoke"))
         layers = [type(m).__name__ for m in model.actor.mu]
         assert layers == ["Linear", "ReLU", "Linear", "Tanh"]
         assert model.actor.mu[0].in_features == 201 and model.actor.mu[0].out_features == 32

@@ -9,12 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from morphdistill.rl import TD3ConfigError, build_td3_config, mean_se
+from morphdistill.rl import TD3Config, TD3ConfigError, load_config, mean_se
 from morphdistill.rl.plots import draw_td3_curves, plot_td3_curves
 
 
 def test_presets_and_overrides():
-    paper = build_td3_config("paper")
+    paper = load_config(TD3Config, "paper")
     assert (paper.steps, paper.learning_starts, paper.buffer_size, paper.batch_size) == (
         1_000_000,
         25_000,
@@ -24,7 +24,7 @@ def test_presets_and_overrides():
     assert (paper.lr, paper.gamma, paper.tau, paper.policy_frequency) == (3e-4, 0.99, 0.005, 2)
     assert (paper.policy_noise, paper.noise_clip, paper.exploration_noise) == (0.2, 0.5, 0.1)
     assert paper.critic_hidden == (256, 256) and paper.eval_episodes == 5
-    smoke = build_td3_config("smoke", overrides={"seed": 3, "steps": None})
+    smoke = load_config(TD3Config, "smoke", overrides={"seed": 3, "steps": None})
     assert smoke.steps == 300 and smoke.seed == 3 and smoke.max_decisions == 10
 
 
@@ -45,13 +45,13 @@ def test_presets_and_overrides():
 )
 def test_bad_config_values(values, message):
     with pytest.raises(TD3ConfigError, match=message):
-        build_td3_config("smoke", overrides=values)
+        load_config(TD3Config, "smoke", overrides=values)
 
 
 def test_layer_sizes_from_toml_become_a_tuple(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text("[td3]\ncritic_hidden = [64, 32]\n")
-    assert build_td3_config("smoke", path).critic_hidden == (64, 32)
+    assert load_config(TD3Config, "smoke", path).critic_hidden == (64, 32)
 
 
 def test_import_is_light():

@@ -231,3 +231,30 @@ def test_state_dict_round_trip(fake_init):
     b.tell(f)
     for k in ("params", "fitness", "age", "ids"):
         assert np.array_equal(getattr(a.pop, k), getattr(b.pop, k))
+
+
+def test_both_searchers_ask_and_tell_in_one_shape():
+    """ask_items / tell_items: the run loop's one shape; AFPO's equals ask + eval_items + tell."""
+    from morphdistill.search.afpo import Afpo, AfpoParams
+    from morphdistill.search.map_elites import MapElites, MapElitesParams
+
+    fixed = np.stack([named_body("biped"), named_body("worm")])
+    a = Afpo(AfpoParams(population=4), seed=1, fixed_bodies=fixed, joint="mean")
+    b = Afpo(AfpoParams(population=4), seed=1, fixed_bodies=fixed)
+    me = MapElites(MapElitesParams(batch_size=4), seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        bodies, params = a.ask_items()
+        batch = b.ask()
+        want_bodies, want_params = b.eval_items(batch)
+        np.testing.assert_array_equal(bodies, want_bodies)
+        np.testing.assert_array_equal(params, want_params)
+        assert params.shape == (len(batch) * 2, a.n_params)
+        fit = rng.normal(size=len(params))
+        assert a.tell_items(fit) == b.tell(fit.reshape(len(batch), 2), "mean")
+        mb, mp = me.ask_items()
+        assert mb.shape == (len(mp), 5, 5) and mp.shape[1] == me.n_params
+        me.tell_items(rng.normal(size=len(mp)))
+    assert a.state_dict().keys() == b.state_dict().keys()
+    np.testing.assert_array_equal(a.best()[1], b.best()[1])
+    assert me.stats()["filled"] >= 1

@@ -20,9 +20,9 @@ from morphdistill.search.config import (
     ConfigError,
     EvolveConfig,
     ExploreConfig,
-    build_config,
     config_from_dict,
     config_to_dict,
+    load_config,
 )
 from morphdistill.search.map_elites import MapElites
 
@@ -131,15 +131,15 @@ def test_a_crash_mid_write_leaves_the_old_file(tmp_path, monkeypatch):
 
 
 def test_presets_and_overrides(tmp_path):
-    smoke = build_config(ExploreConfig, "smoke")
+    smoke = load_config(ExploreConfig, "smoke")
     assert (smoke.generations, smoke.repeats, smoke.max_decisions) == (6, 1, 10)
-    paper = build_config(ExploreConfig, "paper")
+    paper = load_config(ExploreConfig, "paper")
     assert (paper.generations, paper.repeats, paper.batch_size, paper.n_random) == (20000, 5, 16, 0)
     f = tmp_path / "c.toml"
     f.write_text("generations = 7\nsigma = 0.2\n")
-    cfg = build_config(ExploreConfig, "smoke", f, {"seed": 9, "generations": None})
+    cfg = load_config(ExploreConfig, "smoke", f, {"seed": 9, "generations": None})
     assert (cfg.generations, cfg.sigma, cfg.seed, cfg.repeats) == (7, 0.2, 9, 1)
-    ev = build_config(EvolveConfig, "smoke", None, {"bodies": ("biped", "worm"), "joint": "mean"})
+    ev = load_config(EvolveConfig, "smoke", None, {"bodies": ("biped", "worm"), "joint": "mean"})
     assert config_from_dict(EvolveConfig, json.loads(json.dumps(config_to_dict(ev)))) == ev
 
 
@@ -147,18 +147,18 @@ def test_config_errors_are_clear(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("generations = = 3")
     with pytest.raises(ConfigError, match=r"bad TOML in .*bad\.toml"):
-        build_config(ExploreConfig, "smoke", bad)
+        load_config(ExploreConfig, "smoke", bad)
     unk = tmp_path / "unk.toml"
     unk.write_text("generatoins = 3")
     with pytest.raises(ConfigError, match=r"unknown key.*generatoins"):
-        build_config(ExploreConfig, "smoke", unk)
+        load_config(ExploreConfig, "smoke", unk)
     with pytest.raises(ConfigError, match="generations must be >= 1; got 0"):
-        build_config(ExploreConfig, "smoke", None, {"generations": 0})
+        load_config(ExploreConfig, "smoke", None, {"generations": 0})
     with pytest.raises(ConfigError, match="unknown preset 'huge'"):
-        build_config(ExploreConfig, "huge")
+        load_config(ExploreConfig, "huge")
     with pytest.raises(ConfigError, match="joint must be one of"):
-        build_config(EvolveConfig, "smoke", None, {"joint": "median"})
+        load_config(EvolveConfig, "smoke", None, {"joint": "median"})
     typ = tmp_path / "typ.toml"
     typ.write_text('repeats = "five"')
     with pytest.raises(ConfigError, match="repeats must be int"):
-        build_config(ExploreConfig, "smoke", typ)
+        load_config(ExploreConfig, "smoke", typ)

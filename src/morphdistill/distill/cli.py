@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from morphdistill.names import DEFAULT_RECIPE, RECIPES, RUN_PRESETS
+from morphdistill.names import DEFAULT_RECIPE, RECIPES
 
 # Options that define a run; with --resume the run's own config is used instead.
 _RUN_OPTIONS = (
@@ -33,6 +33,7 @@ _RUN_OPTIONS = (
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `distill`, `assess` and `compare`."""
+    from morphdistill import options
     from morphdistill import validation as V
 
     p = sub.add_parser(
@@ -90,40 +91,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="student: global_fc (default), global_tx or modular_fc",
     )
-    p.add_argument(
-        "--preset",
-        default=None,
-        choices=RUN_PRESETS,
-        help="budget preset (default paper)",
-    )
-    p.add_argument(
-        "--config", default=None, metavar="FILE.toml", help="TOML file of DistillConfig keys"
-    )
+    options.add(p, "preset", "config")
     p.add_argument("--steps", type=V.positive_int, default=None, help="Adam steps (paper 100,000)")
     p.add_argument(
         "--episodes", type=V.positive_int, default=None, help="episodes per teacher (paper 100)"
     )
-    p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
-    p.add_argument(
-        "--max-decisions",
-        type=V.nonneg_int,
-        default=None,
-        help="decisions per episode; 0: the task's 100 (default: the preset's; paper 0)",
-    )
+    options.add(p, "seed", "max_decisions")
     p.add_argument("--val-every", type=V.positive_int, default=None, metavar="N")
-    p.add_argument("--checkpoint-every", type=V.positive_int, default=None, metavar="N")
-    p.add_argument(
-        "--backend",
-        type=V.backend,
-        default=None,
-        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
-    )
-    _executor_options(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
-    p.add_argument(
-        "--resume", default=None, metavar="RUN", help="continue the run in RUN from its own config"
-    )
+    options.add(p, "checkpoint_every", "backend", *options.EXECUTOR, *options.RUN)
     p.set_defaults(func=_distill)
 
     a = sub.add_parser("assess", help="student against teachers on the teachers' bodies")
@@ -134,7 +109,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="noisy runs per body (default: the run's assess_runs, 10)",
     )
-    _executor_options(a)
+    options.add(a, *options.EXECUTOR)
     a.set_defaults(func=_assess)
     from morphdistill.distill import compare
 
@@ -147,12 +122,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.set_defaults(func=lambda args: compare.run(args, c.error))
 
 
-def _executor_options(p: argparse.ArgumentParser) -> None:
-    from morphdistill.validation import add_executor_options
-
-    add_executor_options(p)
-
-
 def _distill(args: argparse.Namespace) -> int:
     from morphdistill.errors import UsageError, reject_options_with_resume
 
@@ -161,7 +130,8 @@ def _distill(args: argparse.Namespace) -> int:
 
     from pathlib import Path
 
-    from morphdistill.distill.config import build_config
+    from morphdistill.configs import load_config
+    from morphdistill.distill.config import DistillConfig
     from morphdistill.distill.run import resume_distill, run_distill
     from morphdistill.evaluation.executors import ExecutorError, connect_timeout_default
     from morphdistill.progress import progress
@@ -189,24 +159,10 @@ def _distill(args: argparse.Namespace) -> int:
         else:
             if args.map is None:
                 raise UsageError("distill: --map RUN (a MAP-Elites run folder) is required")
-            overrides = {
-                "teachers": args.teachers,
-                "model": args.model,
-                "steps": args.steps,
-                "episodes": args.episodes,
-                "seed": args.seed,
-                "max_decisions": args.max_decisions,
-                "val_every": args.val_every,
-                "checkpoint_every": args.checkpoint_every,
-                "backend": args.backend,
-                "dtype": args.dtype,
-                "device": args.device,
-                "loss": args.loss,
-                "sampling": args.sampling,
-                "dagger_iters": args.dagger_iters,
-                "torch_threads": args.torch_threads,
-            }
-            cfg = build_config(args.preset or "paper", args.config, overrides, recipe=args.recipe)
+            from morphdistill.options import overrides
+
+            ov = overrides(DistillConfig, args)
+            cfg = load_config(DistillConfig, args.preset or "paper", args.config, ov)
             maps = args.map[0] if len(args.map) == 1 else args.map
             check_new_folder(args.out, "--out")
             check_writable(args.out, "--out", folder=True)

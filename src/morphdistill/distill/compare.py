@@ -311,6 +311,7 @@ def build_parser():
 def add_options(p):
     """Add compare's options to parser `p`, on the validation layer (bounds in
     `validation.LIMITS["compare"]`): bad input is one line and exit 2 before any work."""
+    from morphdistill import options
     from morphdistill import validation as V
 
     p.add_argument("--map", required=True, help="the explore run whose elites teach")
@@ -321,7 +322,7 @@ def add_options(p):
     p.add_argument(
         "--runs", type=V.positive_int, default=10, help="noisy runs per body when assessing"
     )
-    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
+    options.add(p, "seed", seed=options.EPISODES["seed"])
     p.add_argument("--workers", type=V.positive_int, default=2, help="worker processes (default 2)")
     p.add_argument("--assess-bodies", type=V.nonneg_int, default=0, help="0: all teachers' bodies")
     p.add_argument("--remedies", default=",".join(REMEDIES))
@@ -329,8 +330,8 @@ def add_options(p):
     p.add_argument("--single", default="", help="teacher ranks for single-teacher controls")
     p.add_argument("--unseen", default="", help="remedies to run unseen (10 pairs) for")
     p.add_argument("--unseen-runs", type=V.positive_int, default=10, help="runs per unseen body")
-    p.add_argument(
-        "--max-decisions", type=V.nonneg_int, default=0, help="0: the task's 100 decisions"
+    options.add(
+        p, "max_decisions", max_decisions={"default": 0, "help": "0: the task's 100 decisions"}
     )
     p.add_argument(
         "--steps", type=V.positive_int, default=100_000, help="base Adam steps (paper 100,000)"
@@ -345,8 +346,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args, error) -> int:
     """Run the comparison of parsed options `args`; `error(message)` reports bad input (exit 2)."""
+    from morphdistill.configs import load_config
     from morphdistill.distill.assess import assess
-    from morphdistill.distill.config import build_config
+    from morphdistill.distill.config import DistillConfig
     from morphdistill.distill.run import fork_run, read_run, resume_distill, run_distill
     from morphdistill.validation import check_new_folder, check_writable
 
@@ -358,7 +360,8 @@ def run(args, error) -> int:
 
     try:
         map_task(args.map)
-        base_cfg = build_config(
+        base_cfg = load_config(
+            DistillConfig,
             "paper",
             None,
             {

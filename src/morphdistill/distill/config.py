@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import re
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
+from morphdistill.configs import (
+    PresetSource,
+    config_from_dict,
+    config_to_dict,
+    layer_tables,
+    layer_values,
+    load_config,
+    to_json,
+)
 from morphdistill.errors import MorphdistillError
 from morphdistill.names import BACKENDS, DEFAULT_BACKEND, DEFAULT_CONTROLLER, DEFAULT_RECIPE
 from morphdistill.names import CONTROLLER_KINDS as MODELS
-from morphdistill.names import RUN_PRESETS as PRESETS
 
 # Beside MODELS: wider / deeper Global FC students, global_fc_w{width}_d{depth} (see models.py).
 DTYPES = ("float64", "float32")
@@ -113,6 +116,9 @@ class DistillConfig:
     dagger_steps: int = 20_000
     lr_decay_steps: int = 0
     lr_final: float = 0.01
+    PRESETS_FROM: ClassVar[PresetSource] = PresetSource(
+        "distill.toml", DistillConfigError, layer="recipe"
+    )
 
     def __post_init__(self) -> None:
         if self.model not in MODELS and not _WIDE.match(self.model):
@@ -188,67 +194,25 @@ class DistillConfig:
         parse_spec(self.teachers)
 
 
-def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
-    from morphdistill.validation import coerce_fields
-
-    # unknown keys; a bool is not an int; floats are finite; ints are accepted for float keys
-    return coerce_fields(DistillConfig, values, source, DistillConfigError)
-
-
-def _presets_toml() -> dict[str, Any]:
-    text = (resources.files("morphdistill") / "presets" / "distill.toml").read_text()
-    return tomllib.loads(text)
-
-
-def preset_values(preset: str) -> dict[str, Any]:
-    """The table `preset` of the packaged `presets/distill.toml`."""
-    if preset not in PRESETS:
-        raise DistillConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
-    return dict(_presets_toml().get(preset, {}))
-
-
 def recipes() -> dict[str, dict[str, Any]]:
     """The named recipes (tables `recipe.NAME` of `presets/distill.toml`): config values applied
-    over the budget preset. `paper` is empty (the paper's recipe is the dataclass default)."""
-    return {k: dict(v) for k, v in _presets_toml().get("recipe", {}).items()}
+    over the budget preset when an option or study names `recipe`. `paper` is empty (the paper's
+    recipe is the dataclass default)."""
+    return layer_tables(DistillConfig)
 
 
 def recipe_values(recipe: str) -> dict[str, Any]:
     """The values of recipe `recipe` (plus `recipe = NAME`)."""
-    known = recipes()
-    if recipe not in known:
-        raise DistillConfigError(f"unknown recipe {recipe!r}; known: {', '.join(known)}")
-    return {**known[recipe], "recipe": recipe}
+    return layer_values(DistillConfig, recipe)
 
 
-def build_config(
-    preset: str = "paper",
-    file: str | Path | None = None,
-    overrides: dict[str, Any] | None = None,
-    recipe: str | None = None,
-) -> DistillConfig:
-    """Dataclass defaults < preset < recipe < TOML file < overrides (None values skipped)."""
-    values = _coerce(preset_values(preset), f"preset {preset!r}")
-    if recipe is not None:
-        values.update(_coerce(recipe_values(recipe), f"recipe {recipe!r}"))
-    if file is not None:
-        from morphdistill.validation import read_toml
-
-        values.update(_coerce(read_toml(file, DistillConfigError), str(Path(file))))
-    values.update(_coerce({k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
-    return DistillConfig(**values)
-
-
-def config_to_dict(cfg: DistillConfig) -> dict[str, Any]:
-    """JSON-ready dict."""
-    return dataclasses.asdict(cfg)
-
-
-def config_from_dict(values: dict[str, Any], source: str = "config") -> DistillConfig:
-    """Inverse of `config_to_dict`."""
-    return DistillConfig(**_coerce(values, source))
-
-
-def to_json(cfg: DistillConfig) -> str:
-    """Pretty JSON of a config."""
-    return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
+__all__ = [
+    "DistillConfig",
+    "DistillConfigError",
+    "config_from_dict",
+    "config_to_dict",
+    "load_config",
+    "recipe_values",
+    "recipes",
+    "to_json",
+]

@@ -194,16 +194,41 @@ def build_dataset(
         executor=executor,
         block=block,
     )
-    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SHUFFLE_KEY,)))
-    train_idx, val_idx = split(len(rec.obs), train_fraction, rng)
-    if len(train_idx) == 0 or len(val_idx) == 0:
-        raise DatasetError(
-            f"{len(rec.obs)} recorded pairs are too few to split {train_fraction:g} / "
-            f"{1 - train_fraction:g}; record more episodes or decisions"
-        )
+    train_idx, val_idx = _split_indices(len(rec.obs), seed, train_fraction)
     meta = {"task": task, "spec": teachers.spec, "seed": int(seed), "episodes": int(episodes)}
     meta.update(attrs or {})
     return write_dataset(path, rec, teachers, train_idx, val_idx, meta)
+
+
+def _split_indices(n: int, seed: int, train_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """The dataset's train / validation rows: a shuffle seeded by SeedSequence(seed, (2,))."""
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SHUFFLE_KEY,)))
+    train_idx, val_idx = split(n, train_fraction, rng)
+    if len(train_idx) == 0 or len(val_idx) == 0:
+        raise DatasetError(
+            f"{n} recorded pairs are too few to split {train_fraction:g} / "
+            f"{1 - train_fraction:g}; record more episodes or decisions"
+        )
+    return train_idx, val_idx
+
+
+def split_pairs(
+    rec: Recorded, teachers: Teachers, *, seed: int, train_fraction: float = 0.8
+) -> Dataset:
+    """The dataset `build_dataset` would write from `rec`, in memory (the same shuffle and split):
+    what `train.train_student` trains on without a run folder."""
+    train_idx, val_idx = _split_indices(len(rec.obs), seed, train_fraction)
+    return Dataset(
+        obs_train=rec.obs[train_idx],
+        act_train=rec.act[train_idx],
+        teacher_train=rec.teacher[train_idx],
+        obs_val=rec.obs[val_idx],
+        act_val=rec.act[val_idx],
+        teacher_val=rec.teacher[val_idx],
+        teachers=teachers,
+        teacher_returns=rec.returns,
+        attrs={"seed": int(seed), "spec": teachers.spec, "n_pairs": len(rec.obs)},
+    )
 
 
 @dataclass

@@ -51,7 +51,7 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], DistillConfig]:
         run, KIND, "a distillation run", "morphdistill distill --out", DistillRunError
     )
     try:
-        return doc, config_from_dict(doc["config"], str(path))
+        return doc, config_from_dict(DistillConfig, doc["config"], str(path))
     except (KeyError, TypeError, DistillConfigError) as exc:
         raise DistillRunError(f"cannot read {path}: {exc}") from None
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from morphdistill import runs
 from morphdistill.distill.config import DistillConfig
-from morphdistill.distill.dataset import StudentData, load_dataset
+from morphdistill.distill.dataset import Dataset, StudentData, load_dataset
 from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import atomic_write_bytes, read_jsonl, save_figure
 from morphdistill.runs import CKPT_DIR, METRICS_FILE, append_metrics, load_newest_checkpoint
@@ -56,9 +56,9 @@ class TrainError(MorphdistillError, ValueError):
 
 @dataclass
 class TrainResult:
-    """What `train` leaves behind."""
+    """What `train` leaves behind (`student`: None when trained in memory, `train_student`)."""
 
-    student: Path
+    student: Path | None
     step: int
     val_loss: float
     params: np.ndarray
@@ -467,9 +467,19 @@ def torch_threads(n: int):
 def train(
     run: str | Path, cfg: DistillConfig, *, resume: bool = False, extra: list | None = None
 ) -> TrainResult:
-    """Train the student (see `_train`) with `cfg.torch_threads` torch threads."""
+    """Train the student on `RUN/dataset.h5` (plus the DAgger pairs of the files `extra`) with
+    `cfg.torch_threads` torch threads; metrics, checkpoints and the student go to `run`."""
+    run = Path(run)
     with torch_threads(cfg.torch_threads):
-        return _train(Path(run), cfg, resume, extra)
+        data, obs, act, who = training_pairs(run, extra)
+        return _fit(cfg, data, obs, act, who, run, resume)
+
+
+def train_student(cfg: DistillConfig, data: Dataset) -> TrainResult:
+    """Train the student of `cfg.model` on a dataset in memory (`dataset.split_pairs`); nothing
+    is written, and the parameters (`.params`) equal those `train` gives on the same pairs."""
+    with torch_threads(cfg.torch_threads):
+        return _fit(cfg, data, data.obs_train, data.act_train, data.teacher_train, None, False)
 
 
 def training_pairs(run: Path, extra: list | None = None):
@@ -487,20 +497,27 @@ def training_pairs(run: Path, extra: list | None = None):
     return data, obs, act, who
 
 
-def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = None) -> TrainResult:
-    """Train the student of `cfg.model` on `RUN/dataset.h5`; write metrics, checkpoints, student.
+def _fit(
+    cfg: DistillConfig,
+    data: Dataset,
+    obs_train: np.ndarray,
+    act_train: np.ndarray,
+    teacher_train: np.ndarray,
+    run: Path | None,
+    resume: bool,
+) -> TrainResult:
+    """The training loop: the student of `cfg.model` on the pairs (obs_train (N, 201), act_train
+    (N, 25), teacher_train (N,)), validated on `data`'s validation pairs.
 
     Args:
-        run: the run folder (holds `dataset.h5`; gets `metrics.jsonl`, `checkpoints/`,
-            `student.npz`, `loss.png`).
-        cfg: the run's config.
-        resume: continue from the newest readable checkpoint (from step 0 if there is none).
+        run: the run folder (gets `metrics.jsonl`, `checkpoints/`, `student.npz`, `loss.png`), or
+            None: in memory, nothing written, no checkpoint.
+        resume: continue from the newest readable checkpoint of `run` (from step 0 if none).
     """
     import torch
 
     from morphdistill.controllers import get_flat, make_model, save_controller
 
-    data, obs_train, act_train, teacher_train = training_pairs(run, extra)
     train_set = StudentData(cfg.model, obs_train, act_train)
     val_idx = validation_subset(len(data.obs_val), cfg.val_samples, cfg.seed)
     val_set = StudentData(cfg.model, data.obs_val[val_idx], data.act_val[val_idx])
@@ -530,7 +547,7 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(BATCH_KEY,)))
     step, loss_sum, loss_count, wall = 0, 0.0, 0, 0.0
 
-    metrics = run / METRICS_FILE
+    metrics = run / METRICS_FILE if run is not None else None
     state = load_latest_checkpoint(run, accept=_fits(model, optimizer)) if resume else None
     if state is not None:
         model.load_state_dict(state["model"])
@@ -544,7 +561,9 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
                 "a run cannot shrink (give --steps >= the checkpoint's step)"
             )
         log.info("resumed from step %d", step)
-    if resume:
+    if metrics is None:
+        pass
+    elif resume:
         runs.truncate_metrics(metrics, "step", step)  # lines past the checkpoint come again
     else:
         metrics.unlink(missing_ok=True)
@@ -581,13 +600,14 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
                 "val_loss": val_loss,
                 "wall_time": time.perf_counter() - t0,
             }
-            append_metrics(metrics, [row])
+            if metrics is not None:
+                append_metrics(metrics, [row])
             log.info("step %d: train %.6g, val %.6g", step, row["train_loss"], val_loss)
             loss_sum.zero_()
             loss_count = 0
             bar.update(step - bar.n)
             bar.set_postfix(val=f"{val_loss:.4g}", refresh=False)
-        if step % cfg.checkpoint_every == 0 or last:
+        if run is not None and (step % cfg.checkpoint_every == 0 or last):
             save_checkpoint(
                 run,
                 {
@@ -616,6 +636,8 @@ def _train(run: Path, cfg: DistillConfig, resume: bool, extra: list | None = Non
         "val_loss": val_loss,
         "seed": cfg.seed,
     }
+    if run is None:
+        return TrainResult(None, step, val_loss, params)
     student = save_controller(run / STUDENT_FILE, cfg.model, params, meta)
     title = f"{cfg.model} student, {len(data.teachers)} teachers"
     plot_losses(metrics, run / LOSS_PNG, title=title)

@@ -6,19 +6,14 @@ import argparse
 import json
 import sys
 
-from morphdistill.names import DEFAULT_TASK, TASKS
-
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `evaluate` subcommand."""
+    from morphdistill import options
     from morphdistill import validation as V
 
     p = sub.add_parser("evaluate", help="evaluate a controller on bodies in a task")
-    p.add_argument(
-        "--task",
-        default=DEFAULT_TASK,
-        help=f"{' or '.join(TASKS)} (default: {DEFAULT_TASK})",
-    )
+    options.add(p, "task", **options.EPISODES)
     p.add_argument(
         "--body",
         action="append",
@@ -40,19 +35,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--repeats", type=V.positive_int, default=5, help="episodes per body (default 5)"
     )
-    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
-    p.add_argument(
-        "--max-decisions",
-        type=V.nonneg_int,
-        default=None,
-        help="shorter episodes (default, or 0: the task's 100 decisions)",
-    )
-    V.add_executor_options(p, timeout=True)
-    p.add_argument(
-        "--backend",
-        type=V.backend,
-        default=None,
-        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
+    options.add(
+        p,
+        "seed",
+        "max_decisions",
+        *options.EXECUTOR,
+        "timeout",
+        "backend",
+        **options.EPISODES,
     )
     p.add_argument("--json", action="store_true", help="print a JSON object")
     p.set_defaults(func=_evaluate)

@@ -15,6 +15,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("unseen", help="zero-shot control of unseen bodies vs the closest map body")
     p.add_argument("--map", required=True, help="the explore run the student was distilled from")
     p.add_argument("--student", required=True, help="a distill run folder or a controller .npz")
+    from morphdistill import options
     from morphdistill import validation as V
 
     p.add_argument(
@@ -29,21 +30,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=10,
         help="noisy episodes per body (default 10, as the paper)",
     )
-    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
-    p.add_argument(
-        "--max-decisions",
-        type=V.nonneg_int,
-        default=None,
-        help="decisions per episode (default, or 0: the task's 100)",
+    options.add(
+        p,
+        "seed",
+        "max_decisions",
+        "backend",
+        *options.EXECUTOR,
+        **options.EPISODES,
+        backend={
+            "help": f"physics backend: {' or '.join(V.BACKENDS)} (default: the student's run's, "
+            f"else {V.DEFAULT_BACKEND})"
+        },
     )
-    p.add_argument(
-        "--backend",
-        type=V.backend,
-        default=None,
-        help=f"physics backend: {' or '.join(V.BACKENDS)} (default: the student's run's, else "
-        f"{V.DEFAULT_BACKEND})",
-    )
-    V.add_executor_options(p)
     p.add_argument("--out", required=True, help="results folder (new, or an earlier unseen run)")
     p.set_defaults(func=_unseen)
 
@@ -126,12 +124,16 @@ def _locked_out(out: Path, run_lock):
 
 
 def _study_options(p: argparse.ArgumentParser) -> None:
-    from morphdistill import validation as V
+    from morphdistill import options
 
-    p.add_argument("--task", default=None, help="walker (default) or bridgewalker")
-    p.add_argument("--preset", default=None, choices=STUDY_PRESETS, help="budget (default smoke)")
-    p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
-    V.add_executor_options(p)
+    options.add(
+        p,
+        "task",
+        "preset",
+        "seed",
+        *options.EXECUTOR,
+        preset={"choices": STUDY_PRESETS, "help": "budget (default smoke)"},
+    )
     p.add_argument(
         "--map",
         default=None,
@@ -145,8 +147,7 @@ def _study_options(p: argparse.ArgumentParser) -> None:
         "that need nothing of each other at the same time, their episodes on that worker; the "
         "same tables as a serial run",
     )
-    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
-    p.add_argument("--resume", default=None, metavar="RUN", help="continue the run in RUN")
+    options.add(p, "out", "resume", resume={"help": "continue the run in RUN"})
     p.add_argument(
         "--plan",
         action="store_true",

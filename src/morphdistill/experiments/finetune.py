@@ -183,7 +183,8 @@ def _overrides(ctx: Context, s: dict, body_text: str, init: Path, seed: int, tas
 
 def _evolve(ctx: Context, folder: Path, overrides: dict[str, Any]) -> None:
     """An AFPO run in `folder`, new or resumed (as `Context.evolve`, without the per-run PNGs)."""
-    from morphdistill.search.config import EvolveConfig, build_config
+    from morphdistill.configs import load_config
+    from morphdistill.search.config import EvolveConfig
     from morphdistill.search.runner import BEST_CONTROLLER, run_search
 
     if (folder / BEST_CONTROLLER).is_file():  # finished
@@ -191,7 +192,7 @@ def _evolve(ctx: Context, folder: Path, overrides: dict[str, Any]) -> None:
     ex = {k: ctx.executor_kw.get(k) for k in ("workers", "address")}
     ex["executor"] = ctx.executor_kw.get("executor", "serial")
     if ctx._fresh(folder):
-        cfg = build_config(EvolveConfig, "paper", None, overrides)
+        cfg = load_config(EvolveConfig, "paper", None, overrides)
         run_search("evolve", folder, cfg, progress=False, plots=False, **ex)
     else:
         run_search("evolve", folder, resume=True, progress=False, plots=False, **ex)

@@ -106,9 +106,10 @@ def _td3_overrides(ctx: Context, r: int) -> dict[str, Any]:
 
 def _td3_cost(ctx: Context, preset: str, ov: dict[str, Any], n_bodies: int) -> float:
     """Projected seconds of a TD3 run (experiments.plan), from its resolved config."""
-    from morphdistill.rl.config import build_td3_config
+    from morphdistill.configs import load_config
+    from morphdistill.rl.config import TD3Config
 
-    cfg = build_td3_config(preset=preset, file=None, overrides=ov)
+    cfg = load_config(TD3Config, preset, None, ov)
     k = n_bodies if cfg.budget == "per_body" else 1
     return P.td3_s(
         cfg.steps * k // n_bodies,
@@ -126,10 +127,10 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
     ov = _td3_overrides(ctx, r)
 
     def run(cx: Context) -> dict[str, Any]:
-        from morphdistill.rl import build_td3_config, resume_td3, run_td3
+        from morphdistill.rl import TD3Config, load_config, resume_td3, run_td3
 
         if cx._fresh(folder):
-            cfg = build_td3_config(preset=preset, file=None, overrides=ov)
+            cfg = load_config(TD3Config, preset, None, ov)
             res = run_td3(folder, task=cx.task, bodies=list(bodies), cfg=cfg, progress=False)
         else:
             res = resume_td3(folder, progress=False)

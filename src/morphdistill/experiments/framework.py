@@ -282,7 +282,8 @@ class Context:
         return self._search("evolve", folder, overrides)
 
     def _search(self, kind: str, folder: Path, overrides: dict[str, Any]) -> Path:
-        from morphdistill.search.config import EvolveConfig, ExploreConfig, build_config
+        from morphdistill.configs import load_config
+        from morphdistill.search.config import EvolveConfig, ExploreConfig
         from morphdistill.search.runner import run_search
 
         folder = Path(folder)
@@ -290,7 +291,7 @@ class Context:
         ex["executor"] = self.executor_kw.get("executor", "serial")
         if self._fresh(folder):
             cls = ExploreConfig if kind == "explore" else EvolveConfig
-            cfg = build_config(cls, "paper", None, {"task": self.task, **overrides})
+            cfg = load_config(cls, "paper", None, {"task": self.task, **overrides})
             run_search(kind, folder, cfg, progress=False, **ex)
         else:
             run_search(kind, folder, resume=True, progress=False, **ex)
@@ -309,8 +310,9 @@ class Context:
         `recordings` a shared store of teacher recordings (`distill.recordings`).
         Returns the assessment document (also in `folder/assessment.json`).
         """
+        from morphdistill.configs import load_config
         from morphdistill.distill.assess import assess
-        from morphdistill.distill.config import build_config
+        from morphdistill.distill.config import DistillConfig
         from morphdistill.distill.run import resume_distill, run_distill
 
         folder = Path(folder)
@@ -318,11 +320,10 @@ class Context:
         ex["executor"] = self.executor_kw.get("executor", "serial")
         ov = {k: v for k, v in overrides.items() if k not in ("assess_runs", "recipe")}
         if self._fresh(folder):
-            cfg = build_config(
-                "paper",
-                None,
-                {**ov, "assess_runs": overrides.get("assess_runs")},
-                recipe=overrides.get("recipe"),  # a named recipe (distill.toml), under the keys
+            # a named recipe (distill.toml) applies under the explicit keys
+            keys = {**ov, "assess_runs": overrides.get("assess_runs")}
+            cfg = load_config(
+                DistillConfig, "paper", None, {**keys, "recipe": overrides.get("recipe")}
             )
             if recordings is not None:
                 ex["recordings"] = recordings

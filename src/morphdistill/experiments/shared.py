@@ -13,41 +13,43 @@ import numpy as np
 from morphdistill.experiments import plan as P
 from morphdistill.experiments.framework import Context, Stage, student_name
 from morphdistill.fileio import atomic_write_text
+from morphdistill.options import flag
 
-# explore / evolve config keys with a command-line flag (commands.txt shows them as flags)
-_SEARCH_FLAGS = {
-    "generations": "--generations",
-    "repeats": "--repeats",
-    "max_decisions": "--max-decisions",
-    "checkpoint_every": "--checkpoint-every",
-    "seed": "--seed",
-    "backend": "--backend",
-    "n_random": "--n-random",
-    "joint": "--joint",
-    "init_params": "--init-params",
-}
-_DISTILL_FLAGS = {
-    "teachers": "--teachers",
-    "model": "--model",
-    "steps": "--steps",
-    "episodes": "--episodes",
-    "seed": "--seed",
-    "max_decisions": "--max-decisions",
-    "val_every": "--val-every",
-    "checkpoint_every": "--checkpoint-every",
-    "backend": "--backend",
-    "recipe": "--recipe",
-}
+# explore / evolve and distill config keys with a command-line flag of the same name
+# (commands.txt shows them as flags; the rest as --config keys)
+_SEARCH_FLAGS = (
+    "generations",
+    "repeats",
+    "max_decisions",
+    "checkpoint_every",
+    "seed",
+    "backend",
+    "n_random",
+    "joint",
+    "init_params",
+)
+_DISTILL_FLAGS = (
+    "teachers",
+    "model",
+    "steps",
+    "episodes",
+    "seed",
+    "max_decisions",
+    "val_every",
+    "checkpoint_every",
+    "backend",
+    "recipe",
+)
 
 
-def _flags(values: dict[str, Any], flags: dict[str, str]) -> tuple[list[str], dict[str, Any]]:
+def _flags(values: dict[str, Any], flags: tuple[str, ...]) -> tuple[list[str], dict[str, Any]]:
     """(command-line flags, the keys that have no flag)."""
     out, rest = [], {}
     for k, v in values.items():
         if k == "bodies":
             out += [f"--body {b}" for b in v]
         elif k in flags:
-            out.append(f"{flags[k]} {v}")
+            out.append(f"{flag(k)} {v}")
         else:
             rest[k] = v
     return out, rest
@@ -133,10 +135,11 @@ def recordings_dir(ctx: Context) -> Path:
 
 def student_cost(ctx: Context, ov: dict[str, Any], n_teachers: int) -> float:
     """Projected seconds of a distill stage with overrides `ov` (experiments.plan)."""
-    from morphdistill.distill.config import build_config
+    from morphdistill.configs import load_config
+    from morphdistill.distill.config import DistillConfig
 
     keys = {k: v for k, v in ov.items() if k not in ("assess_runs", "recipe", "teachers")}
-    cfg = build_config("paper", None, keys, recipe=ov.get("recipe"))
+    cfg = load_config(DistillConfig, "paper", None, {**keys, "recipe": ov.get("recipe")})
     # the run's students share one store of recordings: count a teacher's recording once (the
     # largest selection so far stands for the union; top-k selections are nested)
     key = f"{cfg.episodes}/{cfg.max_decisions}/{cfg.seed}"

@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from morphdistill.names import DEFAULT_TASK, TASKS
-
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `render` and `report` subcommands."""
+    from morphdistill import options
     from morphdistill import validation as V
 
     r = sub.add_parser(
@@ -36,11 +35,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     r.set_defaults(func=_report)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
-    p.add_argument(
-        "--task",
-        default=DEFAULT_TASK,
-        help=f"{' or '.join(TASKS)} (default: {DEFAULT_TASK})",
-    )
+    options.add(p, "task", **options.EPISODES)
     p.add_argument("--body", required=True, help="a body name or text form")
     p.add_argument("--controller", default="random", help="'random' or a controller .npz file")
     p.add_argument(
@@ -49,19 +44,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         type=V.controller_kind,
         help="kind for --controller random: global_fc (default), modular_fc or global_tx",
     )
-    p.add_argument("--seed", type=V.seed, default=0, help="seed (default 0)")
-    p.add_argument(
-        "--max-decisions",
-        type=V.nonneg_int,
-        default=None,
-        help="decisions to draw (default, or 0: the task's 100)",
-    )
-    p.add_argument(
-        "--backend",
-        type=V.backend,
-        default=None,
-        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
-    )
+    options.add(p, "seed", "max_decisions", "backend", **options.EPISODES)
     p.add_argument(
         "--fps", type=V.int_range(1, 100), default=20, help="frames per second, 1-100 (default 20)"
     )

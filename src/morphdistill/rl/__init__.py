@@ -5,12 +5,11 @@ Light at import: stable-baselines3 and torch load when a run starts (`pip instal
 """
 
 from morphdistill.rl.config import (
-    PRESETS,
     TD3Config,
     TD3ConfigError,
-    build_td3_config,
     config_from_dict,
     config_to_dict,
+    load_config,
 )
 from morphdistill.rl.plots import (
     CurveError,
@@ -37,19 +36,18 @@ __all__ = [
     "ACTOR_FILE",
     "CONFIG_FILE",
     "METRICS_FILE",
-    "PRESETS",
     "CurveError",
     "TD3Config",
     "TD3ConfigError",
     "TD3Result",
     "TD3RunError",
-    "build_td3_config",
     "config_from_dict",
     "config_to_dict",
     "draw_td3_curves",
     "eval_seed",
     "eval_steps",
     "list_checkpoints",
+    "load_config",
     "mean_se",
     "plot_td3_curves",
     "read_curves",

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import argparse
 
-from morphdistill.names import RUN_PRESETS
-
 # Options that define a run; with --resume the run's own config is used instead.
 _RUN_OPTIONS = (
     "task",
@@ -25,6 +23,7 @@ _RUN_OPTIONS = (
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `train-td3` and `plot-td3`."""
+    from morphdistill import options
     from morphdistill import validation as V
 
     p = sub.add_parser(
@@ -34,21 +33,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "sub-environment of a vectorised env; one --body is isolated training. Needs the rl "
         "extra: pip install -e '.[rl]'.",
     )
-    p.add_argument("--task", default=None, help="walker (default) or bridgewalker")
+    options.add(p, "task")
     p.add_argument(
         "--body",
         action="append",
         default=None,
         help="a body name (biped, worm, triped, block) or text form; repeat for joint training",
     )
-    p.add_argument(
-        "--preset",
-        default=None,
-        choices=RUN_PRESETS,
-        help="budget preset (default paper: CleanRL's defaults, 1e6 steps)",
-    )
-    p.add_argument(
-        "--config", default=None, metavar="FILE.toml", help="TOML file of TD3Config keys"
+    options.add(
+        p,
+        "preset",
+        "config",
+        preset={"help": "budget preset (default paper: CleanRL's defaults, 1e6 steps)"},
     )
     p.add_argument(
         "--steps",
@@ -57,7 +53,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="environment transitions per body (config budget = 'per_body', the default: a joint "
         "run on K bodies trains K x steps in all); paper preset 1,000,000",
     )
-    p.add_argument("--seed", type=V.seed, default=None)
+    options.add(p, "seed")
     p.add_argument(
         "--eval-every",
         type=V.positive_int,
@@ -72,23 +68,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="random-action transitions before learning (CleanRL 25,000)",
     )
-    p.add_argument(
-        "--max-decisions",
-        type=V.nonneg_int,
-        default=None,
-        help="decisions per episode; 0: the task's (100)",
-    )
-    p.add_argument(
-        "--backend",
-        default=None,
-        choices=V.BACKENDS,
-        help=f"physics backend: {', '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
-    p.add_argument(
-        "--resume", default=None, metavar="RUN", help="continue the run in RUN from its own config"
-    )
+    options.add(p, "max_decisions", "backend", *options.RUN)
     p.set_defaults(func=_train_td3)
 
     q = sub.add_parser(
@@ -122,7 +102,8 @@ def _train_td3(args: argparse.Namespace) -> int:
 
     if (args.out is None) == (args.resume is None):
         raise UsageError("train-td3: give exactly one of --out RUN (new run) or --resume RUN")
-    from morphdistill.rl.config import build_td3_config
+    from morphdistill.configs import load_config
+    from morphdistill.rl.config import TD3Config
     from morphdistill.rl.run import resume_td3, run_td3
 
     progress = not args.no_progress
@@ -140,15 +121,10 @@ def _train_td3(args: argparse.Namespace) -> int:
 
         check_new_folder(args.out, "--out")
         check_writable(args.out, "--out", folder=True)
-        overrides = {
-            "steps": args.steps,
-            "seed": args.seed,
-            "eval_every": args.eval_every,
-            "learning_starts": args.learning_starts,
-            "max_decisions": args.max_decisions,
-            "backend": args.backend,
-        }
-        cfg = build_td3_config(args.preset or "paper", args.config, overrides)
+        from morphdistill.options import overrides
+
+        ov = overrides(TD3Config, args)
+        cfg = load_config(TD3Config, args.preset or "paper", args.config, ov)
         res = run_td3(args.out, args.task or "walker", args.body, cfg, progress=progress)
     fit = ", ".join(
         f"{b} {'failed' if f is None else format(f, '.4g')}" for b, f in res.fitness.items()

@@ -3,19 +3,20 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
-from typing import Any
+from typing import ClassVar
 
+from morphdistill.configs import (
+    PresetSource,
+    config_from_dict,
+    config_to_dict,
+    load_config,
+    to_json,
+)
 from morphdistill.errors import MorphdistillError
 from morphdistill.names import BACKENDS, DEFAULT_BACKEND
-from morphdistill.names import RUN_PRESETS as PRESETS
 
 BUDGETS = ("per_body", "total")
-PRESET_FILE = "td3.toml"
 
 
 class TD3ConfigError(MorphdistillError, ValueError):
@@ -84,6 +85,15 @@ class TD3Config:
     torch_threads: int = 1
     seed: int = 0
     backend: str = DEFAULT_BACKEND
+    # a user's file may hold its keys in a [td3] table; a config written before `budget` existed
+    # counted its transitions over all bodies together: it reads as budget `total`
+    PRESETS_FROM: ClassVar[PresetSource] = PresetSource(
+        "td3.toml",
+        TD3ConfigError,
+        table=("td3",),
+        file_table="td3",
+        old_defaults={"budget": "total"},
+    )
 
     def __post_init__(self) -> None:
         for name in (
@@ -143,54 +153,12 @@ class TD3Config:
         )
 
 
-def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
-    from morphdistill.validation import coerce_fields
-
-    return coerce_fields(TD3Config, values, source, TD3ConfigError)
-
-
-def preset_values(preset: str) -> dict[str, Any]:
-    """The table `[td3.<preset>]` of the packaged `presets/td3.toml`."""
-    if preset not in PRESETS:
-        raise TD3ConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
-    text = (resources.files("morphdistill") / "presets" / PRESET_FILE).read_text()
-    return dict(tomllib.loads(text).get("td3", {}).get(preset, {}))
-
-
-def build_td3_config(
-    preset: str = "paper",
-    file: str | Path | None = None,
-    overrides: dict[str, Any] | None = None,
-) -> TD3Config:
-    """Dataclass defaults < preset < TOML file (`[td3]` table or top-level keys) < overrides
-    (None values skipped)."""
-    values = _coerce(preset_values(preset), f"preset {preset!r}")
-    if file is not None:
-        from morphdistill.validation import read_toml
-
-        path = Path(file)
-        table = read_toml(path, TD3ConfigError)
-        if isinstance(table.get("td3"), dict):
-            table = table["td3"]
-        values.update(_coerce(table, str(path)))
-    values.update(_coerce({k: v for k, v in (overrides or {}).items() if v is not None}, "option"))
-    return TD3Config(**values)
-
-
-def config_to_dict(cfg: TD3Config) -> dict[str, Any]:
-    """JSON-ready dict."""
-    out = dataclasses.asdict(cfg)
-    out["critic_hidden"] = list(cfg.critic_hidden)
-    return out
-
-
-def config_from_dict(values: dict[str, Any], source: str = "config") -> TD3Config:
-    """Inverse of `config_to_dict`. A config written before `budget` existed counted its
-    transitions over all bodies together: it reads as budget `total`."""
-    values = {"budget": "total", **values}
-    return TD3Config(**_coerce(values, source))
-
-
-def to_json(cfg: TD3Config) -> str:
-    """Pretty JSON of a config."""
-    return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
+__all__ = [
+    "BUDGETS",
+    "TD3Config",
+    "TD3ConfigError",
+    "config_from_dict",
+    "config_to_dict",
+    "load_config",
+    "to_json",
+]

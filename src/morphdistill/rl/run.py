@@ -115,7 +115,7 @@ def read_run(run: str | Path) -> tuple[dict[str, Any], TD3Config]:
     """
     doc, path = read_run_doc(run, KIND, "a TD3 run", "morphdistill train-td3 --out", TD3RunError)
     try:
-        return doc, config_from_dict(doc["config"], str(path))
+        return doc, config_from_dict(TD3Config, doc["config"], str(path))
     except (KeyError, TypeError, TD3ConfigError) as exc:
         raise TD3RunError(f"cannot read {path}: {exc}") from None
 

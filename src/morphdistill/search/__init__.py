@@ -23,7 +23,7 @@ _EXPORTS = {
     "select_survivors": "afpo",
     "ExploreConfig": "config",
     "EvolveConfig": "config",
-    "build_config": "config",
+    "load_config": "config",
     "run_search": "runner",
     "RunError": "runner",
     "CheckpointError": "checkpoint",

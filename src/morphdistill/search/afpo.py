@@ -194,8 +194,10 @@ class Afpo:
         fixed_bodies: np.ndarray | None = None,
         init_params: InitParamsFn | None = None,
         start_params: np.ndarray | None = None,
+        joint: str = "min",
     ) -> None:
         self.params = params or AfpoParams()
+        self.joint = joint  # how `tell_items` combines a genome's per-body fitness
         self.rng = np.random.default_rng(seed)
         self.fixed_bodies = None if fixed_bodies is None else np.asarray(fixed_bodies, np.int8)
         if self.fixed_bodies is not None and self.fixed_bodies.ndim == 2:
@@ -286,6 +288,22 @@ class Afpo:
         k = len(self.fixed_bodies)
         bodies = np.tile(self.fixed_bodies, (len(batch), 1, 1))
         return bodies, np.repeat(batch.params, k, axis=0)
+
+    @property
+    def n_params(self) -> int:
+        """P, the length of a genome's controller parameters."""
+        return len(self._init_params(np.random.default_rng(0)))
+
+    def ask_items(self) -> tuple[np.ndarray, np.ndarray]:
+        """The shape every searcher asks in: the (n, 5, 5) bodies and (n, P) params to evaluate
+        this generation (`eval_items` of `ask`: genome i on body k is item i*K + k)."""
+        return self.eval_items(self.ask())
+
+    def tell_items(self, fitness: np.ndarray) -> dict[str, float]:
+        """The shape every searcher is told in: fitness (n,) of `ask_items`' items in order,
+        combined per genome with this searcher's `joint`."""
+        fit = np.asarray(fitness, dtype=np.float64)
+        return self.tell(fit.reshape(-1, self.n_bodies), self.joint)
 
     def tell(self, fitness: np.ndarray, joint: str = "min") -> dict[str, float]:
         """Select the next population from the current one plus the asked genomes.

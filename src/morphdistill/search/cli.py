@@ -8,8 +8,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from morphdistill.names import RUN_PRESETS
-
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `explore`, `evolve` and `archive`."""
@@ -71,58 +69,31 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
+    from morphdistill import options
     from morphdistill import validation as V
 
-    p.add_argument("--task", default=None, help="walker or bridgewalker (default walker)")
-    p.add_argument(
-        "--preset",
-        default=None,
-        choices=RUN_PRESETS,
-        help="budget preset (default paper)",
-    )
-    p.add_argument(
-        "--config",
-        default=None,
-        metavar="FILE.toml",
-        help="TOML file of config keys, applied over the preset",
-    )
+    options.add(p, "task", "preset", "config")
     p.add_argument(
         "--generations",
         type=V.positive_int,
         default=None,
         help="generations in total (default: the preset's)",
     )
-    p.add_argument("--seed", type=V.seed, default=None, help="run seed (default 0)")
+    options.add(p, "seed")
     p.add_argument(
         "--repeats",
         type=V.positive_int,
         default=None,
         help="episodes per evaluation (default: the preset's; paper 5)",
     )
-    p.add_argument(
-        "--max-decisions",
-        type=V.nonneg_int,
-        default=None,
-        help="decisions per episode; 0: the task's 100 (default: the preset's; paper 0)",
-    )
-    p.add_argument(
-        "--checkpoint-every",
-        type=V.positive_int,
-        default=None,
-        metavar="N",
-        help="generations between checkpoints (default: the preset's)",
-    )
-    p.add_argument(
-        "--backend",
-        default=None,
-        type=V.backend,
-        help=f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
-    )
-    V.add_executor_options(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--out", default=None, metavar="RUN", help="new run folder")
-    p.add_argument(
-        "--resume", default=None, metavar="RUN", help="continue the run in RUN from its own config"
+    options.add(
+        p,
+        "max_decisions",
+        "checkpoint_every",
+        "backend",
+        *options.EXECUTOR,
+        *options.RUN,
+        checkpoint_every={"help": "generations between checkpoints (default: the preset's)"},
     )
 
 
@@ -143,30 +114,24 @@ _RUN_OPTIONS = (
 )
 
 
-def _overrides(args: argparse.Namespace, kind: str) -> dict:
-    o = {
-        "task": args.task,
-        "generations": args.generations,
-        "seed": args.seed,
-        "repeats": args.repeats,
-        "max_decisions": args.max_decisions,
-        "checkpoint_every": args.checkpoint_every,
-        "backend": args.backend,
-        "n_random": args.n_random,
-    }
-    if kind == "evolve":
-        o.update(
-            bodies=tuple(args.body) if args.body else None,
-            joint=args.joint,
-            # absolute: newcomers need it on every resume, from whatever directory
-            init_params=str(Path(args.init_params).resolve()) if args.init_params else None,
-        )
-    return o
+def _overrides(args: argparse.Namespace, kind: str, cls: type) -> dict:
+    from morphdistill.options import overrides
+
+    if kind == "explore":
+        return overrides(cls, args)
+    return overrides(
+        cls,
+        args,
+        bodies=tuple(args.body) if args.body else None,
+        # absolute: newcomers need it on every resume, from whatever directory
+        init_params=str(Path(args.init_params).resolve()) if args.init_params else None,
+    )
 
 
 def _run(args: argparse.Namespace, kind: str) -> int:
+    from morphdistill.configs import load_config
     from morphdistill.errors import UsageError, reject_options_with_resume
-    from morphdistill.search.config import EvolveConfig, ExploreConfig, build_config
+    from morphdistill.search.config import EvolveConfig, ExploreConfig
     from morphdistill.search.runner import run_search
     from morphdistill.validation import check_new_folder, check_writable
 
@@ -184,7 +149,7 @@ def _run(args: argparse.Namespace, kind: str) -> int:
         from morphdistill.sim import get_task
 
         cls = ExploreConfig if kind == "explore" else EvolveConfig
-        cfg = build_config(cls, args.preset or "paper", args.config, _overrides(args, kind))
+        cfg = load_config(cls, args.preset or "paper", args.config, _overrides(args, kind, cls))
         get_task(cfg.task)  # UnknownTaskError: exit 2 with its one line
         if kind == "evolve":
             _check_bodies(cfg.bodies)

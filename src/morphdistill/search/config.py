@@ -6,17 +6,18 @@ backend address) is chosen per invocation and may change on `--resume` without c
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar
 
+from morphdistill.configs import (
+    PresetSource,
+    config_from_dict,
+    config_to_dict,
+    load_config,
+    to_json,
+)
 from morphdistill.errors import MorphdistillError
 from morphdistill.names import DEFAULT_BACKEND, DEFAULT_CONTROLLER, DEFAULT_TASK
-from morphdistill.names import RUN_PRESETS as PRESETS
 
 JOINT = ("min", "mean", "max")
 
@@ -61,6 +62,7 @@ class ExploreConfig:
     backend: str = DEFAULT_BACKEND
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
+    PRESETS_FROM: ClassVar[PresetSource] = PresetSource("explore.toml", ConfigError)
 
     def __post_init__(self) -> None:
         from morphdistill import validation as V
@@ -111,6 +113,7 @@ class EvolveConfig:
     backend: str = DEFAULT_BACKEND
     checkpoint_every: int = 10
     keep_checkpoints: int = 3
+    PRESETS_FROM: ClassVar[PresetSource] = PresetSource("evolve.toml", ConfigError)
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -155,61 +158,12 @@ def _check_episodes(cfg: Any, items: int, what: str) -> None:
         )
 
 
-C = TypeVar("C", ExploreConfig, EvolveConfig)
-
-
-def _coerce(cls: type[C], values: dict[str, Any], source: str) -> dict[str, Any]:
-    from morphdistill.validation import coerce_fields
-
-    return coerce_fields(cls, values, source, ConfigError)
-
-
-def preset_values(kind: str, preset: str) -> dict[str, Any]:
-    """The table `preset` of the packaged `presets/<kind>.toml` (kind: explore or evolve)."""
-    if preset not in PRESETS:
-        raise ConfigError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
-    text = (resources.files("morphdistill") / "presets" / f"{kind}.toml").read_text()
-    table = tomllib.loads(text)
-    return dict(table.get(preset, {}))
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """A user's TOML file of config keys (flat table)."""
-    from morphdistill.validation import read_toml as _read
-
-    return _read(path, ConfigError)
-
-
-def build_config(
-    cls: type[C],
-    preset: str = "paper",
-    file: str | Path | None = None,
-    overrides: dict[str, Any] | None = None,
-) -> C:
-    """Dataclass defaults < preset < TOML file < command-line overrides (None values skipped)."""
-    kind = "explore" if cls is ExploreConfig else "evolve"
-    values = _coerce(cls, preset_values(kind, preset), f"preset {preset!r}")
-    if file is not None:
-        values.update(_coerce(cls, read_toml(file), str(file)))
-    values.update(
-        _coerce(cls, {k: v for k, v in (overrides or {}).items() if v is not None}, "option")
-    )
-    try:
-        return cls(**values)
-    except TypeError as exc:  # pragma: no cover - _coerce checks names
-        raise ConfigError(str(exc)) from None
-
-
-def config_to_dict(cfg: Any) -> dict[str, Any]:
-    """JSON-ready dict of a config (tuples become lists)."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()}
-
-
-def config_from_dict(cls: type[C], values: dict[str, Any], source: str = "config") -> C:
-    """Inverse of `config_to_dict`."""
-    return cls(**_coerce(cls, values, source))
-
-
-def to_json(cfg: Any) -> str:
-    """Pretty JSON of a config."""
-    return json.dumps(config_to_dict(cfg), indent=2, sort_keys=True)
+__all__ = [
+    "ConfigError",
+    "EvolveConfig",
+    "ExploreConfig",
+    "config_from_dict",
+    "config_to_dict",
+    "load_config",
+    "to_json",
+]

@@ -246,6 +246,21 @@ class MapElites:
         self._pending = batch
         return batch
 
+    @property
+    def n_params(self) -> int:
+        """P, the length of a genome's controller parameters."""
+        return len(self._init_params(np.random.default_rng(0)))
+
+    def ask_items(self) -> tuple[np.ndarray, np.ndarray]:
+        """The shape every searcher asks in: the (n, 5, 5) bodies and (n, P) params to evaluate
+        this generation (here the genomes of `ask` themselves)."""
+        batch = self.ask()
+        return batch.bodies, batch.params
+
+    def tell_items(self, fitness: np.ndarray) -> dict[str, int]:
+        """The shape every searcher is told in: fitness (n,) of `ask_items`' items in order."""
+        return self.tell(fitness)
+
     def tell(self, fitness: np.ndarray) -> dict[str, int]:
         """Insert the asked batch: a child enters its cell if empty or strictly fitter.
 

@@ -99,20 +99,28 @@ def _validate(kind: str, cfg: Any) -> None:
 
 
 def _make_searcher(kind: str, cfg: Any) -> Any:
-    if kind == "explore":
-        from morphdistill.search.map_elites import MapElites, MapElitesParams
+    """The searcher of run kind `kind` from its config (both ask and tell in one shape:
+    `ask_items` / `tell_items`, so the run loop does not depend on the kind)."""
+    return _SEARCHERS[kind](cfg)
 
-        return MapElites(
-            MapElitesParams(
-                batch_size=cfg.batch_size,
-                n_random=cfg.n_random,
-                body_mutation_prob=cfg.body_mutation_prob,
-                sigma=cfg.sigma,
-                voxel_mutation_rate=cfg.voxel_mutation_rate,
-                controller=cfg.controller,
-            ),
-            seed=searcher_seed(cfg.seed),
-        )
+
+def _map_elites(cfg: Any) -> Any:
+    from morphdistill.search.map_elites import MapElites, MapElitesParams
+
+    return MapElites(
+        MapElitesParams(
+            batch_size=cfg.batch_size,
+            n_random=cfg.n_random,
+            body_mutation_prob=cfg.body_mutation_prob,
+            sigma=cfg.sigma,
+            voxel_mutation_rate=cfg.voxel_mutation_rate,
+            controller=cfg.controller,
+        ),
+        seed=searcher_seed(cfg.seed),
+    )
+
+
+def _afpo(cfg: Any) -> Any:
     from morphdistill.bodies import InvalidBodyError, resolve_body
     from morphdistill.search.afpo import Afpo, AfpoParams
 
@@ -142,7 +150,12 @@ def _make_searcher(kind: str, cfg: Any) -> Any:
         seed=searcher_seed(cfg.seed),
         fixed_bodies=bodies,
         start_params=start,
+        joint=cfg.joint,
     )
+
+
+# run kind -> its searcher from the run's config
+_SEARCHERS = {"explore": _map_elites, "evolve": _afpo}
 
 
 def _clean(v: Any) -> Any:
@@ -346,12 +359,8 @@ def _loop(
         def fits(state: dict[str, Any]) -> None:
             # A checkpoint that reads but does not fit this run (shapes, kinds, counts) is
             # treated like a corrupt one: renamed *.corrupt, named, the previous one tried.
-            from morphdistill.search import afpo, map_elites
-
-            init = (map_elites if kind == "explore" else afpo).default_init_params(cfg.controller)
-            n_par = len(init(np.random.default_rng(0)))
-            check_search_state(state, kind, n_par, len(getattr(cfg, "bodies", ())) or 1)
             trial = _make_searcher(kind, cfg)
+            check_search_state(state, kind, trial.n_params, len(getattr(cfg, "bodies", ())) or 1)
             trial.load_state_dict(state)
             trial.stats()
 
@@ -411,11 +420,7 @@ def _loop(
         with _StopSignals() as stop:
             while searcher.generation < end:
                 gen = searcher.generation + 1
-                batch = searcher.ask()
-                if kind == "explore":
-                    bodies, params = batch.bodies, batch.params
-                else:
-                    bodies, params = searcher.eval_items(batch)
+                bodies, params = searcher.ask_items()
                 res = evaluate_fn(
                     task,
                     bodies,
@@ -435,10 +440,7 @@ def _loop(
                 # tell + metrics line + checkpoint happen together or not at all
                 with stop.critical():
                     env_steps += int(res.env_steps)
-                    if kind == "explore":
-                        info = searcher.tell(fit)
-                    else:
-                        info = searcher.tell(fit.reshape(len(batch), searcher.n_bodies), cfg.joint)
+                    info = searcher.tell_items(fit)
                     rec = {
                         "generation": gen,
                         "evaluations": searcher.n_evaluations,
@@ -474,7 +476,7 @@ def _loop(
             bar.close()
     if not interrupted and searcher.generation >= cfg.generations:
         log.info("finished: %d generations", searcher.generation)
-        if kind == "evolve":
+        if hasattr(searcher, "best"):  # a searcher with one champion (AFPO): RUN/best.npz
             _save_best(run, cfg, searcher)
         if plots:
             try:
