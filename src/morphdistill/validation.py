@@ -19,7 +19,7 @@ from morphdistill.errors import UsageError
 from morphdistill.names import BACKENDS, CONTROLLER_KINDS, DEFAULT_BACKEND, EXECUTORS
 
 # the run-folder lock lives in `runs`; re-exported here, where it has always been imported from
-from morphdistill.runs import CONFIG_FILE, LOCK_FILE, RunLockedError, run_lock
+from morphdistill.runs import CONFIG_FILE, LOCK_FILE, STUDY_FILE, RunLockedError, run_lock
 
 CONTROLLERS = CONTROLLER_KINDS  # the name the option checks have always used
 DEFAULT_CONNECT_TIMEOUT = 10.0
@@ -543,7 +543,7 @@ def read_toml(path: str | Path, error: type[Exception] = UsageError) -> dict[str
 
 # A folder holding one of these is a run (config.json: explore, evolve, distill, TD3; study.json:
 # a study or reproduce run): its files belong to the command that made it.
-RUN_MARKERS = (CONFIG_FILE, "study.json")
+RUN_MARKERS = (CONFIG_FILE, STUDY_FILE)
 
 
 def enclosing_run(path: str | Path) -> Path | None:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from morphdistill.runs import CONFIG_FILE, METRICS_FILE
+from morphdistill.runs import CONFIG_FILE, METRICS_FILE, UNSEEN_FILE
 
 log = logging.getLogger("morphdistill.distill")
 
@@ -465,7 +465,7 @@ def run(args, error) -> int:
         from morphdistill.distill.unseen import run_unseen
 
         target = remedy_folder(out, name) / "unseen"
-        if (target / "unseen.json").exists():
+        if (target / UNSEEN_FILE).exists():
             continue
         ex = _ex(args.workers)
         try:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from morphdistill import bodies as B
+from morphdistill.runs import UNSEEN_FILE
 
 
 @dataclass
@@ -192,7 +193,7 @@ def run_unseen(
         ],
     }
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "unseen.json", json.dumps(summary, indent=1))
+    atomic_write_text(out / UNSEEN_FILE, json.dumps(summary, indent=1))
     plot_unseen(s_fit[ok], b_fit[ok], summary, out / "unseen.png")
     return summary
 

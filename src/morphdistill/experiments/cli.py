@@ -7,6 +7,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from morphdistill.names import STUDY_PRESETS
+from morphdistill.runs import CONFIG_FILE
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -63,7 +64,7 @@ def _unseen(args: argparse.Namespace) -> int:
             raise UsageError(f"{opt} {path}: no such run folder or file")
     if not Path(args.map).is_dir():
         raise UsageError(f"--map {args.map}: expected an explore run folder; it is a file")
-    student_cfg = Path(args.student) / "config.json"
+    student_cfg = Path(args.student) / CONFIG_FILE
     if Path(args.student).is_dir() and student_cfg.is_file():
         import json
 

@@ -45,10 +45,8 @@ from typing import Any
 from morphdistill.errors import MorphdistillError, UsageError
 from morphdistill.fileio import atomic_write_text
 from morphdistill.names import STUDY_PRESETS
-from morphdistill.runs import CONFIG_FILE, run_lock, versions, write_config
+from morphdistill.runs import CONFIG_FILE, STAGES_FILE, STUDY_FILE, run_lock, versions, write_config
 
-STAGES_FILE = "stages.jsonl"
-STUDY_FILE = "study.json"
 STATS_FILE = "stats.json"
 COMMANDS_FILE = "commands.txt"
 PRESETS = STUDY_PRESETS
@@ -73,6 +71,10 @@ class Stage:
         needs: names of the stages whose results (`Context.result`) or folders (the map, a
             student, a study's data) this one reads; it runs only after they finished. Stages
             that need nothing of each other may run at the same time (`stage_order`).
+        part_of: the stage whose work this one does a share of (a shard), which needs it; ""
+            for none. A run folder whose `part_of` stage finished before its work was split
+            holds no record of the shares: the whole's record covers them (`run_studies`), and
+            study.json lists the whole only.
     """
 
     name: str
@@ -80,6 +82,7 @@ class Stage:
     cost: float = 1.0
     commands: tuple[str, ...] = ()
     needs: tuple[str, ...] = ()
+    part_of: str = ""
 
 
 def stage_order(needs: Mapping[str, Sequence[str]]) -> list[str]:
@@ -387,8 +390,11 @@ def available_studies() -> list[str]:
     return out
 
 
-def _finish_stage(mod: Any, stage_names: list[str], commands: list[str]) -> Stage:
+def _finish_stage(mod: Any, own: Sequence[Stage], commands: list[str]) -> Stage:
+    """The stage `<study>/study` of study module `mod`, whose own stages are `own`."""
     name = mod.NAME
+    # study.json names the study's stages as a whole: a shard is part of a listed stage
+    stage_names = [s.name for s in own if not s.part_of]
 
     def finish(ctx: Context) -> dict[str, Any]:
         out = ctx.study_dir(name)
@@ -422,7 +428,7 @@ def _finish_stage(mod: Any, stage_names: list[str], commands: list[str]) -> Stag
         return {"figures": [f.get("number") for f in figures]}
 
     # the summary reads every stage of its study (their folders and results)
-    return Stage(f"{name}/study", finish, cost=1.0, needs=tuple(stage_names))
+    return Stage(f"{name}/study", finish, cost=1.0, needs=tuple(s.name for s in own))
 
 
 def plan(ctx: Context) -> list[Stage]:
@@ -435,7 +441,7 @@ def plan(ctx: Context) -> list[Stage]:
         mod = study_module(name)
         own = list(mod.stages(ctx))
         commands = [c for s in own for c in s.commands]
-        for s in [*own, _finish_stage(mod, [s.name for s in own], commands)]:
+        for s in [*own, _finish_stage(mod, own, commands)]:
             if s.name in seen:
                 continue
             seen[s.name] = s
@@ -623,6 +629,9 @@ def run_studies(
                 say(f"resume {root}: {name} runs again (its {STUDY_FILE} is missing or unreadable)")
                 records = [r for r in records if r["stage"] != name]
                 del done[name]
+        for s in stages:  # shares of a stage that a run finished whole, before it was split
+            if s.part_of in done and s.name not in done:
+                done[s.name] = {"stage": s.name, "covered_by": s.part_of, "result": None}
         ctx.results.update({k: r.get("result") for k, r in done.items()})
         if ctx.external_map is not None and "map" in done:
             now = _map_generation(ctx.external_map)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from morphdistill.runs import CONFIG_FILE, STUDY_FILE, UNSEEN_FILE
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the `render` and `report` subcommands."""
@@ -69,7 +71,7 @@ def _report(args: argparse.Namespace) -> int:
                 raise UsageError(f"report: run folder not found: {run}")
             raise UsageError(f"report: RUN {run} must be a run folder; it is a file")
         # `unseen --out` folders hold unseen.json (no config.json); they are results too
-        results = any((Path(run) / name).is_file() for name in ("config.json", "unseen.json"))
+        results = any((Path(run) / name).is_file() for name in (CONFIG_FILE, UNSEEN_FILE))
         if not results and not is_study_run(run):
             raise UsageError(
                 f"report: {run} is not a run folder (no config.json, unseen.json or study.json)"
@@ -114,13 +116,13 @@ def _check_documents(run: Path) -> None:
     from morphdistill.errors import UsageError
 
     fixes = {
-        "config.json": "the run's record is damaged: restore the file from a copy (no "
+        CONFIG_FILE: "the run's record is damaged: restore the file from a copy (no "
         "command can read or resume the run without it)",
-        "unseen.json": "run the same `morphdistill unseen` command again to rebuild it",
-        "study.json": f"rebuild it with `morphdistill reproduce --resume {run}` (or `study "
+        UNSEEN_FILE: "run the same `morphdistill unseen` command again to rebuild it",
+        STUDY_FILE: f"rebuild it with `morphdistill reproduce --resume {run}` (or `study "
         "--resume`)",
     }
-    paths = [run / "config.json", run / "unseen.json", run / "study.json"]
+    paths = [run / CONFIG_FILE, run / UNSEEN_FILE, run / STUDY_FILE]
     paths += sorted(run.glob("*/study.json"))
     for path in paths:
         if not path.is_file():

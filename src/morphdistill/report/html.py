@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from morphdistill import __version__
+from morphdistill.runs import CONFIG_FILE
 
 _CSS = """
 body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -152,7 +153,7 @@ def _fmt(v) -> str:
 def _generic_section(run: Path) -> str:
     parts = []
     for js in sorted(run.glob("*.json")):
-        if js.name == "config.json":
+        if js.name == CONFIG_FILE:
             continue
         try:
             data = json.loads(js.read_text())

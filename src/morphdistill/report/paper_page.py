@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from morphdistill import __version__
+from morphdistill.runs import CONFIG_FILE, STAGES_FILE, STUDY_FILE
 
 FIGURES = tuple(range(2, 13))
 # Which study makes which figure (issue 8): the command of a figure that was not run.
@@ -40,7 +41,7 @@ FIGURE_STUDY = {
     11: "unseen",
     12: "finetune",
 }
-STUDY_JSON = "study.json"
+STUDY_JSON = STUDY_FILE
 FIXED_BODIES = ("biped", "worm", "triped", "block")
 MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".svg": "image/svg+xml"}
 VERDICTS = ("agrees", "differs", "inconclusive", "not judged")
@@ -77,7 +78,7 @@ def _read_json(path: Path) -> Any:
 def is_study_run(run: str | Path) -> bool:
     """True for a reproduce run or a single study folder (what this page shows)."""
     run = Path(run)
-    cfg = _read_json(run / "config.json")
+    cfg = _read_json(run / CONFIG_FILE)
     if isinstance(cfg, dict) and cfg.get("kind") == "reproduce":
         return True
     if (run / STUDY_JSON).is_file():
@@ -106,7 +107,7 @@ def _paper_figures() -> dict[int, dict]:
 
 
 def _read_stages(run: Path) -> list[dict]:
-    path = run / "stages.jsonl"
+    path = run / STAGES_FILE
     rows = []
     if path.is_file():
         for line in path.read_text().splitlines():
@@ -332,7 +333,7 @@ def _fixed_body_controller(run: Path, name: str):
 
     best = None
     for path in sorted((run / "fixed-bodies").rglob("best_controller.npz")):
-        cfg = _read_json(path.parent / "config.json") or {}
+        cfg = _read_json(path.parent / CONFIG_FILE) or {}
         bodies = (cfg.get("config") or cfg).get("bodies")
         if list(bodies or []) != [name]:
             continue
@@ -349,7 +350,7 @@ def _fixed_body_controller(run: Path, name: str):
 def _robots_section(run: Path, gifs: int) -> str:
     """GIFs the report renders itself: best elites, fixed bodies, the student on seen bodies."""
     map_run = run / "map"
-    if gifs <= 0 or not (map_run / "config.json").is_file():
+    if gifs <= 0 or not (map_run / CONFIG_FILE).is_file():
         return ""
     from morphdistill import bodies as B
     from morphdistill.controllers import ControllerFileError, load_controller
@@ -444,7 +445,7 @@ def _robots_section(run: Path, gifs: int) -> str:
 # -- configs -------------------------------------------------------------------------------------
 def _configs_section(run: Path, studies: dict[str, tuple[Path, dict]]) -> str:
     parts = ["<h2>Configs</h2>"]
-    top = _read_json(run / "config.json")
+    top = _read_json(run / CONFIG_FILE)
     if top is not None:
         parts.append(_details(f"{run / 'config.json'} (the reproduce run)", top))
     for name, (_folder, doc) in sorted(studies.items()):
@@ -452,10 +453,10 @@ def _configs_section(run: Path, studies: dict[str, tuple[Path, dict]]) -> str:
             parts.append(_details(f"study {name}: resolved configs", doc["configs"]))
         if doc.get("runs"):
             parts.append(_details(f"study {name}: run folders used", doc["runs"]))
-    seen = {(run / "config.json").resolve()}
+    seen = {(run / CONFIG_FILE).resolve()}
     shown = 0
     more = 0
-    for path in sorted(run.rglob("config.json")):
+    for path in sorted(run.rglob(CONFIG_FILE)):
         if path.resolve() in seen or len(path.relative_to(run).parts) > 5:
             continue
         seen.add(path.resolve())
@@ -479,7 +480,7 @@ def build_paper_report(run: str | Path, out: str | Path, gifs: int = 3) -> Path:
     run = Path(run)
     if not run.is_dir():
         raise FileNotFoundError(f"run folder not found: {run}")
-    top = _read_json(run / "config.json")
+    top = _read_json(run / CONFIG_FILE)
     top = top if isinstance(top, dict) else {}
     reproduce = top.get("kind") == "reproduce"
     studies = find_studies(run)

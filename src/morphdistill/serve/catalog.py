@@ -26,13 +26,15 @@ from typing import Any
 import numpy as np
 
 from morphdistill import bodies as B
+from morphdistill.errors import MorphdistillError
+from morphdistill.runs import CONFIG_FILE
 from morphdistill.validation import SEED_MAX, check_int
 
 MAX_ID = 300  # longest controller id accepted (names are folder names)
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
 
 
-class ServeError(ValueError):
+class ServeError(MorphdistillError, ValueError):
     """A request (or a served folder) the server refuses; `status` is the HTTP status."""
 
     def __init__(self, message: str, status: int = 422) -> None:
@@ -171,7 +173,7 @@ class Catalog:
                 what = "does not exist" if not path.exists() else "is a file, not a folder"
                 raise ServeError(f"serve: RUN {path} {what}")
             return None
-        doc = _read_json(path / "config.json") or {}
+        doc = _read_json(path / CONFIG_FILE) or {}
         kind = doc.get("kind")
         name = _unique_name(path, self.runs)
         if kind == "explore":
@@ -222,7 +224,7 @@ class Catalog:
         maps = doc.get("map")
         for m in [maps] if isinstance(maps, str) else maps or []:
             mp = Path(m) if Path(m).is_absolute() else path / m
-            found = _read_json(mp / "config.json") if mp.is_dir() else None
+            found = _read_json(mp / CONFIG_FILE) if mp.is_dir() else None
             if found and found.get("kind") == "explore":
                 run.maps.append(self._add(mp, given=False))
         return run
