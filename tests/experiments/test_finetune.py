@@ -132,3 +132,136 @@ def test_the_papers_metric_and_ours_on_hand_made_curves():
     assert np.isnan(generations_to_final(np.array([0.5, np.nan]), 0.9))
     with pytest.raises(ValueError, match="q must be in"):
         generations_to_final(good, 1.5)
+
+
+# ---- the runs of a task as shard stages ---------------------------------------------------------
+
+
+def _ctx(preset: str, **finetune):
+    from pathlib import Path
+
+    from morphdistill.experiments import framework as F
+
+    settings = F.load_settings(preset)
+    settings.setdefault("finetune", {}).update(finetune)
+    return F.Context(Path("RUN"), "study", ("finetune",), preset, "walker", 0, settings)
+
+
+def test_shards_take_every_body_once_in_order():
+    from morphdistill.experiments.finetune import shard
+
+    for n in (0, 1, 5, 357, 400):
+        for k in (1, 2, 7, 357):
+            parts = [shard(list(range(n)), j, k) for j in range(k)]
+            assert [i for p in parts for i in p] == list(range(n))
+            assert max(map(len, parts)) - min(map(len, parts)) <= 1
+
+
+def test_a_task_is_one_stage_per_body_then_a_light_gathering():
+    from morphdistill.experiments import finetune as FT
+
+    split = {s.name: s for s in FT.stages(_ctx("paper"))}
+    whole = {s.name: s for s in FT.stages(_ctx("paper", bodies_per_stage=0))}
+    for task in ("walker", "bridgewalker"):
+        shards = [s for s in split.values() if s.part_of == f"finetune/{task}"]
+        assert [s.name for s in shards] == [f"finetune/{task}/shard-{k}" for k in range(357)]
+        assert all(s.needs == whole[f"finetune/{task}"].needs for s in shards)
+        gather = split[f"finetune/{task}"]
+        assert set(gather.needs) == set(whole[f"finetune/{task}"].needs) | {s.name for s in shards}
+        assert gather.cost == 0.0 and gather.commands == whole[f"finetune/{task}"].commands
+        # the shards cost what the one stage did
+        assert sum(s.cost for s in shards) == pytest.approx(whole[f"finetune/{task}"].cost)
+    assert not any(s.part_of for s in whole.values())
+    # 10 bodies, 4 a stage: 3 shards (4, 3, 3 bodies)
+    ctx = _ctx("smoke", bodies=10, bodies_per_stage=4)
+    assert FT.n_shards(ctx) == 3 and FT.settings(ctx)["bodies"] == 10
+    assert "bodies_per_stage" not in FT.settings(ctx)  # no setting of the results
+
+
+def test_bodies_per_stage_is_checked():
+    from morphdistill.experiments import finetune as FT
+    from morphdistill.experiments.framework import StudyError
+
+    for bad in (-1, 1.5, "2", True):
+        with pytest.raises(StudyError, match=r"\[smoke.finetune\] bodies_per_stage must be an int"):
+            FT.stages(_ctx("smoke", bodies_per_stage=bad))
+
+
+def _tables(root) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and (p.parent.name == "tables" or p.name in ("stats.json", "study.json"))
+    }
+
+
+def _set_split(run, per: int | None) -> None:
+    """Set (or, for None, drop as a run made before the split has none) bodies_per_stage in a
+    run's config.json: the resumed run's stages follow it."""
+    doc = json.loads((run / "config.json").read_text())
+    ft = doc["settings"].setdefault("finetune", {})
+    ft.pop("bodies_per_stage", None)
+    if per is not None:
+        ft["bodies_per_stage"] = per
+    (run / "config.json").write_text(json.dumps(doc, indent=1))
+
+
+def _stages(run) -> list[str]:
+    return [json.loads(x)["stage"] for x in (run / "stages.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.evogym
+@pytest.mark.slow
+def test_shards_give_the_one_stage_tables_and_an_old_run_resumes(tmp_path, monkeypatch):
+    import shutil
+
+    from morphdistill.experiments import framework as F
+
+    load = F.load_settings
+
+    def three_bodies(preset):  # the smoke preset on 3 bodies: 3 shards per task
+        s = load(preset)
+        s["finetune"] = {**s.get("finetune", {}), "bodies": 3}
+        return s
+
+    monkeypatch.setattr(F, "load_settings", three_bodies)
+    quiet = {"echo": lambda m: None}
+    # map, student, bodies, inits once; then three copies go on with three layouts of the runs
+    base = tmp_path / "base"
+    inits = 1 + _plan_names(base).index("finetune/inits")
+    F.run_studies(base, ["finetune"], preset="smoke", stop_after=inits, **quiet)
+    runs = {k: tmp_path / k for k in ("whole", "split", "old")}
+    for run in runs.values():
+        shutil.copytree(base, run)
+    _set_split(runs["whole"], 0)  # one stage per task, as before the split
+    F.run_studies(runs["whole"], resume=True, **quiet)
+    F.run_studies(runs["split"], resume=True, **quiet)
+    # a run made before the split: finetune/walker done as one stage, then resumed by today's code
+    _set_split(runs["old"], 0)
+    F.run_studies(runs["old"], resume=True, stop_after=inits + 1, **quiet)
+    assert _stages(runs["old"])[-1] == "finetune/walker"
+    _set_split(runs["old"], None)
+    walker = runs["old"] / "runs" / "walker"
+    before = {p: p.stat().st_mtime_ns for p in walker.rglob("*") if p.is_file()}
+    F.run_studies(runs["old"], resume=True, **quiet)
+    assert {p: p.stat().st_mtime_ns for p in walker.rglob("*") if p.is_file()} == before
+    old = _stages(runs["old"])
+    assert not any(n.startswith("finetune/walker/") for n in old)  # covered by finetune/walker
+    assert [n for n in old if n.startswith("finetune/bridgewalker/")] == [
+        f"finetune/bridgewalker/shard-{k}" for k in range(3)
+    ]
+    split = _stages(runs["split"])
+    assert sum(n.startswith("finetune/walker/shard-") for n in split) == 3
+    assert not any("/shard-" in n for n in _stages(runs["whole"]))
+    whole = _tables(runs["whole"])
+    assert len(whole) == 4
+    assert _tables(runs["split"]) == whole and _tables(runs["old"]) == whole
+    doc = json.loads((runs["split"] / "study.json").read_text())
+    assert doc["stages"][-2:] == ["finetune/walker", "finetune/bridgewalker"]
+
+
+def _plan_names(root) -> list[str]:
+    from morphdistill.experiments import framework as F
+
+    ctx = F.Context(root, "study", ("finetune",), "smoke", "walker", 0, F.load_settings("smoke"))
+    return [s.name for s in F.plan(ctx)]

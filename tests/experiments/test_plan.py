@@ -142,8 +142,21 @@ def test_projection_of_the_paper_plan():
         pr = P.projection(rows, w)
         assert max(pr["critical_s"], pr["bound_s"]) <= pr["wall_s"] + 1e-6
         assert pr["wall_s"] <= pr["critical_s"] + pr["bound_s"] + 1e-6  # list scheduling's bound
-        assert pr["studies"]["finetune"] == pytest.approx(pr["wall_s"])
     assert many["critical"][0] == "map" and many["critical"][-1].endswith("/study")
+    # finetuning is one stage per body and task: the workers share it, no stage of it is long
+    assert not any(n.startswith("finetune/") for n in many["critical"])
+    ft = [r for r in rows if r["part_of"].startswith("finetune/")]
+    assert len(ft) == 2 * 357 and max(r["seconds"] for r in ft) * cores < 5 * 3600
+    assert P.projection(rows, 64)["wall_s"] < 2 * P.projection(rows, 64)["bound_s"]
+
+
+def test_the_shards_of_a_stage_are_one_line_of_the_plan():
+    rows = P.make_plan(["finetune"], preset="paper")
+    text = P.format_plan(rows, "paper", "walker")
+    line = re.search(r"^    finetune/bridgewalker/shard-0\.\.shard-356 +(.+)$", text, re.M)
+    assert line and line.group(1).endswith("(357 stages)")
+    assert re.search(r"^    finetune/bridgewalker +0\.0 min$", text, re.M)  # the light gathering
+    assert "shard-1 " not in text
 
 
 def test_cli_plan_on_workers(tmp_path):

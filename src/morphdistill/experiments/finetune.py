@@ -24,19 +24,27 @@ per generation, `best(g)` (metrics.jsonl `best_ever`; g = 0 is the initial popul
 
 The two starts are compared per task and q with the Wilcoxon rank-sum test (paper), and their
 final fitness too.
+
+The runs of a task are split into stages a cluster shares: `finetune/<task>/shard-<k>` runs both
+starts on `bodies_per_stage` bodies (`[<preset>.finetune]`, default 1: a body on BridgeWalker is
+about 4.7 CPU hours at the paper preset), and `finetune/<task>` gathers them: it needs every
+shard, finds every run finished and is what `finetune/study` names (so a run folder made when
+`finetune/<task>` did all the work itself resumes as it is). `bodies_per_stage = 0` keeps that
+one stage per task. The tables do not depend on the split.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from morphdistill.experiments import verdicts as V
-from morphdistill.experiments.framework import Context, Stage, student_name
+from morphdistill.experiments.framework import Context, Stage, StudyError, student_name
 from morphdistill.experiments.shared import map_stage, student_stage
 from morphdistill.experiments.unseen_study import bodies_stage, read_bodies
 from morphdistill.fileio import atomic_write_text
@@ -47,6 +55,7 @@ QUANTILES = (0.90, 0.95, 0.99)
 INITS = ("student", "closest")
 INIT_LABEL = {"student": "distilled Global FC", "closest": "closest map controller"}
 STUDENT = student_name("top:100%", "global_fc")
+BODIES_PER_STAGE = 1  # a BridgeWalker body at the paper preset: ~4.7 CPU h, a worker's share
 
 
 def generations_to_fraction(best: Any, q: float) -> float:
@@ -97,14 +106,55 @@ def generations_to_final(best: Any, q: float) -> float:
 
 
 def settings(ctx: Context) -> dict[str, Any]:
-    """[<preset>.finetune]: bodies (0 = all), generations, repeats, tasks."""
-    return {
+    """[<preset>.finetune]: bodies (0 = all), generations, repeats, tasks: what the results
+    depend on (study.json's configs). The stages' split is `stage_bodies`."""
+    s = {
         "bodies": 0,
         "generations": 300,
         "repeats": 5,
         "tasks": ["walker", "bridgewalker"],
         **ctx.settings("finetune"),
     }
+    s.pop("bodies_per_stage", None)
+    return s
+
+
+def stage_bodies(ctx: Context) -> int:
+    """[<preset>.finetune] bodies_per_stage: bodies per shard stage (0 = one stage per task).
+
+    Raises:
+        StudyError: not an integer >= 0.
+    """
+    v = ctx.settings("finetune").get("bodies_per_stage", BODIES_PER_STAGE)
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise StudyError(
+            f"[{ctx.preset}.finetune] bodies_per_stage must be an integer >= 0 (0 = one stage "
+            f"per task); got {v!r}"
+        )
+    return v
+
+
+def expected_bodies(ctx: Context) -> int:
+    """The bodies finetuned, as known before the unseen bodies exist: `bodies`, or for 0 (all)
+    the paper's 357 per 30 elite pairs (`plan.UNSEEN_PER_PAIR`)."""
+    from morphdistill.experiments import plan as P
+
+    pairs = int({"pairs": 30, **ctx.settings("unseen")}["pairs"])
+    return int(settings(ctx)["bodies"]) or round(P.UNSEEN_PER_PAIR * pairs)
+
+
+def n_shards(ctx: Context) -> int:
+    """Shard stages per task: ceil(expected bodies / bodies_per_stage); 0 for one stage per task.
+    Fixed by the settings alone, so a run's stages are the same before and after its map."""
+    per = stage_bodies(ctx)
+    return 0 if per == 0 else -(-expected_bodies(ctx) // per)
+
+
+def shard(items: Sequence[int], k: int, shards: int) -> list[int]:
+    """Part `k` of `shards` contiguous parts of `items`, as even as they go (sizes differ by at
+    most one; every item in exactly one part, in order)."""
+    n = len(items)
+    return list(items[k * n // shards : (k + 1) * n // shards])
 
 
 def chosen_bodies(n_unseen: int, n: int) -> np.ndarray:
@@ -198,26 +248,55 @@ def _evolve(ctx: Context, folder: Path, overrides: dict[str, Any]) -> None:
         run_search("evolve", folder, resume=True, progress=False, plots=False, **ex)
 
 
-def task_stage(ctx: Context, task: str, t_index: int) -> Stage:
-    """Both starts on every chosen body, on one task (each run resumes its own checkpoints)."""
-    s = settings(ctx)
+def _finetune(c: Context, task: str, t_index: int, bodies: Sequence[int]) -> dict[str, Any]:
+    """Both starts on each of `bodies` (indices into the unseen list), on one task; each run
+    resumes its own checkpoints, a finished one is left as it is."""
+    s = settings(c)
+    doc = read_bodies(c)
+    student = c.student_dir(STUDENT) / "student.npz"
+    for i in bodies:
+        seed = run_seed(c.seed, i, t_index)
+        body = doc["bodies"][i]["body"]
+        for init in INITS:
+            path = student if init == "student" else _data(c) / "init" / f"closest_{i:03d}.npz"
+            _evolve(c, run_folder(c, task, i, init), _overrides(c, s, body, path, seed, task))
+    return {"runs": 2 * len(bodies)}
+
+
+def _body_cost(ctx: Context, task: str) -> float:
+    """Projected seconds of both starts on one body (`plan.search_s`)."""
     from morphdistill.experiments import plan as P
 
-    pairs = int({"pairs": 30, **ctx.settings("unseen")}["pairs"])
-    n = int(s["bodies"]) or round(P.UNSEEN_PER_PAIR * pairs)
+    s = settings(ctx)
     md = ctx.settings("map").get("max_decisions")
-    cost = 2 * n * P.search_s(task, int(s["generations"]), int(s["repeats"]), md)
+    return 2 * P.search_s(task, int(s["generations"]), int(s["repeats"]), md)
+
+
+def _task_needs(ctx: Context) -> tuple[str, ...]:
+    return ("map", bodies_stage(ctx).name, f"{NAME}/inits", f"students/{STUDENT}")
+
+
+def shard_stage(ctx: Context, task: str, t_index: int, k: int, shards: int) -> Stage:
+    """Both starts on part `k` of `shards` of the chosen bodies (`shard`), on one task."""
+    n = expected_bodies(ctx)
+    cost = len(range(k * n // shards, (k + 1) * n // shards)) * _body_cost(ctx, task)
 
     def run(c: Context) -> dict[str, Any]:
-        doc = read_bodies(c)
-        student = c.student_dir(STUDENT) / "student.npz"
-        for i in read_chosen(c):
-            seed = run_seed(c.seed, i, t_index)
-            body = doc["bodies"][i]["body"]
-            for init in INITS:
-                path = student if init == "student" else _data(c) / "init" / f"closest_{i:03d}.npz"
-                _evolve(c, run_folder(c, task, i, init), _overrides(c, s, body, path, seed, task))
-        return {"runs": 2 * len(read_chosen(c))}
+        return _finetune(c, task, t_index, shard(read_chosen(c), k, shards))
+
+    return Stage(
+        f"{NAME}/{task}/shard-{k}", run, cost=cost, needs=_task_needs(ctx), part_of=f"{NAME}/{task}"
+    )
+
+
+def task_stage(ctx: Context, task: str, t_index: int, shards: int = 0) -> Stage:
+    """Both starts on every chosen body, on one task. After its `shards` shard stages (which it
+    needs) it finds every run finished and only gathers; with none it runs them all itself."""
+    s = settings(ctx)
+    cost = expected_bodies(ctx) * _body_cost(ctx, task) if shards == 0 else 0.0
+
+    def run(c: Context) -> dict[str, Any]:
+        return _finetune(c, task, t_index, read_chosen(c))
 
     cmd = (
         f"morphdistill evolve --task {task} --preset paper --body <unseen body> --init-params "
@@ -225,15 +304,18 @@ def task_stage(ctx: Context, task: str, t_index: int) -> Stage:
         f"--generations {s['generations']} --repeats {s['repeats']} --seed <per body> "
         f"--out {ctx.rel(ctx.study_dir(NAME) / 'runs' / task)}/body<i>_<start>",
     )
-    needs = ("map", bodies_stage(ctx).name, f"{NAME}/inits", f"students/{STUDENT}")
-    return Stage(f"{NAME}/{task}", run, cost=cost, commands=cmd, needs=needs)
+    parts = tuple(f"{NAME}/{task}/shard-{k}" for k in range(shards))
+    return Stage(f"{NAME}/{task}", run, cost=cost, commands=cmd, needs=_task_needs(ctx) + parts)
 
 
 def stages(ctx: Context) -> list[Stage]:
     s = settings(ctx)
     out = [map_stage(ctx), student_stage(ctx, "top:100%", "global_fc"), bodies_stage(ctx)]
     out.append(inits_stage(ctx))
-    out += [task_stage(ctx, task, k) for k, task in enumerate(s["tasks"])]
+    k = n_shards(ctx)
+    for t_index, task in enumerate(s["tasks"]):
+        out += [shard_stage(ctx, task, t_index, j, k) for j in range(k)]
+        out.append(task_stage(ctx, task, t_index, k))
     return out
 
 

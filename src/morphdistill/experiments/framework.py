@@ -21,6 +21,8 @@ run starts (`stage_order`), that says which stages may run at the same time (`re
 --workers N` projects that). The serial run goes in the studies' own order, which follows it;
 with `parallel_stages` (`--executor dask --parallel-stages`) every stage is a task on a Dask
 worker, started once the stages it needs are done, and the driver only schedules and records.
+A long stage may be split into shares (`Stage.part_of`: shards that the whole needs, such as a
+finetuning task's bodies); a run that finished the whole before the split resumes as it is.
 """
 
 from __future__ import annotations

@@ -135,9 +135,10 @@ def n_teachers(ctx: Any, spec: str) -> int:
 
 
 def plan_rows(ctx: Any) -> list[dict[str, Any]]:
-    """One row per stage of the run's studies: {"study", "stage", "seconds", "needs"} (seconds
-    with the overhead; needs the stage names it reads), in run order; stages shared by studies
-    count once, under the first study that needs them.
+    """One row per stage of the run's studies: {"study", "stage", "seconds", "needs", "part_of"}
+    (seconds with the overhead; needs the stage names it reads; part_of the stage it is a shard
+    of, or ""), in run order; stages shared by studies count once, under the first study that
+    needs them.
 
     Raises:
         StudyError: the stages' graph has an unknown need or a cycle (`stage_order`).
@@ -149,7 +150,7 @@ def plan_rows(ctx: Any) -> list[dict[str, Any]]:
     for name in ctx.studies:
         mod = study_module(name)
         own = list(mod.stages(ctx))
-        for s in [*own, _finish_stage(mod, [s.name for s in own], [])]:
+        for s in [*own, _finish_stage(mod, own, [])]:
             if s.name in seen:
                 continue
             seen.add(s.name)
@@ -159,6 +160,7 @@ def plan_rows(ctx: Any) -> list[dict[str, Any]]:
                     "stage": s.name,
                     "seconds": s.cost + stage_overhead_s(),
                     "needs": list(s.needs),
+                    "part_of": s.part_of,
                 }
             )
     stage_order({r["stage"]: r["needs"] for r in rows})  # checked as a run checks it
@@ -309,6 +311,24 @@ def _fmt_h(seconds: float) -> str:
     return f"{h:.2f} h" if h >= 0.1 else f"{seconds / 60:.1f} min"
 
 
+def _stage_lines(rows: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The plan's lines of one study: (label, rows) per stage; consecutive shards of one stage
+    (rows of one `part_of`) make one line, labelled `<whole>/<first>..<last>`."""
+    out: list[tuple[str, list[dict[str, Any]]]] = []
+    for r in rows:
+        whole = r.get("part_of", "")
+        if whole and out and out[-1][1][-1].get("part_of") == whole:
+            out[-1][1].append(r)
+        else:
+            out.append((r["stage"], [r]))
+    for j, (name, group) in enumerate(out):
+        if len(group) > 1:
+            whole = group[0]["part_of"]
+            last = group[-1]["stage"].removeprefix(whole + "/")
+            out[j] = (f"{name}..{last}", group)
+    return out
+
+
 def format_plan(
     rows: list[dict[str, Any]], preset: str, task: str, workers: int | None = None
 ) -> str:
@@ -326,9 +346,10 @@ def format_plan(
         totals[r["study"]] = totals.get(r["study"], 0.0) + r["seconds"]
     for study, total in totals.items():
         out.append(f"  {study}: {_fmt_h(total)} ({total * cores / 3600:.4g} CPU h)")
-        for r in rows:
-            if r["study"] == study:
-                out.append(f"    {r['stage']:48s} {_fmt_h(r['seconds']):>10s}")
+        for name, group in _stage_lines([r for r in rows if r["study"] == study]):
+            seconds = sum(r["seconds"] for r in group)
+            many = f"  ({len(group)} stages)" if len(group) > 1 else ""
+            out.append(f"    {name:48s} {_fmt_h(seconds):>10s}{many}")
     total = sum(totals.values())
     out.append(f"  total: {_fmt_h(total)} on {cores} cores ({total * cores / 3600:.4g} CPU h)")
     if workers is not None:
