@@ -97,3 +97,34 @@ def test_parallel_stages_need_dask_and_one_thread_workers(tmp_path):
                 tmp_path / "B", ["map"], kind="reproduce", executor=ex, parallel_stages=True,
                 echo=lambda m: None,
             )  # fmt: skip
+
+
+def test_finetune_shards_on_a_cluster_give_the_serial_tables(cluster, tmp_path, monkeypatch):
+    # 3 bodies: 3 shard stages per task, run as tasks of their own; the serial run beside it
+    import shutil
+
+    from morphdistill.experiments import framework as F
+
+    load = F.load_settings
+    monkeypatch.setattr(
+        F, "load_settings", lambda p: {**load(p), "finetune": {**load(p)["finetune"], "bodies": 3}}
+    )
+    quiet = {"echo": lambda m: None}
+    base = tmp_path / "base"
+    F.run_studies(base, ["finetune"], preset="smoke", stop_after=4, **quiet)  # map .. inits
+    assert _stage_names(base)[-1] == "finetune/inits"
+    serial, par = tmp_path / "S", tmp_path / "P"
+    shutil.copytree(base, serial)
+    shutil.copytree(base, par)
+    F.run_studies(serial, resume=True, **quiet)
+    ex = {"executor": "dask", "address": cluster}
+    F.run_studies(par, resume=True, executor=ex, parallel_stages=True, **quiet)
+    shards = {f"finetune/{t}/shard-{k}" for t in ("walker", "bridgewalker") for k in range(3)}
+    assert shards <= set(_stage_names(par))
+    _assert_same_tables(serial, par)
+
+
+def _stage_names(run: Path) -> list[str]:
+    import json
+
+    return [json.loads(x)["stage"] for x in (run / "stages.jsonl").read_text().splitlines()]
