@@ -77,6 +77,28 @@ def test_item_that_always_crashes_fails_with_reason():
     assert ok[0].value == 9  # the pool still works
 
 
+class SlowToLoad:
+    """A work function whose unpickling in the worker takes 3 s, as slow imports on a busy machine
+    do: time the item has not started yet."""
+
+    def __getstate__(self):
+        return {"x": 1}
+
+    def __setstate__(self, state):
+        time.sleep(3)
+        self.__dict__.update(state)
+
+    def __call__(self, x):
+        return x
+
+
+def test_a_slow_start_is_not_the_items_time():
+    with ProcessExecutor(2, timeout=1.5, retries=0) as ex:
+        out = ex.run(SlowToLoad(), [0, 1])
+    assert [o.ok for o in out] == [True, True], [o.error for o in out]
+    assert [o.value for o in out] == [0, 1]
+
+
 def test_hung_worker_times_out():
     with ProcessExecutor(2, timeout=3, retries=0) as ex:
         out = ex.run(hang, [0, 1, 2])

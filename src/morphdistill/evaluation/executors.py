@@ -92,7 +92,15 @@ def _worker_main(conn) -> None:
         if msg is None:
             return
         fn, item = msg
+        conn.send(_STARTED)  # the item's clock starts now: spawning and imports are not its time
         conn.send(_call(fn, item))
+
+
+# what a worker says when it has the item in hand (imports done), before it works on it
+_STARTED = "started"
+# how long a worker may take to spawn, import and take an item before it counts as hung; a
+# busy machine (or a loaded cluster node) can take many seconds, none of them the item's
+STARTUP_S = 120.0
 
 
 class _Worker:
@@ -102,7 +110,8 @@ class _Worker:
         self.proc.start()
         child.close()
         self.item: int | None = None
-        self.started = 0.0
+        self.started = 0.0  # when the item was sent, then when the worker began it
+        self.running = False  # the worker has said it began the item
 
     def stop(self, kill: bool = False) -> None:
         if kill:
@@ -156,7 +165,7 @@ class ProcessExecutor:
                         queue.appendleft(i)
                         self._replace(w)
                         continue
-                    w.item, w.started = i, time.monotonic()
+                    w.item, w.started, w.running = i, time.monotonic(), False
             busy = [w for w in self._pool if w.item is not None]
             wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.2)
             for w in busy:
@@ -164,15 +173,23 @@ class ProcessExecutor:
                 assert i is not None
                 if w.conn.poll():
                     try:
-                        results[i] = w.conn.recv()
-                        w.item = None
-                        continue
+                        msg = w.conn.recv()
                     except (EOFError, OSError):
                         pass  # died while sending: handled as a crash below
+                    else:
+                        if isinstance(msg, str) and msg == _STARTED:
+                            w.started, w.running = time.monotonic(), True
+                        else:
+                            results[i] = msg
+                            w.item = None
+                        continue
+                waited = time.monotonic() - w.started
                 if not w.proc.is_alive() or w.conn.closed:
                     reason = f"worker crashed (exit code {w.proc.exitcode})"
-                elif self.timeout is not None and time.monotonic() - w.started > self.timeout:
+                elif w.running and self.timeout is not None and waited > self.timeout:
                     reason = f"timed out after {self.timeout:g} s"
+                elif not w.running and self.timeout is not None and waited > STARTUP_S:
+                    reason = f"the worker did not start the item within {STARTUP_S:g} s"
                 else:
                     continue
                 attempts[i] += 1

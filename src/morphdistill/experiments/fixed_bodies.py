@@ -367,7 +367,8 @@ def summarize(ctx: Context) -> dict[str, Any]:
             for b in BODIES
             if td3_final["joint"].get(b, np.nan) < td3_final["isolated"].get(b, np.nan)
         ]
-        ours["TD3 joint below isolated"] = f"on {len(below)} of 4 bodies ({', '.join(below)})"
+        which = f" ({', '.join(below)})" if below else ""
+        ours["TD3 joint below isolated"] = f"on {len(below)} of 4 bodies{which}"
         parts.append(V.fig3_td3(td3_final["isolated"], td3_final["joint"], still))
     else:
         td3_note = (

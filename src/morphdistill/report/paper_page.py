@@ -544,7 +544,8 @@ def verdict_parts(fig: dict) -> list[tuple[str, str]]:
     evidence, the notes (label ""), the rule; absent ones left out."""
     parts = [("Measured", fig.get("verdict_evidence")), ("", fig.get("notes"))]
     parts.append(("Rule", fig.get("verdict_rule")))
-    return [(k, str(v)) for k, v in parts if v]
+    # a labelled text gets its full stop from the page: one of its own would print twice
+    return [(k, str(v).rstrip(".") if k else str(v)) for k, v in parts if v]
 
 
 def _md(v: Any) -> str:
