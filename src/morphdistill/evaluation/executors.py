@@ -75,7 +75,7 @@ class SerialExecutor:
         self.close()
 
 
-def _worker_main(conn) -> None:
+def _worker_main(conn, announce: bool = False) -> None:
     # One compute thread per worker: the pool is the parallelism (numba's and torch's own thread
     # pools would oversubscribe the cores). Set before either library is imported here.
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -92,7 +92,8 @@ def _worker_main(conn) -> None:
         if msg is None:
             return
         fn, item = msg
-        conn.send(_STARTED)  # the item's clock starts now: spawning and imports are not its time
+        if announce:  # the item's clock starts now: spawning and imports are not its time
+            conn.send(_STARTED)
         conn.send(_call(fn, item))
 
 
@@ -104,9 +105,13 @@ STARTUP_S = 120.0
 
 
 class _Worker:
-    def __init__(self, ctx) -> None:
+    """A spawned worker process; with `announce` it says `_STARTED` when it has an item in hand,
+    before the item's result (the process pool times items from there; the playground's pool
+    warms its workers up instead)."""
+
+    def __init__(self, ctx, announce: bool = False) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, announce), daemon=True)
         self.proc.start()
         child.close()
         self.item: int | None = None
@@ -145,7 +150,7 @@ class ProcessExecutor:
         self.timeout = timeout
         self.retries = retries
         self._ctx = mp.get_context("spawn")
-        self._pool: list[_Worker] = [_Worker(self._ctx) for _ in range(workers)]
+        self._pool: list[_Worker] = [_Worker(self._ctx, announce=True) for _ in range(workers)]
 
     def worker_pids(self) -> list[int]:
         """PIDs of the current worker processes."""
@@ -203,7 +208,7 @@ class ProcessExecutor:
 
     def _replace(self, w: _Worker, kill: bool = False) -> None:
         w.stop(kill=kill)
-        self._pool[self._pool.index(w)] = _Worker(self._ctx)
+        self._pool[self._pool.index(w)] = _Worker(self._ctx, announce=True)
 
     def close(self) -> None:
         for w in self._pool:
