@@ -33,13 +33,12 @@ def test_every_shared_option_has_one_spelling_and_one_type():
     specs = options._specs()
     seen = 0
     for command, a in _shared_actions():
-        flags, kw = specs[a.dest]
-        assert tuple(a.option_strings) == flags, (command, a.dest)
+        kw = specs[a.dest]
+        assert tuple(a.option_strings) == (options.flag(a.dest),), (command, a.dest)
         # the validating parser wraps range types (to print the range): same checks, new object
         assert (a.type is None) == (kw.get("type") is None), (command, a.dest)
         if a.dest != "preset":  # study and reproduce take the study presets
             assert a.choices == kw.get("choices"), (command, a.dest)
-        assert flags == (options.flag(a.dest),)
         seen += 1
     assert (
         seen > 40

@@ -17,105 +17,74 @@ from morphdistill import validation as V
 from morphdistill.names import DEFAULT_TASK, EXECUTORS, RUN_PRESETS, TASKS
 
 
-def _specs() -> dict[str, tuple[tuple[str, ...], dict[str, Any]]]:
-    """Option name -> (flags, add_argument keywords); the one declaration of each option."""
+def _specs() -> dict[str, dict[str, Any]]:
+    """Option name -> its add_argument keywords: the one declaration of each option (its flag is
+    `flag(name)`)."""
     return {
-        "task": (
-            ("--task",),
-            {"default": None, "help": f"{' or '.join(TASKS)} (default {DEFAULT_TASK})"},
-        ),
-        "preset": (
-            ("--preset",),
-            {"default": None, "choices": RUN_PRESETS, "help": "budget preset (default paper)"},
-        ),
-        "config": (
-            ("--config",),
-            {
-                "default": None,
-                "metavar": "FILE.toml",
-                "help": "TOML file of config keys, applied over the preset",
-            },
-        ),
-        "seed": (("--seed",), {"type": V.seed, "default": None, "help": "run seed (default 0)"}),
-        "max_decisions": (
-            ("--max-decisions",),
-            {
-                "type": V.nonneg_int,
-                "default": None,
-                "help": "decisions per episode; 0: the task's 100 (default: the preset's; paper 0)",
-            },
-        ),
-        "backend": (
-            ("--backend",),
-            {
-                "type": V.backend,
-                "default": None,
-                "help": f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
-            },
-        ),
-        "checkpoint_every": (
-            ("--checkpoint-every",),
-            {
-                "type": V.positive_int,
-                "default": None,
-                "metavar": "N",
-                "help": "steps between checkpoints (default: the preset's)",
-            },
-        ),
-        "executor": (
-            ("--executor",),
-            {
-                "default": "serial",
-                "choices": EXECUTORS,
-                "help": "where evaluations run: serial (default), process or dask",
-            },
-        ),
-        "workers": (
-            ("--workers",),
-            {
-                "type": V.positive_int,
-                "default": None,
-                "help": "parallel workers for process/dask (default: the CPU count)",
-            },
-        ),
-        "address": (
-            ("--address",),
-            {
-                "default": None,
-                "help": "Dask scheduler address, e.g. tcp://host:8786 (with --executor dask; "
-                "default: a local cluster)",
-            },
-        ),
-        "connect_timeout": (
-            ("--connect-timeout",),
-            {
-                "type": V.positive_float,
-                "default": None,
-                "metavar": "SECONDS",
-                "help": f"give up reaching the Dask scheduler after this long (default "
-                f"{V.DEFAULT_CONNECT_TIMEOUT:g})",
-            },
-        ),
-        "timeout": (
-            ("--timeout",),
-            {
-                "type": V.positive_float,
-                "default": None,
-                "metavar": "SECONDS",
-                "help": "seconds per work item before a worker counts as hung (process, dask; "
-                "default: none)",
-            },
-        ),
-        "no_progress": (("--no-progress",), {"action": "store_true", "help": "no progress bar"}),
-        "out": (("--out",), {"default": None, "metavar": "RUN", "help": "new run folder"}),
-        "resume": (
-            ("--resume",),
-            {
-                "default": None,
-                "metavar": "RUN",
-                "help": "continue the run in RUN from its own config",
-            },
-        ),
+        "task": {"default": None, "help": f"{' or '.join(TASKS)} (default {DEFAULT_TASK})"},
+        "preset": {
+            "default": None,
+            "choices": RUN_PRESETS,
+            "help": "budget preset (default paper)",
+        },
+        "config": {
+            "default": None,
+            "metavar": "FILE.toml",
+            "help": "TOML file of config keys, applied over the preset",
+        },
+        "seed": {"type": V.seed, "default": None, "help": "run seed (default 0)"},
+        "max_decisions": {
+            "type": V.nonneg_int,
+            "default": None,
+            "help": "decisions per episode; 0: the task's 100 (default: the preset's; paper 0)",
+        },
+        "backend": {
+            "type": V.backend,
+            "default": None,
+            "help": f"physics backend: {' or '.join(V.BACKENDS)} (default {V.DEFAULT_BACKEND})",
+        },
+        "checkpoint_every": {
+            "type": V.positive_int,
+            "default": None,
+            "metavar": "N",
+            "help": "steps between checkpoints (default: the preset's)",
+        },
+        "executor": {
+            "default": "serial",
+            "choices": EXECUTORS,
+            "help": "where evaluations run: serial (default), process or dask",
+        },
+        "workers": {
+            "type": V.positive_int,
+            "default": None,
+            "help": "parallel workers for process/dask (default: the CPU count)",
+        },
+        "address": {
+            "default": None,
+            "help": "Dask scheduler address, e.g. tcp://host:8786 (with --executor dask; "
+            "default: a local cluster)",
+        },
+        "connect_timeout": {
+            "type": V.positive_float,
+            "default": None,
+            "metavar": "SECONDS",
+            "help": f"give up reaching the Dask scheduler after this long (default "
+            f"{V.DEFAULT_CONNECT_TIMEOUT:g})",
+        },
+        "timeout": {
+            "type": V.positive_float,
+            "default": None,
+            "metavar": "SECONDS",
+            "help": "seconds per work item before a worker counts as hung (process, dask; "
+            "default: none)",
+        },
+        "no_progress": {"action": "store_true", "help": "no progress bar"},
+        "out": {"default": None, "metavar": "RUN", "help": "new run folder"},
+        "resume": {
+            "default": None,
+            "metavar": "RUN",
+            "help": "continue the run in RUN from its own config",
+        },
     }
 
 
@@ -150,8 +119,7 @@ def add(p: argparse.ArgumentParser, *names: str, **changes: dict[str, Any]) -> N
     if unknown:  # a typo in a command's declaration: fail when the parser is built
         raise KeyError(f"unknown shared option(s): {', '.join(sorted(unknown))}")
     for name in names:
-        flags, kw = specs[name]
-        p.add_argument(*flags, **{**kw, **changes.get(name, {})})
+        p.add_argument(flag(name), **{**specs[name], **changes.get(name, {})})
 
 
 def overrides(cls: type, args: argparse.Namespace, **extra: Any) -> dict[str, Any]:
