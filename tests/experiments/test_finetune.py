@@ -265,3 +265,34 @@ def _plan_names(root) -> list[str]:
 
     ctx = F.Context(root, "study", ("finetune",), "smoke", "walker", 0, F.load_settings("smoke"))
     return [s.name for s in F.plan(ctx)]
+
+
+@pytest.mark.evogym
+@pytest.mark.slow
+def test_a_run_starts_one_process_pool_for_all_its_runs(tmp_path, monkeypatch):
+    """Every AFPO run of the finetuning stages (and their assessments) uses the run's one process
+    pool, and the tables equal those of a serial run."""
+    import shutil
+
+    from morphdistill.evaluation import executors as E
+    from morphdistill.experiments import framework as F
+
+    quiet = {"echo": lambda m: None}
+    base = tmp_path / "base"
+    F.run_studies(base, ["finetune"], preset="smoke", stop_after=4, **quiet)
+    pooled, serial = tmp_path / "pooled", tmp_path / "serial"
+    shutil.copytree(base, pooled)
+    shutil.copytree(base, serial)
+    built, init = [], E.ProcessExecutor.__init__
+
+    def counted(self, *a, **kw):
+        built.append(self)
+        init(self, *a, **kw)
+
+    monkeypatch.setattr(E.ProcessExecutor, "__init__", counted)
+    F.run_studies(pooled, resume=True, executor={"executor": "process", "workers": 2}, **quiet)
+    runs = list((pooled / "runs").rglob("best_controller.npz"))
+    assert len(runs) >= 4  # several AFPO runs, so one pool is not one run's pool
+    assert len(built) == 1
+    F.run_studies(serial, resume=True, **quiet)
+    assert _tables(pooled) == _tables(serial)

@@ -112,10 +112,10 @@ def _train_run(run: Path, doc: dict, cfg: DistillConfig, *, resume: bool, execut
     return train(run, cfg, resume=resume)
 
 
-def _executor(name: str, workers: int | None, address: str | None):
-    from morphdistill.evaluation.executors import make_executor
+def _executor(spec: Any, workers: int | None, address: str | None) -> tuple[Any, bool]:
+    from morphdistill.evaluation.executors import open_executor
 
-    return make_executor(name, workers=workers, address=address)
+    return open_executor(spec, workers, address)
 
 
 # Bytes of one recorded pair: a 201-long observation and 25 actions, float64 (`dataset`).
@@ -162,7 +162,7 @@ def run_distill(
     cfg: DistillConfig,
     *,
     recordings: str | Path | None = None,
-    executor: str = "serial",
+    executor: Any = "serial",
     workers: int | None = None,
     address: str | None = None,
 ) -> TrainResult:
@@ -172,7 +172,8 @@ def run_distill(
     run's champion on its body), pooled before `cfg.teachers` selects. With `recordings` (a
     folder, see `distill.recordings`), each teacher's episodes are recorded once into that store
     and reused by every later run that names the same store: the 81 fixed-body combinations of
-    the paper's Fig. 4 then replay each of the 12 champions once.
+    the paper's Fig. 4 then replay each of the 12 champions once. `executor` is a name
+    (`make_executor`, with `workers`, `address`) or an open executor, used and left open.
 
     Everything is checked (map, teacher spec, selection) before anything is written.
 
@@ -206,7 +207,7 @@ def run_distill(
         log.info("new run: %d teachers (%s) from %s", len(teachers), cfg.teachers, doc["map"])
         from morphdistill.distill.dataset import DatasetError
 
-        ex = _executor(executor, workers, address)
+        ex, owned = _executor(executor, workers, address)
         try:
             try:
                 _record(out, doc, cfg, teachers, ex)
@@ -216,14 +217,15 @@ def run_distill(
                 ) from None
             return _train_run(out, doc, cfg, resume=False, executor=ex)
         finally:
-            ex.close()
+            if owned:
+                ex.close()
 
 
 def resume_distill(
     run: str | Path,
     *,
     steps: int | None = None,
-    executor: str = "serial",
+    executor: Any = "serial",
     workers: int | None = None,
     address: str | None = None,
     device: str | None = None,
@@ -262,7 +264,7 @@ def resume_distill(
         doc["config"] = config_to_dict(cfg)
         write_config(run, doc)
     with run_log(run, log):
-        ex = _executor(executor, workers, address)
+        ex, owned = _executor(executor, workers, address)
         try:
             if not (run / DATASET_FILE).is_file():
                 log.info("dataset missing: recording it again")
@@ -270,7 +272,8 @@ def resume_distill(
                 _record(run, doc, cfg, teachers, ex)
             return _train_run(run, doc, cfg, resume=True, executor=ex)
         finally:
-            ex.close()
+            if owned:
+                ex.close()
 
 
 # Config fields that decide the recorded dataset: a forked run must share them with its source.

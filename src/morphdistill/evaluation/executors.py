@@ -456,3 +456,18 @@ def make_executor(
         ct = DEFAULT_CONNECT_TIMEOUT if connect_timeout is None else float(connect_timeout)
         return DaskExecutor(n, address=address, timeout=timeout, connect_timeout=ct)
     raise ValueError(f"unknown executor {name!r}; known: {', '.join(EXECUTORS)}")
+
+
+def open_executor(
+    spec: str | Executor,
+    workers: int | None = None,
+    address: str | None = None,
+    connect_timeout: float | None = None,
+) -> tuple[Executor, bool]:
+    """`spec` as an executor and whether the caller owns it (closes it when done).
+
+    A name is built by `make_executor` (owned); an executor already open is used as it is (its
+    opener closes it), so one pool can serve many runs without a pool start-up per run."""
+    if not isinstance(spec, str):
+        return spec, False
+    return make_executor(spec, workers, address, connect_timeout=connect_timeout), True

@@ -239,8 +239,7 @@ def _evolve(ctx: Context, folder: Path, overrides: dict[str, Any]) -> None:
 
     if (folder / BEST_CONTROLLER).is_file():  # finished
         return
-    ex = {k: ctx.executor_kw.get(k) for k in ("workers", "address")}
-    ex["executor"] = ctx.executor_kw.get("executor", "serial")
+    ex = ctx.search_executor()
     if ctx._fresh(folder):
         cfg = load_config(EvolveConfig, "paper", None, overrides)
         run_search("evolve", folder, cfg, progress=False, plots=False, **ex)

@@ -216,6 +216,9 @@ class Context:
     # (per recording settings), and the map's cells (experiments.plan)
     recorded: dict[str, int] = field(default_factory=dict)
     planned_cells: int | None = None
+    # the run's open evaluation pool (`shared_pool`): every stage's runs use it, so a process
+    # pool starts once per run instead of once per AFPO run or student
+    pool: Any = field(default=None, repr=False, compare=False)
 
     # -- places ---------------------------------------------------------------------------------
     def study_dir(self, name: str) -> Path:
@@ -250,8 +253,38 @@ class Context:
         return self.results[stage]
 
     @contextlib.contextmanager
+    def shared_pool(self) -> Iterator[None]:
+        """Hold one evaluation executor open in `pool` for the stages run inside (closed after)."""
+        if self.pool is not None or self.executor_kw.get("executor", "serial") == "serial":
+            yield
+            return
+        with self._new_executor() as ex:
+            self.pool = ex
+            try:
+                yield
+            finally:
+                self.pool = None
+
+    def search_executor(self) -> dict[str, Any]:
+        """`run_search` / `run_distill` keywords: the shared pool if one is open, else names."""
+        if self.pool is not None:
+            return {"executor": self.pool}
+        ex = {k: self.executor_kw.get(k) for k in ("workers", "address")}
+        ex["executor"] = self.executor_kw.get("executor", "serial")
+        return ex
+
+    @contextlib.contextmanager
     def executor(self) -> Iterator[Any]:
-        """An evaluation executor for `evaluate(..., executor=...)`, closed afterwards."""
+        """An evaluation executor for `evaluate(..., executor=...)`: the shared pool when one is
+        open, else a new one closed afterwards."""
+        if self.pool is not None:
+            yield self.pool
+            return
+        with self._new_executor() as ex:
+            yield ex
+
+    @contextlib.contextmanager
+    def _new_executor(self) -> Iterator[Any]:
         from morphdistill.evaluation import make_executor
 
         extra = {}
@@ -292,8 +325,9 @@ class Context:
         from morphdistill.search.runner import run_search
 
         folder = Path(folder)
-        ex = {k: self.executor_kw.get(k) for k in ("workers", "address", "connect_timeout")}
-        ex["executor"] = self.executor_kw.get("executor", "serial")
+        ex = self.search_executor()
+        if self.pool is None:
+            ex["connect_timeout"] = self.executor_kw.get("connect_timeout")
         if self._fresh(folder):
             cls = ExploreConfig if kind == "explore" else EvolveConfig
             cfg = load_config(cls, "paper", None, {"task": self.task, **overrides})
@@ -321,8 +355,7 @@ class Context:
         from morphdistill.distill.run import resume_distill, run_distill
 
         folder = Path(folder)
-        ex = {k: self.executor_kw.get(k) for k in ("workers", "address")}
-        ex["executor"] = self.executor_kw.get("executor", "serial")
+        ex = self.search_executor()
         ov = {k: v for k, v in overrides.items() if k not in ("assess_runs", "recipe")}
         if self._fresh(folder):
             # a named recipe (distill.toml) applies under the explicit keys
@@ -682,23 +715,36 @@ def run_studies(
         if parallel_stages:
             _run_on_dask(ctx, stages, done, stop_after, finished)
         else:
-            for stage in stages:
-                if stage.name in done:
-                    continue
-                if stop_after is not None and len(done) >= stop_after:
-                    break
-                t0 = time.monotonic()
-                try:
-                    result = stage.run(ctx)
-                except (StudyError, UsageError):
-                    raise  # already names the run and the fix
-                except MorphdistillError as exc:  # a library's error about its input or its run
-                    raise _stage_error(stage.name, exc, root) from None
-                finished(stage.name, result, time.monotonic() - t0)
+            with ctx.shared_pool():
+                _run_serially(ctx, stages, done, stop_after, finished, root)
         if len(done) == n:
             took = _fmt_s(time.monotonic() - t_start)
             say(f"{root}: all {n} stages done in {took} by this process")
     return ctx
+
+
+def _run_serially(
+    ctx: Context,
+    stages: list[Stage],
+    done: dict[str, Any],
+    stop_after: int | None,
+    finished: Callable[[str, Any, float], None],
+    root: Path,
+) -> None:
+    """Run the stages not in `done` one after another in this process."""
+    for stage in stages:
+        if stage.name in done:
+            continue
+        if stop_after is not None and len(done) >= stop_after:
+            break
+        t0 = time.monotonic()
+        try:
+            result = stage.run(ctx)
+        except (StudyError, UsageError):
+            raise  # already names the run and the fix
+        except MorphdistillError as exc:  # a library's error about its input or its run
+            raise _stage_error(stage.name, exc, root) from None
+        finished(stage.name, result, time.monotonic() - t0)
 
 
 def _stage_error(name: str, exc: BaseException, root: Path) -> BaseException:

@@ -216,7 +216,7 @@ def run_search(
     *,
     resume: bool = False,
     generations: int | None = None,
-    executor: str = "serial",
+    executor: Any = "serial",
     workers: int | None = None,
     address: str | None = None,
     evaluate_fn: EvaluateFn | None = None,
@@ -233,7 +233,8 @@ def run_search(
         config: the run's config (ignored with `resume`: the folder's own is used).
         resume: continue from the newest readable checkpoint (a fresh start if there is none).
         generations: with `resume`, a new total number of generations (to extend a run).
-        executor, workers, address: where evaluations run (`make_executor`).
+        executor, workers, address: where evaluations run: a name (`make_executor`), or an
+            open executor, used and left open (one pool for many runs).
         evaluate_fn: stands in for `morphdistill.evaluation.evaluate` (tests).
         progress: show a progress bar; None shows one when stderr is a terminal.
         stop_after: stop (with a checkpoint) once this many generations are done in total.
@@ -270,10 +271,10 @@ def run_search(
         if run.exists() and any(run.iterdir()):
             raise RunError(f"{run} exists and is not empty; pick a new --out")
         _validate(kind, config)  # before anything is written
-    ex = None
+    ex, owned = None, False
     try:
         if not resume:  # an unreachable Dask scheduler fails before anything is written
-            ex = _open_executor(executor, workers, address, connect_timeout)
+            ex, owned = _open_executor(executor, workers, address, connect_timeout)
             run.mkdir(parents=True, exist_ok=True)
         with run_lock(run):
             if not resume:
@@ -281,22 +282,23 @@ def run_search(
                     raise RunError(f"{run} already holds a run; continue it with --resume")
                 _write_config(run, kind, config)
             else:
-                ex = _open_executor(executor, workers, address, connect_timeout)
+                ex, owned = _open_executor(executor, workers, address, connect_timeout)
             with run_log(run, log):
                 return _loop(
                     kind, run, config, resume, ex, evaluate_fn, progress, stop_after, plots
                 )
     finally:
-        if ex is not None:
+        if owned:
             ex.close()
 
 
-def _open_executor(name: str, workers: Any, address: Any, connect_timeout: Any) -> Any:
-    if name == "serial":
-        return None
-    from morphdistill.evaluation import make_executor
+def _open_executor(spec: Any, workers: Any, address: Any, connect_timeout: Any) -> Any:
+    """(executor or None for serial, whether this run closes it)."""
+    if spec == "serial":
+        return None, False
+    from morphdistill.evaluation.executors import open_executor
 
-    return make_executor(name, workers=workers, address=address, connect_timeout=connect_timeout)
+    return open_executor(spec, workers, address, connect_timeout)
 
 
 BEST_CONTROLLER = "best_controller.npz"
