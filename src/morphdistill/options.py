@@ -49,6 +49,17 @@ def _specs() -> dict[str, dict[str, Any]]:
             "metavar": "N",
             "help": "steps between checkpoints (default: the preset's)",
         },
+        "controller": {
+            "default": "random",
+            "help": "'random' (the seeded default init), a controller .npz file or "
+            "pretrained:NAME (a controller shipped in the package)",
+        },
+        "kind": {
+            "default": None,
+            "type": V.controller_kind,
+            "help": "controller kind for --controller random: global_fc (default), modular_fc or "
+            "global_tx",
+        },
         "executor": {
             "default": "serial",
             "choices": EXECUTORS,

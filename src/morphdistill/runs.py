@@ -39,6 +39,7 @@ LOCK_FILE = ".lock"
 STAGES_FILE = "stages.jsonl"  # a study or reproduce run: one line per finished stage
 STUDY_FILE = "study.json"  # a study's figures, verdicts and numbers (written last)
 UNSEEN_FILE = "unseen.json"  # an `unseen` run's summary
+SHOWCASE_FILE = "showcase.json"  # a `showcase` run: a shipped controller on a few bodies
 LOG_FORMAT = "%(asctime)s %(levelname)s %(message)s"
 
 # The packages whose versions each run kind records in its config.json (the numbers depend on them).

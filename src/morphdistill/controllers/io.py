@@ -33,15 +33,18 @@ def save_controller(
 
 
 def load_controller(path: str | Path) -> tuple[str, np.ndarray, dict]:
-    """Read (kind, params, meta).
+    """Read (kind, params, meta) from a controller file or `pretrained:NAME` (a shipped one,
+    `controllers.pretrained`). Parameters are float64 whatever the file stores.
 
     Raises:
         ControllerFileError: one line naming the file and the problem, for anything that is not
             a usable controller file: missing, a folder, empty, truncated, a corrupt zip or
             deflate stream, a `.npy` array, text, a pickle, an unknown kind, parameters of the
-            wrong shape or with NaN/inf values.
+            wrong shape or with NaN/inf values; an unknown `pretrained:NAME`.
     """
-    path = Path(path)
+    from morphdistill.controllers.pretrained import resolve
+
+    path = resolve(path)
     if path.is_dir():
         raise ControllerFileError(
             f"cannot read controller file {path}: it is a folder; expected a .npz file"

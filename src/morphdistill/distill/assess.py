@@ -141,9 +141,14 @@ def assess(
     executor: Any = None,
     teacher_returns: np.ndarray | None = None,
     bodies: np.ndarray | None = None,
+    controller: str | Path | None = None,
+    out: str | Path | None = None,
 ) -> dict[str, Any]:
     """Evaluate `RUN/student.npz` and the teachers on the teachers' bodies; write
     `RUN/assessment.json` and `RUN/assessment.png`; return the assessment document.
+
+    `controller` (a controller file or `pretrained:NAME`) is assessed in place of RUN's student,
+    on the same bodies, seeds and teacher runs; its documents go to `out` (RUN is left as it is).
 
     `teacher_returns` (T', runs), from an earlier assessment of the same teachers with the same
     seed and runs (`teacher_returns_of`), skips the teachers' episodes: students trained on one
@@ -161,7 +166,10 @@ def assess(
     runs = cfg.assess_runs if runs is None else runs
     if runs < 1:
         raise ValueError(f"runs must be >= 1; got {runs}")
-    kind, params, _ = load_controller(run / STUDENT_FILE)
+    if (controller is None) != (out is None):
+        raise ValueError("controller and out go together: a controller's assessment has a folder")
+    kind, params, _ = load_controller(run / STUDENT_FILE if controller is None else controller)
+    dest = run if out is None else Path(out)
     teachers = load_teachers(run / DATASET_FILE)
     if bodies is not None:
         teachers = teachers.subset(np.asarray(bodies, np.int64), teachers.spec)
@@ -222,7 +230,7 @@ def assess(
                 "teacher_returns": tea_returns[b],
             }
         )
-    out = {
+    doc_out = {
         "student": kind,
         "teachers": cfg.teachers,
         "n_teachers": len(teachers),
@@ -232,10 +240,13 @@ def assess(
         "summary": {k: stats[k] for k in _SUMMARY},
         "bodies": bodies,
     }
-    out = _clean(out)
-    atomic_write_text(run / ASSESSMENT_FILE, json.dumps(out, indent=2) + "\n")
-    plot_assessment(stu.returns, tea_returns, stats["ratio_offset"], run / ASSESSMENT_PNG, stats)
-    return out
+    if controller is not None:
+        doc_out["controller"] = str(controller)
+    doc_out = _clean(doc_out)
+    dest.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(dest / ASSESSMENT_FILE, json.dumps(doc_out, indent=2) + "\n")
+    plot_assessment(stu.returns, tea_returns, stats["ratio_offset"], dest / ASSESSMENT_PNG, stats)
+    return doc_out
 
 
 def plot_assessment(

@@ -109,6 +109,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="noisy runs per body (default: the run's assess_runs, 10)",
     )
+    a.add_argument(
+        "--controller",
+        default=None,
+        help="assess this controller file or pretrained:NAME in place of RUN's student, on the "
+        "same bodies and seeds (needs --out; RUN is left as it is)",
+    )
+    a.add_argument("--out", default=None, help="new folder for --controller's assessment")
     options.add(a, *options.EXECUTOR)
     a.set_defaults(func=_assess)
     from morphdistill.distill import compare
@@ -201,6 +208,13 @@ def _assess(args: argparse.Namespace) -> int:
     from morphdistill.runs import run_lock
 
     _check_distill_run(args.run, "RUN")
+    if (args.controller is None) != (args.out is None):
+        raise UsageError("assess: --controller and --out go together")
+    if args.out is not None:
+        from morphdistill.validation import check_new_folder, check_writable
+
+        check_new_folder(args.out, "--out")
+        check_writable(args.out, "--out", folder=True)
     ex = make_executor(
         args.executor,
         workers=args.workers,
@@ -208,16 +222,22 @@ def _assess(args: argparse.Namespace) -> int:
         connect_timeout=args.connect_timeout,
     )
     try:
-        with run_lock(args.run):  # assess writes assessment.json/png into the run
-            doc = assess(args.run, runs=args.runs, executor=ex)
+        if args.controller is not None:  # RUN is only read
+            doc = assess(
+                args.run, runs=args.runs, executor=ex, controller=args.controller, out=args.out
+            )
+        else:
+            with run_lock(args.run):  # assess writes assessment.json/png into the run
+                doc = assess(args.run, runs=args.runs, executor=ex)
     finally:
         ex.close()
     s = doc["summary"]
     mean = "n/a" if s["mean_ratio"] is None else f"{s['mean_ratio']:.3f}"
     p = "n/a" if s["p_ttest"] is None else f"{s['p_ttest']:.3g}"
     w = s.get("p_signed_rank")
+    where = args.run if args.controller is None else f"{args.controller} on {args.run}"
     print(
-        f"{args.run}: {doc['n_teachers']} bodies, mean relative performance {mean} "
+        f"{where}: {doc['n_teachers']} bodies, mean relative performance {mean} "
         f"(t-test vs 1: p={p}; signed-rank of student - teacher: "
         f"p={'n/a' if w is None else f'{w:.3g}'}); {s['matched']} match, {s['worse']} worse, "
         f"{s['better']} better" + (f", {s['failed']} failed" if s["failed"] else "")

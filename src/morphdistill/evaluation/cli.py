@@ -20,18 +20,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="a body name or text form; repeat for several bodies",
     )
-    p.add_argument(
-        "--controller",
-        default="random",
-        help="'random' (seeded default init) or a saved controller .npz file",
-    )
-    p.add_argument(
-        "--kind",
-        default=None,
-        type=V.controller_kind,
-        help="controller kind for --controller random: global_fc (default), modular_fc or "
-        "global_tx",
-    )
+    options.add(p, "controller", "kind")
     p.add_argument(
         "--repeats", type=V.positive_int, default=5, help="episodes per body (default 5)"
     )

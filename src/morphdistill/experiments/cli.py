@@ -15,7 +15,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_studies(sub)
     p = sub.add_parser("unseen", help="zero-shot control of unseen bodies vs the closest map body")
     p.add_argument("--map", required=True, help="the explore run the student was distilled from")
-    p.add_argument("--student", required=True, help="a distill run folder or a controller .npz")
+    p.add_argument(
+        "--student",
+        required=True,
+        help="a distill run folder, a controller .npz or pretrained:NAME",
+    )
     from morphdistill import options
     from morphdistill import validation as V
 
@@ -59,8 +63,10 @@ def _unseen(args: argparse.Namespace) -> int:
     )
 
     out = check_new_folder(args.out, "--out")
+    from morphdistill.controllers.pretrained import is_pretrained
+
     for opt, path in (("--map", args.map), ("--student", args.student)):
-        if not Path(path).exists():
+        if not (opt == "--student" and is_pretrained(path)) and not Path(path).exists():
             raise UsageError(f"{opt} {path}: no such run folder or file")
     if not Path(args.map).is_dir():
         raise UsageError(f"--map {args.map}: expected an explore run folder; it is a file")

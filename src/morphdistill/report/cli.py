@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from morphdistill.runs import CONFIG_FILE, STUDY_FILE, UNSEEN_FILE
+from morphdistill.runs import CONFIG_FILE, SHOWCASE_FILE, STUDY_FILE, UNSEEN_FILE
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Register the `render` and `report` subcommands."""
+    """Register the `render`, `report` and `showcase` subcommands."""
     from morphdistill import options
     from morphdistill import validation as V
 
@@ -36,16 +36,22 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "numbers beside ours as Markdown (the tables of docs/reproduction.md)",
     )
     r.set_defaults(func=_report)
+    sc = sub.add_parser(
+        "showcase",
+        help="a shipped controller (pretrained:NAME) on the bodies shipped with it, some in its "
+        "map and some in no map, beside each body's closest map elite: GIFs and fitness",
+    )
+    sc.add_argument("name", metavar="NAME", help="a shipped controller, e.g. walker")
+    sc.add_argument(
+        "--episodes", type=V.positive_int, default=3, help="noisy episodes per body (default 3)"
+    )
+    options.add(sc, "seed", "max_decisions", "backend", *options.EXECUTOR, **options.EPISODES)
+    sc.add_argument("--out", required=True, help="new folder for showcase.json and its GIFs")
+    sc.set_defaults(func=_showcase)
     p = sub.add_parser("render", help="write a GIF of a robot driven by a controller")
     options.add(p, "task", **options.EPISODES)
     p.add_argument("--body", required=True, help="a body name or text form")
-    p.add_argument("--controller", default="random", help="'random' or a controller .npz file")
-    p.add_argument(
-        "--kind",
-        default=None,
-        type=V.controller_kind,
-        help="kind for --controller random: global_fc (default), modular_fc or global_tx",
-    )
+    options.add(p, "controller", "kind")
     options.add(p, "seed", "max_decisions", "backend", **options.EPISODES)
     p.add_argument(
         "--fps", type=V.int_range(1, 100), default=20, help="frames per second, 1-100 (default 20)"
@@ -71,10 +77,12 @@ def _report(args: argparse.Namespace) -> int:
                 raise UsageError(f"report: run folder not found: {run}")
             raise UsageError(f"report: RUN {run} must be a run folder; it is a file")
         # `unseen --out` folders hold unseen.json (no config.json); they are results too
-        results = any((Path(run) / name).is_file() for name in (CONFIG_FILE, UNSEEN_FILE))
+        own = (CONFIG_FILE, UNSEEN_FILE, SHOWCASE_FILE)
+        results = any((Path(run) / name).is_file() for name in own)
         if not results and not is_study_run(run):
             raise UsageError(
-                f"report: {run} is not a run folder (no config.json, unseen.json or study.json)"
+                f"report: {run} is not a run folder (no config.json, unseen.json, showcase.json "
+                "or study.json)"
             )
         _check_documents(Path(run))
     out = args.out or str(Path(args.runs[0]) / "report.html")
@@ -163,4 +171,45 @@ def _render(args: argparse.Namespace) -> int:
     ground = 0.1 if task.env_id == "Walker-v0" else None  # the bridge moves: not drawn
     path = save_gif(args.out, body, res.points[0], fps=args.fps, ground_y=ground)
     print(f"{path}: {len(res.points[0])} frames, return {res.returns[0]:.4f}")
+    return 0
+
+
+def _showcase(args: argparse.Namespace) -> int:
+    from morphdistill.controllers import pretrained as P
+    from morphdistill.evaluation import make_executor
+    from morphdistill.report.showcase import run_showcase
+    from morphdistill.validation import check_new_folder, check_writable, max_decisions_arg
+
+    P.path_of(args.name)  # an unknown name: one line naming the shipped ones
+    out = check_new_folder(args.out, "--out")
+    if (out / SHOWCASE_FILE).exists():
+        from morphdistill.errors import UsageError
+
+        raise UsageError(f"--out {out} already holds a showcase; pick a new folder")
+    check_writable(out, "--out", folder=True)
+    with make_executor(
+        args.executor,
+        workers=args.workers,
+        address=args.address,
+        connect_timeout=args.connect_timeout,
+    ) as ex:
+        doc = run_showcase(
+            args.name,
+            out,
+            episodes=args.episodes,
+            seed=args.seed,
+            max_decisions=max_decisions_arg(args.max_decisions),
+            executor=ex,
+            backend=args.backend,
+        )
+    for r in doc["bodies"]:
+
+        def f(v):
+            return "failed" if v is None else f"{v:.3f}"
+
+        print(
+            f"{r['body']} ({r['where']}): {doc['controller']} {f(r['controller_fitness'])}, "
+            f"closest elite {f(r['closest_fitness'])} ({r['distance']} voxels away)"
+        )
+    print(f"{out}: `morphdistill report {out}` shows the GIFs")
     return 0

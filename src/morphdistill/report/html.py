@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from morphdistill import __version__
-from morphdistill.runs import CONFIG_FILE
+from morphdistill.runs import CONFIG_FILE, SHOWCASE_FILE
 
 _CSS = """
 body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -178,6 +178,44 @@ def _generic_section(run: Path) -> str:
     return "".join(parts)
 
 
+def _showcase_section(folder: Path) -> str:
+    """The report's section of a showcase folder: per body the two GIFs and their fitness."""
+    doc = json.loads((folder / SHOWCASE_FILE).read_text())
+    wins = sum(
+        1
+        for r in doc["bodies"]
+        if r["controller_fitness"] is not None
+        and r["closest_fitness"] is not None
+        and r["controller_fitness"] > r["closest_fitness"]
+    )
+    parts = [
+        f"<p>{html.escape(doc['controller'])} ({html.escape(doc['kind'])}, one controller for "
+        f"every body) and, for each body, the controller of the closest elite of its map; mean "
+        f"fitness of {doc['episodes']} noisy episodes (seed {doc['seed']}). It does better on "
+        f"{wins} of {len(doc['bodies'])} bodies.</p>"
+    ]
+
+    def f(v: float | None) -> str:
+        return "failed" if v is None else f"{v:.3f}"
+
+    for r in doc["bodies"]:
+        parts.append(
+            f"<h3><code>{html.escape(r['body'])}</code>: {html.escape(r['where'])}</h3>"
+            '<div class="row">'
+            + _figure(
+                folder / r["gifs"]["controller"],
+                f"{doc['controller']}: {f(r['controller_fitness'])}",
+            )
+            + _figure(
+                folder / r["gifs"]["closest"],
+                f"closest elite {r['closest']} ({r['distance']} voxels away): "
+                f"{f(r['closest_fitness'])}",
+            )
+            + "</div>"
+        )
+    return "".join(parts)
+
+
 def build_report(runs: list[str | Path], out: str | Path, gifs: int = 3) -> Path:
     """Write the HTML report of `runs` to `out` (atomically) and return its path."""
     from morphdistill.search.runner import read_run_config
@@ -194,7 +232,10 @@ def build_report(runs: list[str | Path], out: str | Path, gifs: int = 3) -> Path
             kind = None
         if kind in ("explore", "evolve"):
             body += _explore_section(run, gifs if kind == "explore" else 0)
-        body += _generic_section(run)
+        if (run / SHOWCASE_FILE).is_file():
+            body += _showcase_section(run)
+        else:
+            body += _generic_section(run)
         if not body:
             body = "<p>nothing to show in this folder yet</p>"
         sections.append(f"<h2>{html.escape(str(run))}</h2>{_playground(run)}{body}")

@@ -42,7 +42,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--init-params",
         default=None,
         metavar="FILE",
-        help="controller .npz to start every individual from (finetuning)",
+        help="controller .npz (or pretrained:NAME) to start every individual from (finetuning)",
     )
     p.add_argument(
         "--n-random",
@@ -123,9 +123,18 @@ def _overrides(args: argparse.Namespace, kind: str, cls: type) -> dict:
         cls,
         args,
         bodies=tuple(args.body) if args.body else None,
-        # absolute: newcomers need it on every resume, from whatever directory
-        init_params=str(Path(args.init_params).resolve()) if args.init_params else None,
+        init_params=_init_params(args.init_params),
     )
+
+
+def _init_params(spec: str | None) -> str | None:
+    """A file as an absolute path (every resume needs it, from whatever directory); a shipped
+    `pretrained:NAME` as it is."""
+    from morphdistill.controllers.pretrained import is_pretrained
+
+    if not spec or is_pretrained(spec):
+        return spec or None
+    return str(Path(spec).resolve())
 
 
 def _run(args: argparse.Namespace, kind: str) -> int:

@@ -91,8 +91,9 @@ class EvolveConfig:
         n_random: random newcomers per generation.
         sigma: standard deviation of N(0, sigma) added to every weight.
         controller: evolved controller kind.
-        init_params: path of a controller file (`morphdistill.controllers.save_controller`)
-            every initial individual and newcomer starts from (finetuning); empty: random init.
+        init_params: path of a controller file (`morphdistill.controllers.save_controller`) or
+            `pretrained:NAME`, every initial individual and newcomer starts from (finetuning);
+            empty: random init.
         backend: physics backend.
         checkpoint_every: generations between checkpoints.
         keep_checkpoints: how many recent checkpoints to keep.
