@@ -352,6 +352,11 @@ def format_plan(
             out.append(f"    {name:48s} {_fmt_h(seconds):>10s}{many}")
     total = sum(totals.values())
     out.append(f"  total: {_fmt_h(total)} on {cores} cores ({total * cores / 3600:.4g} CPU h)")
+    out.append(
+        f"  (on {cores} cores means every episode batch spread over them: run with --executor "
+        f"process --workers {cores}; the default serial executor uses one core and takes about "
+        f"{cores}x as long; docs/reproduction.md sets the plan beside measured runs)"
+    )
     if workers is not None:
         pr = projection(rows, workers)
         out.append(
