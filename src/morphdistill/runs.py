@@ -67,8 +67,67 @@ def package_versions(*packages: str) -> dict[str, str]:
 
 
 def versions(kind: str) -> dict[str, str]:
-    """Python and the versions of the packages of `PACKAGES[kind]`."""
-    return package_versions(*PACKAGES[kind])
+    """Python, the versions of the packages of `PACKAGES[kind]` and of the engine's compiler
+    (numba, llvmlite), and the CPU (`machine`)."""
+    return {**package_versions(*PACKAGES[kind], "numba", "llvmlite"), "cpu": machine()}
+
+
+def machine() -> str:
+    """The CPU model and the SIMD level numpy dispatches to, e.g. "AMD EPYC; numpy X86_V3".
+
+    Runs are bit-for-bit deterministic on one kind of CPU; on another, numpy's vectorised
+    exp/tanh/sin (picked at run time by the CPU's SIMD level) can differ in the last bit and
+    evolution amplifies that (docs/design.md, "Determinism"), so a run records where it ran."""
+    import platform
+
+    import numpy as np
+
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        found = list(np.__config__.CONFIG["SIMD Extensions"]["found"])
+    except (AttributeError, KeyError, TypeError):
+        found = ["unknown"]
+    levels = [f for f in found if f.startswith("X86_V")]  # x86: the highest level says it all
+    simd = max(levels) if levels else ",".join(found) or "baseline"
+    return f"{model}; numpy {simd}"
+
+
+def other_machine(doc: dict[str, Any]) -> str | None:
+    """A one-line warning when the run document `doc` was made on another kind of CPU than this
+    one (its results then need not continue bit for bit); None when the same or unrecorded."""
+    was = (doc.get("versions") or {}).get("cpu")
+    now = machine()
+    if was is None or was == now:
+        return None
+    return (
+        f"this run was made on '{was}' and continues on '{now}': on another kind of CPU the "
+        "last bits of vectorised math can differ, so it need not end where an uninterrupted run "
+        'would have (docs/design.md, "Determinism")'
+    )
+
+
+def warn_if_other_machine(run: str | Path, logger: logging.Logger | None = None) -> str | None:
+    """On resuming `run`: say on stderr (and in `logger`) when it was made on another kind of
+    CPU (`other_machine`); returns the warning or None."""
+    import sys
+
+    try:
+        doc = json.loads((Path(run) / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    text = other_machine(doc) if isinstance(doc, dict) else None
+    if text is not None:
+        print(f"{run}: warning: {text}", file=sys.stderr)
+        if logger is not None:
+            logger.warning(text)
+    return text
 
 
 def write_config(run: str | Path, doc: dict[str, Any], indent: int = 2) -> Path:

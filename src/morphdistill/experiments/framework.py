@@ -614,6 +614,9 @@ def run_studies(
         doc = _read_doc(root / CONFIG_FILE, root)
         if doc.get("kind") not in ("study", "reproduce"):
             raise StudyError(f"--resume {root}: a {doc.get('kind')!r} run, not a study run")
+        from morphdistill.runs import warn_if_other_machine
+
+        warn_if_other_machine(root)
         kind, studies = doc["kind"], list(doc["studies"])
         preset, task, seed = doc["preset"], doc["task"], int(doc["seed"])
         settings = doc["settings"]

@@ -36,6 +36,7 @@ from morphdistill.runs import (
     run_log,
     truncate_metrics,
     versions,
+    warn_if_other_machine,
     write_config,
 )
 from morphdistill.search.checkpoint import (
@@ -284,6 +285,8 @@ def run_search(
             else:
                 ex, owned = _open_executor(executor, workers, address, connect_timeout)
             with run_log(run, log):
+                if resume:
+                    warn_if_other_machine(run, log)
                 return _loop(
                     kind, run, config, resume, ex, evaluate_fn, progress, stop_after, plots
                 )
