@@ -86,6 +86,11 @@ class DistillConfig:
             which the learning rate falls from `lr` to `lr * lr_final` along a half cosine; it
             stays there after. A function of the step alone, so a resume is exact.
         lr_final: the fraction of `lr` reached at `lr_decay_steps` (in (0, 1]).
+        stream_above_mb: a dataset whose pairs (training and validation, float64) take more than
+            this many MiB is not loaded: every batch is read from `dataset.h5` (`train.streams`),
+            so training's memory stays bounded by a batch, not the dataset (docs/distill.md,
+            "Memory"). 0 streams every dataset. Does not change the result: the same batches
+            give the same parameters bit for bit (tested).
     """
 
     teachers: str = "all"
@@ -116,6 +121,7 @@ class DistillConfig:
     dagger_steps: int = 20_000
     lr_decay_steps: int = 0
     lr_final: float = 0.01
+    stream_above_mb: int = 1024
     PRESETS_FROM: ClassVar[PresetSource] = PresetSource(
         "distill.toml", DistillConfigError, layer="recipe"
     )
@@ -136,7 +142,7 @@ class DistillConfig:
                 raise DistillConfigError(
                     f"{name} must be one of {', '.join(choices)}; got {getattr(self, name)!r}"
                 )
-        for name in ("dagger_iters",):
+        for name in ("dagger_iters", "stream_above_mb"):
             if getattr(self, name) < 0:
                 raise DistillConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
         for name in ("dagger_episodes", "dagger_steps"):

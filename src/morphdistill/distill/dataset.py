@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,7 @@ GRID, CELL = 5, 8
 OBS_SIZE, ACT_SIZE = GRID * GRID * CELL + 1, GRID * GRID
 ACTIVE_THRESHOLD = 0.8  # one-hot index 3 or 4 above this marks an actuator (the authors' rule)
 _WRITE_ROWS = 1 << 16  # rows per slice written to HDF5
+PAIR_BYTES = (OBS_SIZE + ACT_SIZE) * 8  # one pair's observation and action, float64
 _EMPTY = np.array([1, 0, 0, 0, 0, 0, 0, 0], dtype=np.float64)
 
 
@@ -366,6 +368,169 @@ class StudentData:
             return to_tokens(self.obs[idx]), self.act[idx]
         pair, cell = self.pair[idx].astype(np.int64), self.cell[idx].astype(np.int64)
         return local_views(self.obs[pair], cell), self.act[pair, cell][:, None]
+
+
+# ---- streaming: the pairs read from the file batch by batch --------------------------------------
+
+_READ_ROWS = 1 << 10  # rows per slice of a pass over the file (bounds its memory: about 3 MB)
+
+
+def dataset_sizes(path: str | Path) -> tuple[int, int, int]:
+    """(training pairs N, validation pairs V, teachers T) of a dataset file, from its shapes (no
+    data read).
+
+    Raises:
+        DatasetError: missing, unreadable or not a morphdistill dataset.
+    """
+    with _open(path) as f:
+        shapes = (f["obs_train"].shape, f["obs_val"].shape, f["teachers"]["bodies"].shape)
+        return tuple(int(shape[0]) for shape in shapes)
+
+
+def read_pairs(
+    path: str | Path, split: str, idx: np.ndarray | None = None, *, teacher_only: bool = False
+) -> Any:
+    """(obs (K, 201), act (K, 25)) float64 of the pairs `idx` (sorted, unique; None: all) of
+    split `split` ("train" or "val") of a dataset file; with `teacher_only`, their teachers
+    (K,) int32 only."""
+    with _open(path) as f:
+        sel = slice(None) if idx is None else np.asarray(idx, np.int64)
+        if teacher_only:
+            return f[f"teacher_{split}"][sel]
+        return f[f"obs_{split}"][sel], f[f"act_{split}"][sel]
+
+
+def _open_file(path: str | Path) -> Any:
+    """The dataset file `path` open for reading (an h5py.File), checked to be one.
+
+    Raises:
+        DatasetError: missing, unreadable or not a morphdistill dataset (the message names it).
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"dataset file not found: {path}")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise DatasetError(f"cannot read dataset {path}: {exc}") from None
+    if f.attrs.get("format") != FORMAT:
+        f.close()
+        raise DatasetError(f"{path} is not a {FORMAT} file")
+    return f
+
+
+@contextmanager
+def _open(path: str | Path):
+    """`_open_file` as a block; a missing member is a DatasetError naming the file."""
+    with _open_file(path) as f:
+        try:
+            yield f
+        except KeyError as exc:
+            raise DatasetError(f"cannot read dataset {path}: {exc}") from None
+
+
+class StreamedData:
+    """`StudentData` of one split of a dataset file, read from the file batch by batch.
+
+    The same samples in the same order as `StudentData(kind, obs, act)` of the split's pairs
+    (followed by the pairs `tail`, in memory: DAgger's), so a batch of sample indices gives the
+    same arrays bit for bit. Memory: the batch being read, and for the modular student the first
+    voxel row of each pair (8 bytes a pair, from one pass over the file at start), not the pairs.
+    Each batch reads its distinct pairs in increasing order (what HDF5 reads fastest) and puts
+    them back in the batch's order.
+
+    Args:
+        kind: the student (`StudentData`).
+        path: the dataset file.
+        split: "train" or "val".
+        tail: (obs (K, 201), act (K, 25)) pairs after the file's, or None.
+    """
+
+    streamed = True
+
+    def __init__(
+        self,
+        kind: str,
+        path: str | Path,
+        split: str = "train",
+        tail: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        from morphdistill.controllers.models import is_global
+
+        if kind not in ("global_tx", "modular_fc") and not is_global(kind):
+            raise ValueError(f"unknown student kind {kind!r}")
+        self.kind = "global_fc" if is_global(kind) else kind
+        self.path, self.split = Path(path), split
+        self._file = _open_file(self.path)
+        try:
+            self._obs, self._act = self._file[f"obs_{split}"], self._file[f"act_{split}"]
+        except KeyError as exc:
+            self.close()
+            raise DatasetError(f"cannot read dataset {path}: {exc}") from None
+        self.n_file = int(self._obs.shape[0])
+        empty = (np.empty((0, OBS_SIZE)), np.empty((0, ACT_SIZE)))
+        t_obs, t_act = tail if tail is not None else empty
+        self.tail_obs = np.asarray(t_obs, np.float64)
+        self.tail_act = np.asarray(t_act, np.float64)
+        self.n_pairs = self.n_file + len(self.tail_obs)
+        self._last: tuple[bytes, np.ndarray, np.ndarray] | None = None
+        if self.kind == "modular_fc":
+            # starts[p]: the first voxel row of pair p (its active cells in reading order)
+            self.starts = np.zeros(self.n_pairs + 1, np.int64)
+            for s in range(0, self.n_file, _READ_ROWS):
+                e = min(self.n_file, s + _READ_ROWS)
+                self.starts[s + 1 : e + 1] = active_mask(self._obs[s:e]).sum(1)
+            self.starts[self.n_file + 1 :] = active_mask(self.tail_obs).sum(1)
+            np.cumsum(self.starts, out=self.starts)
+            self.n = int(self.starts[-1])
+        else:
+            self.n = self.n_pairs
+
+    def __len__(self) -> int:
+        return self.n
+
+    def close(self) -> None:
+        """Close the file (the object cannot read after)."""
+        f, self._file = getattr(self, "_file", None), None
+        if f is not None:
+            f.close()
+
+    def pairs(self, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(obs (B, 201), act (B, 25)) float64 of pair indices `pair` (any order, repeats)."""
+        pair = np.asarray(pair, dtype=np.int64)
+        key = pair.tobytes()
+        if self._last is not None and self._last[0] == key:  # the mask of the batch just read
+            return self._last[1], self._last[2]
+        obs = np.empty((len(pair), OBS_SIZE))
+        act = np.empty((len(pair), ACT_SIZE))
+        disk = pair < self.n_file
+        if disk.any():
+            uniq, back = np.unique(pair[disk], return_inverse=True)
+            if uniq[-1] - uniq[0] + 1 == len(uniq):  # a run of rows: one slice
+                sel = slice(int(uniq[0]), int(uniq[-1]) + 1)
+                obs[disk], act[disk] = self._obs[sel][back], self._act[sel][back]
+            else:
+                obs[disk], act[disk] = self._obs[uniq][back], self._act[uniq][back]
+        if not disk.all():
+            obs[~disk] = self.tail_obs[pair[~disk] - self.n_file]
+            act[~disk] = self.tail_act[pair[~disk] - self.n_file]
+        self._last = (key, obs, act)
+        return obs, act
+
+    def batch(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(inputs, targets) float64 numpy arrays of samples `idx`, as `StudentData.batch`."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if self.kind != "modular_fc":
+            obs, act = self.pairs(idx)
+            return (obs if self.kind == "global_fc" else to_tokens(obs)), act
+        pair = np.searchsorted(self.starts, idx, side="right") - 1
+        obs, act = self.pairs(pair)
+        # the k-th active cell of its pair (reading order): where the running count passes k
+        k = idx - self.starts[pair]
+        cell = np.argmax(np.cumsum(active_mask(obs), axis=1) > k[:, None], axis=1)
+        return local_views(obs, cell), act[np.arange(len(idx)), cell][:, None]
 
 
 def load_teachers(path: str | Path) -> Teachers:

@@ -26,6 +26,7 @@ from morphdistill.distill.config import (
     config_from_dict,
     config_to_dict,
 )
+from morphdistill.distill.dataset import PAIR_BYTES
 from morphdistill.distill.train import DATASET_FILE, TrainResult, checkpoint_steps, train
 from morphdistill.errors import MorphdistillError
 from morphdistill.runs import CONFIG_FILE, run_log, versions, write_config
@@ -116,10 +117,6 @@ def _executor(spec: Any, workers: int | None, address: str | None) -> tuple[Any,
     from morphdistill.evaluation.executors import open_executor
 
     return open_executor(spec, workers, address)
-
-
-# Bytes of one recorded pair: a 201-long observation and 25 actions, float64 (`dataset`).
-PAIR_BYTES = (201 + 25) * 8
 
 
 def check_before_writing(cfg: DistillConfig, n_teachers: int, recordings: Any = None) -> None:

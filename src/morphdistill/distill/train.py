@@ -34,7 +34,17 @@ import numpy as np
 
 from morphdistill import runs
 from morphdistill.distill.config import DistillConfig
-from morphdistill.distill.dataset import Dataset, StudentData, load_dataset
+from morphdistill.distill.dataset import (
+    ACT_SIZE,
+    OBS_SIZE,
+    PAIR_BYTES,
+    Dataset,
+    StreamedData,
+    StudentData,
+    dataset_sizes,
+    load_dataset,
+    read_pairs,
+)
 from morphdistill.errors import MorphdistillError
 from morphdistill.fileio import atomic_write_bytes, read_jsonl, save_figure
 from morphdistill.runs import CKPT_DIR, METRICS_FILE, append_metrics, load_newest_checkpoint
@@ -114,36 +124,46 @@ def torch_dtype(name: str):
 class _Batches:
     """Draws the training batches: the paper's path (float64 numpy batches, uniform over pairs)
     stays exactly as before; float32 / GPU keep the pairs as device tensors; `per_teacher`
-    balances the teachers; `actuators` adds the mask of each pair's actuator slots."""
+    balances the teachers; `actuators` adds the mask of each pair's actuator slots.
 
-    def __init__(self, cfg: DistillConfig, data: StudentData, teacher: np.ndarray) -> None:
+    With `data` a `StreamedData` every batch is read from the dataset file instead, and its
+    tensors are built as the in-memory path builds them for the whole set (the same casts), so
+    each step sees the same numbers."""
+
+    def __init__(
+        self, cfg: DistillConfig, data: StudentData | StreamedData, teacher: np.ndarray | None
+    ) -> None:
         import torch
 
         self.cfg, self.data = cfg, data
         self.device = resolve_device(cfg.device)
         self.dtype = torch_dtype(cfg.dtype)
         self.legacy = cfg.dtype == "float64" and self.device == "cpu"
+        self.stream = getattr(data, "streamed", False)
         self.tensors, self.rows, self.mask = None, None, None
         self.layers = None  # (weight, bias) of each layer when `backward` uses `mlp_backward`
         self.tx = None  # the transformer's tensors when `backward` uses `tx_backward`
         self.tx_threads = max(1, cfg.torch_threads)  # its batch split over that many threads
-        masked = cfg.loss == "actuators" and data.kind != "modular_fc"
-        if masked:
+        # a global student off the paper's path takes its batches as packed rows (`_row_batch`)
+        self.packed = not self.legacy and data.kind != "modular_fc"
+        self.masked = masked = cfg.loss == "actuators" and data.kind != "modular_fc"
+        self.cols = (OBS_SIZE, OBS_SIZE + ACT_SIZE)  # where the targets and the mask start in a row
+        # streamed: each batch's rows and mask are read and built in `_row_batch`, `_batch_mask`
+        if masked and not self.stream:
             from morphdistill.distill.dataset import active_mask
 
             mask = active_mask(data.obs)
-        if not self.legacy and data.kind != "modular_fc":
+        if self.packed and not self.stream:
             # inputs, targets (and the mask) side by side in one tensor: one gather per batch
             # cast while concatenating: no float64 copy of the whole set (2.3M pairs: 4.7 GB)
             parts = [data.obs, data.act, *([mask] if masked else [])]
             host = np.float32 if cfg.dtype == "float32" else np.float64
             rows = np.concatenate(parts, axis=1, dtype=host, casting="same_kind")
             self.rows = torch.from_numpy(rows).to(self.device, self.dtype)
-            a, b = data.obs.shape[1], data.obs.shape[1] + data.act.shape[1]
-            self.cols = (a, b)  # where the targets and the mask start in a row
+            a, b = self.cols
             self.tensors = (self.rows[:, :a], self.rows[:, a:b])
             self.mask = self.rows[:, b:] if masked else None
-        elif masked:
+        elif masked and not self.stream:
             self.mask = torch.from_numpy(mask).to(self.device, self.dtype)
         if cfg.sampling == "per_teacher":
             teacher = np.asarray(teacher, np.int64)
@@ -176,10 +196,21 @@ class _Batches:
             if not self.legacy:
                 x, y = x.to(self.device, self.dtype), y.to(self.device, self.dtype)
         err2 = (model(x) - y) ** 2
-        if self.mask is None:
+        if not self.masked:
             return torch.mean(err2)  # every element, no mask (the paper)
-        m = self.mask.index_select(0, torch.from_numpy(idx).to(self.device))
+        m = self._batch_mask(idx)
         return (err2 * m).sum() / m.sum().clamp_min(1.0)
+
+    def _batch_mask(self, idx: np.ndarray):
+        """The actuator mask (B, 25) of batch `idx`, in the training dtype on the device."""
+        import torch
+
+        if self.mask is not None:
+            return self.mask.index_select(0, torch.from_numpy(idx).to(self.device))
+        from morphdistill.distill.dataset import active_mask
+
+        mask = active_mask(self.data.pairs(idx)[0])  # streamed: the batch just read
+        return torch.from_numpy(mask).to(self.device, self.dtype)
 
     def backward(self, model, idx: np.ndarray):
         """The loss of batch `idx` (detached), its gradient left in each parameter's `.grad`.
@@ -208,23 +239,31 @@ class _Batches:
             loss.backward()
             return loss.detach()
 
-        if self.rows is not None:
+        if self.packed:
             return mlp_backward(self.layers, *self._row_batch(idx))
-        # modular: local views assembled in numpy
+        # modular (or float64 global batches made closed-form by hand): assembled in numpy
         xn, yn = self.data.batch(idx)
         x = torch.from_numpy(xn).to(self.device, self.dtype)
         y = torch.from_numpy(yn).to(self.device, self.dtype)
-        it = torch.from_numpy(idx).to(self.device)
-        m = None if self.mask is None else self.mask.index_select(0, it)
-        return mlp_backward(self.layers, x, y, m)
+        return mlp_backward(self.layers, x, y, self._batch_mask(idx) if self.masked else None)
 
     def _row_batch(self, idx: np.ndarray):
-        """(inputs, targets, mask or None) of batch `idx`, gathered from the packed rows."""
+        """(inputs, targets, mask or None) of batch `idx`, gathered from the packed rows (or,
+        streamed, the batch's pairs read and packed with the same casts)."""
         import torch
 
-        rows = self.rows.index_select(0, torch.from_numpy(idx).to(self.device))
+        if self.stream:
+            from morphdistill.distill.dataset import active_mask
+
+            obs, act = self.data.pairs(idx)
+            parts = [obs, act, *([active_mask(obs)] if self.masked else [])]
+            host = np.float32 if self.cfg.dtype == "float32" else np.float64
+            packed = np.concatenate(parts, axis=1, dtype=host, casting="same_kind")
+            rows = torch.from_numpy(packed).to(self.device, self.dtype)
+        else:
+            rows = self.rows.index_select(0, torch.from_numpy(idx).to(self.device))
         a, b = self.cols
-        return rows[:, :a], rows[:, a:b], (None if self.mask is None else rows[:, b:])
+        return rows[:, :a], rows[:, a:b], (rows[:, b:] if self.masked else None)
 
     def attention(self):
         """The attention kernel of a step: the paper's path keeps torch's choice; a float32
@@ -244,7 +283,7 @@ class _Batches:
         kernels are kept: the written-out step is measured on the CPU only)."""
         self.layers = None if self.legacy else mlp_layers(model)
         self.tx = None
-        if not self.legacy and self.device == "cpu" and self.rows is not None:
+        if not self.legacy and self.device == "cpu" and self.packed:
             from morphdistill.distill.tx_backward import tx_params
 
             self.tx = tx_params(model)
@@ -468,24 +507,85 @@ def train(
     run: str | Path, cfg: DistillConfig, *, resume: bool = False, extra: list | None = None
 ) -> TrainResult:
     """Train the student on `RUN/dataset.h5` (plus the DAgger pairs of the files `extra`) with
-    `cfg.torch_threads` torch threads; metrics, checkpoints and the student go to `run`."""
+    `cfg.torch_threads` torch threads; metrics, checkpoints and the student go to `run`.
+
+    A dataset whose pairs take more than `cfg.stream_above_mb` MiB is streamed (`streams`):
+    its batches are read from the file, the same parameters bit for bit."""
     run = Path(run)
     with torch_threads(cfg.torch_threads):
-        data, obs, act, who = training_pairs(run, extra)
-        return _fit(cfg, data, obs, act, who, run, resume)
+        train_set, who, val_set, n_teachers = training_sets(run / DATASET_FILE, cfg, extra)
+        try:
+            return _fit(cfg, train_set, who, val_set, n_teachers, run, resume)
+        finally:
+            for part in (train_set, val_set):
+                if isinstance(part, StreamedData):
+                    part.close()
 
 
 def train_student(cfg: DistillConfig, data: Dataset) -> TrainResult:
     """Train the student of `cfg.model` on a dataset in memory (`dataset.split_pairs`); nothing
     is written, and the parameters (`.params`) equal those `train` gives on the same pairs."""
     with torch_threads(cfg.torch_threads):
-        return _fit(cfg, data, data.obs_train, data.act_train, data.teacher_train, None, False)
+        train_set = StudentData(cfg.model, data.obs_train, data.act_train)
+        val_set = _validation_set(cfg, data)
+        return _fit(cfg, train_set, data.teacher_train, val_set, len(data.teachers), None, False)
 
 
-def training_pairs(run: Path, extra: list | None = None):
-    """(dataset, train obs, train act, train teacher): the dataset's training pairs plus the
-    DAgger pairs of the files in `extra` (appended in order)."""
-    data = load_dataset(run / DATASET_FILE)
+def streams(cfg: DistillConfig, n_pairs: int) -> bool:
+    """Whether training on a dataset of `n_pairs` pairs (training and validation) streams its
+    batches from the file: when their float64 arrays take more than `cfg.stream_above_mb` MiB
+    (0: always)."""
+    return n_pairs * PAIR_BYTES > cfg.stream_above_mb * 2**20
+
+
+def _validation_set(cfg: DistillConfig, data: Dataset) -> StudentData:
+    """The fixed validation subset of an in-memory dataset."""
+    val_idx = validation_subset(len(data.obs_val), cfg.val_samples, cfg.seed)
+    return StudentData(cfg.model, data.obs_val[val_idx], data.act_val[val_idx])
+
+
+def training_sets(path: Path, cfg: DistillConfig, extra: list | None = None):
+    """(training samples, their teachers (N,) or None, validation samples, number of teachers)
+    of the dataset file `path` plus the DAgger pairs of the files `extra`, for the student of
+    `cfg.model`: in memory (`StudentData`), or streamed from the file (`StreamedData`, see
+    `streams`). The teachers of the pairs are read only when `cfg.sampling` needs them."""
+    n_train, n_val, n_teachers = dataset_sizes(path)
+    if not streams(cfg, n_train + n_val):
+        data, obs, act, who = training_pairs(path.parent, extra, path)
+        train_set = StudentData(cfg.model, obs, act)
+        return train_set, who, _validation_set(cfg, data), len(data.teachers)
+    from morphdistill.distill.dataset import load_round
+
+    log.info(
+        "streaming batches from %s (%d + %d pairs, %.0f MiB > stream_above_mb = %d)",
+        path.name,
+        n_train,
+        n_val,
+        (n_train + n_val) * PAIR_BYTES / 2**20,
+        cfg.stream_above_mb,
+    )
+    parts = [load_round(p) for p in extra or []]  # DAgger's pairs stay in memory
+    tail = None
+    if parts:
+        tail = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+    train_set = StreamedData(cfg.model, path, "train", tail)
+    who = None
+    if cfg.sampling == "per_teacher":
+        who = np.concatenate([read_pairs(path, "train", teacher_only=True), *[p[2] for p in parts]])
+    val_idx = validation_subset(n_val, cfg.val_samples, cfg.seed)
+    if len(val_idx) == n_val:  # every validation pair: read in chunks as it is measured
+        val_set: StudentData | StreamedData = StreamedData(cfg.model, path, "val")
+    else:
+        obs, act = read_pairs(path, "val", val_idx)
+        val_set = StudentData(cfg.model, obs, act)
+    return train_set, who, val_set, n_teachers
+
+
+def training_pairs(run: Path, extra: list | None = None, path: Path | None = None):
+    """(dataset, train obs, train act, train teacher): the dataset's training pairs (of
+    `RUN/dataset.h5`, or `path`) plus the DAgger pairs of the files in `extra` (appended in
+    order)."""
+    data = load_dataset(path if path is not None else run / DATASET_FILE)
     obs, act, who = data.obs_train, data.act_train, data.teacher_train
     if extra:
         from morphdistill.distill.dataset import load_round
@@ -499,17 +599,19 @@ def training_pairs(run: Path, extra: list | None = None):
 
 def _fit(
     cfg: DistillConfig,
-    data: Dataset,
-    obs_train: np.ndarray,
-    act_train: np.ndarray,
-    teacher_train: np.ndarray,
+    train_set: StudentData | StreamedData,
+    teacher_train: np.ndarray | None,
+    val_set: StudentData | StreamedData,
+    n_teachers: int,
     run: Path | None,
     resume: bool,
 ) -> TrainResult:
-    """The training loop: the student of `cfg.model` on the pairs (obs_train (N, 201), act_train
-    (N, 25), teacher_train (N,)), validated on `data`'s validation pairs.
+    """The training loop: the student of `cfg.model` on the samples `train_set` (teachers
+    `teacher_train` (N,) of its pairs, read only with `sampling = "per_teacher"`), validated on
+    `val_set`.
 
     Args:
+        n_teachers: the dataset's teachers (for the student file's record and the plot's title).
         run: the run folder (gets `metrics.jsonl`, `checkpoints/`, `student.npz`, `loss.png`), or
             None: in memory, nothing written, no checkpoint.
         resume: continue from the newest readable checkpoint of `run` (from step 0 if none).
@@ -518,9 +620,6 @@ def _fit(
 
     from morphdistill.controllers import get_flat, make_model, save_controller
 
-    train_set = StudentData(cfg.model, obs_train, act_train)
-    val_idx = validation_subset(len(data.obs_val), cfg.val_samples, cfg.seed)
-    val_set = StudentData(cfg.model, data.obs_val[val_idx], data.act_val[val_idx])
     if len(train_set) == 0:
         raise TrainError(f"the training set has no {cfg.model} samples (no active voxel seen)")
 
@@ -631,7 +730,7 @@ def _fit(
     meta = {
         "source": "distill",
         "teachers": cfg.teachers,
-        "n_teachers": len(data.teachers),
+        "n_teachers": n_teachers,
         "steps": step,
         "val_loss": val_loss,
         "seed": cfg.seed,
@@ -639,7 +738,7 @@ def _fit(
     if run is None:
         return TrainResult(None, step, val_loss, params)
     student = save_controller(run / STUDENT_FILE, cfg.model, params, meta)
-    title = f"{cfg.model} student, {len(data.teachers)} teachers"
+    title = f"{cfg.model} student, {n_teachers} teachers"
     plot_losses(metrics, run / LOSS_PNG, title=title)
     return TrainResult(student, step, val_loss, params)
 
