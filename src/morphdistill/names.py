@@ -21,6 +21,8 @@ __all__ = [
     "RUN_PRESETS",
     "STUDY_PRESETS",
     "TASKS",
+    "WIDE_KIND",
+    "is_controller_kind",
 ]
 
 # Tasks by their short names (`sim.tasks` holds the versioned specs and the aliases).
@@ -39,6 +41,20 @@ EXECUTORS = ("serial", "process", "dask")
 # FC variants (`global_fc_w512_d2`) are built from a pattern, not listed.
 CONTROLLER_KINDS = ("global_fc", "global_tx", "modular_fc")
 DEFAULT_CONTROLLER = "global_fc"
+# a wider / deeper Global FC (`controllers.models.GlobalMLP`): width 1-9999, depth 1-8
+WIDE_KIND = r"^global_fc_w([1-9]\d{0,3})_d([1-8])$"
+
+
+def is_controller_kind(kind: object) -> bool:
+    """A kind a controller file may hold: one of CONTROLLER_KINDS or a WIDE_KIND name."""
+    import re
+
+    return isinstance(kind, str) and (kind in CONTROLLER_KINDS or bool(re.match(WIDE_KIND, kind)))
+
+
+# Where students and TD3 train (`--device`): auto is cuda when torch sees a GPU, else cpu.
+DEVICES = ("cpu", "cuda", "auto")
+DEFAULT_DEVICE = "cpu"
 
 # Budgets of the run commands (explore, evolve, distill, train-td3) and of the studies.
 RUN_PRESETS = ("smoke", "demo", "paper")

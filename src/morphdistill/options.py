@@ -14,7 +14,14 @@ import dataclasses
 from typing import Any
 
 from morphdistill import validation as V
-from morphdistill.names import DEFAULT_TASK, EXECUTORS, RUN_PRESETS, TASKS
+from morphdistill.names import (
+    DEFAULT_DEVICE,
+    DEFAULT_TASK,
+    DEVICES,
+    EXECUTORS,
+    RUN_PRESETS,
+    TASKS,
+)
 
 
 def _specs() -> dict[str, dict[str, Any]]:
@@ -88,6 +95,13 @@ def _specs() -> dict[str, dict[str, Any]]:
             "metavar": "SECONDS",
             "help": "seconds per work item before a worker counts as hung (process, dask; "
             "default: none)",
+        },
+        "device": {
+            "default": None,
+            "choices": DEVICES,
+            "help": f"where the networks train: {', '.join(DEVICES)} (default {DEFAULT_DEVICE}; "
+            "auto: cuda when torch sees a GPU); cuda without one is refused before anything is "
+            "written",
         },
         "no_progress": {"action": "store_true", "help": "no progress bar"},
         "out": {"default": None, "metavar": "RUN", "help": "new run folder"},

@@ -512,6 +512,18 @@ def check_choice(error: type[Exception], name: str, value: Any, known: Sequence[
         raise error(f"unknown {name} {value!r}; known: {', '.join(known)}")
 
 
+def resolve_device(name: str, error: type[Exception] = UsageError) -> str:
+    """`auto` -> cuda when torch sees a GPU, else cpu; `cuda` without a GPU raises `error`
+    (one line, with the fix)."""
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise error("device = cuda but torch sees no GPU; use --device cpu or auto")
+    return name
+
+
 def read_toml(path: str | Path, error: type[Exception] = UsageError) -> dict[str, Any]:
     """A user's TOML file of config keys (`--config FILE.toml`), read the same way by every command.
 

@@ -173,22 +173,24 @@ def _measure(run, limit_mb: int, model: str) -> dict:
 )
 @pytest.mark.parametrize("model", ["global_fc", "modular_fc"])
 def test_streamed_memory_is_bounded(tmp_path, model):
-    """A 64 MiB dataset (written by the project's writer) with a 16 MiB limit: the streaming
+    """A 96 MiB dataset (written by the project's writer) with a 32 MiB limit: the streaming
     loop's peak allocation (numpy arrays and Python objects, tracemalloc) stays under the limit
-    and its resident peak grows by under twice it (torch's and HDF5's own buffers, which
+    and its resident peak grows by well under the dataset (torch's and HDF5's own buffers, which
     tracemalloc does not see, included), where the in-memory one's grow by the dataset."""
     stream_run, mem_run = tmp_path / "streamed", tmp_path / "memory"
     stream_run.mkdir()
-    pairs_each = 9_300  # 4 teachers: 37,200 pairs, 64.1 MiB
+    pairs_each = 14_000  # 4 teachers: 56,000 pairs, 96.6 MiB
     synthetic_dataset(stream_run / T.DATASET_FILE, pairs_each=pairs_each)
     shutil.copytree(stream_run, mem_run)
     size = 4 * pairs_each * PAIR_BYTES
-    assert size > 64 * 2**20
-    streamed = _measure(stream_run, 16, model)
+    assert size > 96 * 2**20
+    streamed = _measure(stream_run, 32, model)
     in_memory = _measure(mem_run, 4096, model)
-    # what stays: a batch, the 512 validation pairs and one validation chunk (2,048 samples:
-    # about 15 MB of local views for Modular FC, as loaded), not the dataset
-    assert streamed["peak"] < 16 * 2**20, streamed
+    # what stays: the pairs read ahead (4,096 samples'), the 512 validation pairs and one
+    # validation chunk (2,048 samples: about 15 MB of local views for Modular FC, as loaded)
+    assert streamed["peak"] < 32 * 2**20, streamed
     assert in_memory["peak"] > size, in_memory  # the test can tell the two apart
-    assert streamed["rss"] < 32 * 2**20, streamed
-    assert in_memory["rss"] > 0.9 * size, in_memory
+    # resident sizes depend on the machine's other work (pages reclaimed, allocator caches):
+    # loose bounds, the allocation bounds above are the exact ones
+    assert streamed["rss"] < 0.6 * size, streamed
+    assert in_memory["rss"] > 0.8 * size, in_memory

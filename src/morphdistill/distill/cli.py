@@ -61,12 +61,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "tables [recipe.NAME] of presets/distill.toml)",
     )
     p.add_argument("--dtype", default=None, choices=("float64", "float32"))
-    p.add_argument(
-        "--device",
-        default=None,
-        choices=("auto", "cpu", "cuda"),
-        help="where the student trains: cpu (default), cuda or auto; checked before anything "
-        "is written, and may change on --resume (as may --torch-threads)",
+    options.add(
+        p,
+        "device",
+        device={
+            "help": "where the student trains: cpu (default), cuda or auto; checked before "
+            "anything is written, and may change on --resume (as may --torch-threads)"
+        },
     )
     p.add_argument("--loss", default=None, choices=("all", "actuators"))
     p.add_argument("--sampling", default=None, choices=("pooled", "per_teacher"))

@@ -16,12 +16,18 @@ from morphdistill.configs import (
     to_json,
 )
 from morphdistill.errors import MorphdistillError
-from morphdistill.names import BACKENDS, DEFAULT_BACKEND, DEFAULT_CONTROLLER, DEFAULT_RECIPE
+from morphdistill.names import (
+    BACKENDS,
+    DEFAULT_BACKEND,
+    DEFAULT_CONTROLLER,
+    DEFAULT_DEVICE,
+    DEFAULT_RECIPE,
+    DEVICES,
+)
 from morphdistill.names import CONTROLLER_KINDS as MODELS
 
 # Beside MODELS: wider / deeper Global FC students, global_fc_w{width}_d{depth} (see models.py).
 DTYPES = ("float64", "float32")
-DEVICES = ("cpu", "cuda", "auto")
 LOSSES = ("all", "actuators")
 SAMPLINGS = ("pooled", "per_teacher")
 
@@ -113,7 +119,7 @@ class DistillConfig:
     ratio_offset: float = -10.0
     recipe: str = DEFAULT_RECIPE
     dtype: str = "float64"
-    device: str = "cpu"
+    device: str = DEFAULT_DEVICE
     loss: str = "all"
     sampling: str = "pooled"
     dagger_iters: int = 0

@@ -436,10 +436,10 @@ class StreamedData:
 
     The same samples in the same order as `StudentData(kind, obs, act)` of the split's pairs
     (followed by the pairs `tail`, in memory: DAgger's), so a batch of sample indices gives the
-    same arrays bit for bit. Memory: the batch being read, and for the modular student the first
-    voxel row of each pair (8 bytes a pair, from one pass over the file at start), not the pairs.
-    Each batch reads its distinct pairs in increasing order (what HDF5 reads fastest) and puts
-    them back in the batch's order.
+    same arrays bit for bit. Memory: the pairs read ahead (`read_ahead`: the next batches'), and
+    for the modular student the first voxel row of each pair (8 bytes a pair, from one pass over
+    the file at start), not the pairs. Reads take the distinct pairs in increasing order (what
+    HDF5 reads fastest) and put them back in the batch's order.
 
     Args:
         kind: the student (`StudentData`).
@@ -476,6 +476,7 @@ class StreamedData:
         self.tail_act = np.asarray(t_act, np.float64)
         self.n_pairs = self.n_file + len(self.tail_obs)
         self._last: tuple[bytes, np.ndarray, np.ndarray] | None = None
+        self._ahead: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if self.kind == "modular_fc":
             # starts[p]: the first voxel row of pair p (its active cells in reading order)
             self.starts = np.zeros(self.n_pairs + 1, np.int64)
@@ -497,12 +498,40 @@ class StreamedData:
         if f is not None:
             f.close()
 
+    def pair_of(self, idx: np.ndarray) -> np.ndarray:
+        """The pair index of each sample `idx`."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if self.kind != "modular_fc":
+            return idx
+        return np.searchsorted(self.starts, idx, side="right") - 1
+
+    def read_ahead(self, idx: np.ndarray) -> None:
+        """Read the pairs of the samples `idx` (the next batches', any shape) in one pass over
+        the file and keep them until the next call: one HDF5 selection for many batches costs
+        about what one for a batch costs."""
+        self._ahead = None
+        uniq = np.unique(self.pair_of(np.ravel(idx)))
+        self._ahead = (uniq, *self._read(uniq))
+
     def pairs(self, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(obs (B, 201), act (B, 25)) float64 of pair indices `pair` (any order, repeats)."""
         pair = np.asarray(pair, dtype=np.int64)
         key = pair.tobytes()
         if self._last is not None and self._last[0] == key:  # the mask of the batch just read
             return self._last[1], self._last[2]
+        obs, act = None, None
+        if self._ahead is not None:  # served from the pairs read ahead, if it holds them all
+            ids, a_obs, a_act = self._ahead
+            at = np.minimum(np.searchsorted(ids, pair), len(ids) - 1)
+            if len(ids) and np.array_equal(ids[at], pair):
+                obs, act = a_obs[at], a_act[at]
+        if obs is None:
+            obs, act = self._read(pair)
+        self._last = (key, obs, act)
+        return obs, act
+
+    def _read(self, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`pairs` from the file (and the tail), without the caches."""
         obs = np.empty((len(pair), OBS_SIZE))
         act = np.empty((len(pair), ACT_SIZE))
         disk = pair < self.n_file
@@ -516,7 +545,6 @@ class StreamedData:
         if not disk.all():
             obs[~disk] = self.tail_obs[pair[~disk] - self.n_file]
             act[~disk] = self.tail_act[pair[~disk] - self.n_file]
-        self._last = (key, obs, act)
         return obs, act
 
     def batch(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -525,7 +553,7 @@ class StreamedData:
         if self.kind != "modular_fc":
             obs, act = self.pairs(idx)
             return (obs if self.kind == "global_fc" else to_tokens(obs)), act
-        pair = np.searchsorted(self.starts, idx, side="right") - 1
+        pair = self.pair_of(idx)
         obs, act = self.pairs(pair)
         # the k-th active cell of its pair (reading order): where the running count passes k
         k = idx - self.starts[pair]

@@ -58,6 +58,9 @@ DATASET_FILE = "dataset.h5"
 CKPT_FORMAT = "morphdistill.distill.checkpoint/1"
 _CKPT = re.compile(r"^ckpt-(\d{9})\.pt$")
 _EVAL_CHUNK = 2048  # validation samples per forward pass (bounds the transformer's memory)
+# streamed: the samples whose pairs are read in one pass (7.4 MB of float64 pairs): one HDF5
+# selection per batch of 128 costs several times a float64 Global FC step
+READ_AHEAD_ROWS = 4096
 
 
 class TrainError(MorphdistillError, ValueError):
@@ -106,13 +109,9 @@ def mse_over(model, data: StudentData, dtype=None, device=None, predict=None) ->
 
 def resolve_device(name: str) -> str:
     """`auto` -> cuda when torch sees a GPU, else cpu; `cuda` without a GPU raises TrainError."""
-    import torch
+    from morphdistill.validation import resolve_device as resolve
 
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda" and not torch.cuda.is_available():
-        raise TrainError("device = cuda but torch sees no GPU; use --device cpu or auto")
-    return name
+    return resolve(name, TrainError)
 
 
 def torch_dtype(name: str):
@@ -140,6 +139,7 @@ class _Batches:
         self.dtype = torch_dtype(cfg.dtype)
         self.legacy = cfg.dtype == "float64" and self.device == "cpu"
         self.stream = getattr(data, "streamed", False)
+        self._ahead = 0  # streamed: batches left of those read ahead
         self.tensors, self.rows, self.mask = None, None, None
         self.layers = None  # (weight, bias) of each layer when `backward` uses `mlp_backward`
         self.tx = None  # the transformer's tensors when `backward` uses `tx_backward`
@@ -171,6 +171,17 @@ class _Batches:
             who, self.counts = np.unique(teacher, return_counts=True)
             self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
             self.each = max(1, cfg.batch_size // len(who))
+
+    def read_ahead(self, block: np.ndarray) -> None:
+        """Streamed: before the first of each `READ_AHEAD_ROWS // batch_size` batches of `block`
+        (the batches still to come, (K, batch)), read their pairs from the file in one pass."""
+        if not self.stream:
+            return
+        if self._ahead == 0:
+            group = block[: max(1, READ_AHEAD_ROWS // self.cfg.batch_size)]
+            self.data.read_ahead(group)
+            self._ahead = len(group)
+        self._ahead -= 1
 
     def indices(self, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
         """One batch's sample indices, or with `count` the next `count` batches' (count, batch)
@@ -679,6 +690,7 @@ def _fit(
         if len(block) == 0:  # the batches up to the next checkpoint at once (the same stream)
             ahead = min(cfg.steps, (step // cfg.checkpoint_every + 1) * cfg.checkpoint_every)
             block = batches.indices(rng, ahead - step)
+        batches.read_ahead(block)
         idx, block = block[0], block[1:]
         if cfg.lr_decay_steps:
             optimizer.param_groups[0]["lr"] = learning_rate(cfg, step)
