@@ -139,7 +139,14 @@ def _study_options(p: argparse.ArgumentParser) -> None:
         "preset",
         "seed",
         *options.EXECUTOR,
+        "device",
         preset={"choices": STUDY_PRESETS, "help": "budget (default smoke)"},
+        device={
+            "help": "where every student and TD3 run trains: cpu (default), cuda or auto (cuda "
+            "when torch sees a GPU); recorded in RUN/config.json. cuda needs a GPU here, or with "
+            "--parallel-stages workers that declare one (`dask worker --resources GPU=1`), which "
+            "then take the training stages"
+        },
     )
     p.add_argument(
         "--map",
@@ -200,7 +207,7 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
     }
     if args.resume:
         reject_options_with_resume(
-            args, ("task", "preset", "seed", "map"), "--executor/--workers/--address"
+            args, ("task", "preset", "seed", "map", "device"), "--executor/--workers/--address"
         )
         if kind == "study" and args.name is not None:
             raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
@@ -217,6 +224,7 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
             executor=ex,
             map_run=args.map,
             parallel_stages=args.parallel_stages,
+            device=args.device or "cpu",
         )
         root = args.out
     print(f"{root}: done; `morphdistill report {root}` writes the page")

@@ -130,7 +130,7 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
         from morphdistill.rl import TD3Config, load_config, resume_td3, run_td3
 
         if cx._fresh(folder):
-            cfg = load_config(TD3Config, preset, None, ov)
+            cfg = load_config(TD3Config, preset, None, {"device": cx.device, **ov})
             res = run_td3(folder, task=cx.task, bodies=list(bodies), cfg=cfg, progress=False)
         else:
             res = resume_td3(folder, progress=False)
@@ -152,6 +152,7 @@ def _td3_stage(ctx: Context, folder: Path, bodies: tuple[str, ...], r: int) -> S
             f"morphdistill train-td3 --task {ctx.task} {flags} --preset {preset} {extra} "
             f"--out {ctx.rel(folder)}",
         ),
+        trains=True,
     )
 
 
@@ -222,6 +223,7 @@ def stages(ctx: Context) -> list[Stage]:
                 cost=S.student_cost(ctx, ov, len(BODIES)),
                 commands=cmd,
                 needs=champions,
+                trains=True,
             )
         )
     return out

@@ -53,6 +53,7 @@ STATS_FILE = "stats.json"
 COMMANDS_FILE = "commands.txt"
 PRESETS = STUDY_PRESETS
 STAGE_OVERHEAD = 2.0  # cost units (about CPU seconds) every stage pays: imports, files, pools
+GPU_RESOURCE = "GPU"  # the Dask worker resource a training stage asks for with --device cuda
 
 
 class StudyError(MorphdistillError, ValueError):
@@ -77,6 +78,9 @@ class Stage:
             for none. A run folder whose `part_of` stage finished before its work was split
             holds no record of the shares: the whole's record covers them (`run_studies`), and
             study.json lists the whole only.
+        trains: it trains a network (a student, TD3) on the run's `--device`: with `cuda` and
+            parallel stages it runs only on a Dask worker that declares the resource
+            `GPU_RESOURCE` (`dask worker --resources GPU=1`); every other stage runs anywhere.
     """
 
     name: str
@@ -85,6 +89,7 @@ class Stage:
     commands: tuple[str, ...] = ()
     needs: tuple[str, ...] = ()
     part_of: str = ""
+    trains: bool = False
 
 
 def stage_order(needs: Mapping[str, Sequence[str]]) -> list[str]:
@@ -212,6 +217,7 @@ class Context:
     executor_kw: dict[str, Any] = field(default_factory=dict)
     results: dict[str, Any] = field(default_factory=dict)
     external_map: Path | None = None  # an existing explore run used read-only instead of RUN/map
+    device: str = "cpu"  # where students and TD3 train (names.DEVICES; the run's --device)
     # what the cost plan has counted: teachers whose recordings a planned stage already pays for
     # (per recording settings), and the map's cells (experiments.plan)
     recorded: dict[str, int] = field(default_factory=dict)
@@ -359,7 +365,7 @@ class Context:
         ov = {k: v for k, v in overrides.items() if k not in ("assess_runs", "recipe")}
         if self._fresh(folder):
             # a named recipe (distill.toml) applies under the explicit keys
-            keys = {**ov, "assess_runs": overrides.get("assess_runs")}
+            keys = {"device": self.device, **ov, "assess_runs": overrides.get("assess_runs")}
             cfg = load_config(
                 DistillConfig, "paper", None, {**keys, "recipe": overrides.get("recipe")}
             )
@@ -578,6 +584,7 @@ def run_studies(
     stop_after: int | None = None,
     map_run: str | Path | None = None,
     parallel_stages: bool = False,
+    device: str = "cpu",
 ) -> Context:
     """Run (or continue) studies in the folder `root`.
 
@@ -595,6 +602,9 @@ def run_studies(
         parallel_stages: with the dask executor, run every stage as a task on a Dask worker, as
             soon as the stages it needs are done (`_run_on_dask`); the driver only schedules
             and records. The tables are the serial run's.
+        device: where every student and TD3 run trains: cpu, cuda or auto (`names.DEVICES`;
+            ignored with `resume`, which keeps the run's). Checked here unless `parallel_stages`
+            (then the workers train: a training stage asks for a `GPU_RESOURCE` worker).
 
     Raises:
         StudyError: a bad name or preset, a folder that holds a run, or one that holds none;
@@ -621,6 +631,7 @@ def run_studies(
         preset, task, seed = doc["preset"], doc["task"], int(doc["seed"])
         settings = doc["settings"]
         map_run = doc.get("map")
+        device = doc.get("device", "cpu")  # a run made before --device trained on the CPU
     else:
         settings = load_settings(preset)
         studies = list(studies or [])
@@ -648,11 +659,14 @@ def run_studies(
             "seed": seed,
             "settings": settings,
             "executor": executor,
+            "device": device,
             "versions": versions("study"),
         }
         if map_run is not None:
             doc["map"] = str(map_run)
+    _check_device(device, parallel_stages)
     ctx = Context(root, kind, tuple(studies), preset, task, seed, settings, executor)
+    ctx.device = device
     if map_run is not None:
         ctx.external_map = Path(map_run)
     stages = plan(ctx)  # before anything is written: a study's stages() may check its inputs
@@ -726,6 +740,17 @@ def run_studies(
     return ctx
 
 
+def _check_device(device: str, parallel_stages: bool) -> None:
+    """A device name the run can use: cuda needs a GPU here unless the workers train."""
+    from morphdistill.names import DEVICES
+    from morphdistill.validation import resolve_device
+
+    if device not in DEVICES:
+        raise StudyError(f"--device must be one of {', '.join(DEVICES)}; got {device!r}")
+    if not parallel_stages:
+        resolve_device(device, StudyError)
+
+
 def _run_serially(
     ctx: Context,
     stages: list[Stage],
@@ -782,6 +807,7 @@ def _stage_task(spec: dict[str, Any], name: str, results: dict[str, Any]) -> tup
         {"executor": "serial"},
         dict(results),
     )
+    ctx.device = spec["device"]
     if spec["map"] is not None:
         ctx.external_map = Path(spec["map"])
     stage = next((s for s in plan(ctx) if s.name == name), None)
@@ -805,7 +831,9 @@ def _run_on_dask(
 
     A stage that fails stops new submissions; the stages already running are waited for and
     recorded, then its error is raised. Workers must have one thread each: stages share nothing
-    but their folders, and two in one process would share its plotting and torch state.
+    but their folders, and two in one process would share its plotting and torch state. With
+    `ctx.device` cuda a stage that `trains` asks for the worker resource `GPU_RESOURCE` (Dask's
+    `resources=`), so only a worker that declares it runs it; the others run anywhere.
 
     Raises:
         StudyError: workers with several threads, a lost scheduler, a failed stage (a library
@@ -821,6 +849,7 @@ def _run_on_dask(
         "seed": ctx.seed,
         "settings": ctx.all_settings,
         "map": None if ctx.external_map is None else str(ctx.external_map.resolve()),
+        "device": ctx.device,
     }
     costs = {s.name: s.cost + STAGE_OVERHEAD for s in stages}
     priority = remaining_path(costs, {s.name: s.needs for s in stages})
@@ -838,6 +867,21 @@ def _run_on_dask(
                 f"parallel stages need Dask workers of one thread each (`dask worker --nthreads "
                 f"1`); {where} has {len(many)} with more: {sorted(many.values())}"
             )
+        gpu = {GPU_RESOURCE: 1} if ctx.device == "cuda" else None  # `auto` runs anywhere
+        if (
+            gpu
+            and threads
+            and not any(
+                info.get("resources", {}).get(GPU_RESOURCE)
+                for info in client.scheduler_info().get("workers", {}).values()
+            )
+        ):
+            raise StudyError(
+                f"--device cuda with --parallel-stages: the students and TD3 runs wait for a "
+                f"worker with a GPU, and none of the {len(threads)} workers at {where} declares "
+                f"one; start GPU workers with `dask worker ADDRESS --nthreads 1 --resources "
+                f"{GPU_RESOURCE}=1`, or give --device cpu / auto"
+            )
         running: dict[Any, str] = {}
         submitted: set[str] = set(done)
         error: BaseException | None = None
@@ -854,6 +898,7 @@ def _run_on_dask(
                         key=f"stage-{s.name}-{uuid.uuid4().hex[:8]}",
                         pure=False,
                         priority=priority[s.name],
+                        resources=gpu if s.trains else None,
                     )
                     running[fut] = s.name
                     submitted.add(s.name)

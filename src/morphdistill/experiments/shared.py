@@ -178,6 +178,7 @@ def student_stage(
         cost=cost,
         commands=(f"{cmd[0]} --recordings {ctx.rel(store)}", cmd[1]),
         needs=("map",),
+        trains=True,
     )
 
 

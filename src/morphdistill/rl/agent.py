@@ -33,7 +33,9 @@ def sb3_seed(seed: int) -> int:
 
 
 def build_model(env, cfg: TD3Config) -> TD3:
-    """SB3 TD3 on `env` (a BodiesVecEnv) with the config's hyper-parameters, on the CPU."""
+    """SB3 TD3 on `env` (a BodiesVecEnv) with the config's hyper-parameters, on `cfg.device`."""
+    from morphdistill.validation import resolve_device
+
     noise = NormalActionNoise(
         mean=np.zeros(N_CELLS), sigma=np.full(N_CELLS, float(cfg.exploration_noise))
     )
@@ -57,7 +59,7 @@ def build_model(env, cfg: TD3Config) -> TD3:
             "activation_fn": nn.ReLU,
         },
         seed=sb3_seed(cfg.seed),
-        device="cpu",
+        device=resolve_device(cfg.device),
         verbose=0,
     )
 

@@ -18,6 +18,7 @@ _RUN_OPTIONS = (
     "learning_starts",
     "max_decisions",
     "backend",
+    "device",
 )
 
 
@@ -68,7 +69,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="random-action transitions before learning (CleanRL 25,000)",
     )
-    options.add(p, "max_decisions", "backend", *options.RUN)
+    options.add(p, "max_decisions", "backend", "device", *options.RUN)
     p.set_defaults(func=_train_td3)
 
     q = sub.add_parser(

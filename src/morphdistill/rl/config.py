@@ -14,7 +14,7 @@ from morphdistill.configs import (
     to_json,
 )
 from morphdistill.errors import MorphdistillError
-from morphdistill.names import BACKENDS, DEFAULT_BACKEND
+from morphdistill.names import BACKENDS, DEFAULT_BACKEND, DEFAULT_DEVICE, DEVICES
 
 BUDGETS = ("per_body", "total")
 
@@ -61,6 +61,8 @@ class TD3Config:
             the evaluations.
         backend: physics backend (`engine` default; `evogym` is the reference, slower, and its
             checkpoints cannot hold the episodes in progress).
+        device: where the networks train: cpu (default), cuda, or auto (cuda when torch sees a
+            GPU). The last bits of a float reduction can differ across devices.
     """
 
     steps: int = 1_000_000
@@ -85,6 +87,7 @@ class TD3Config:
     torch_threads: int = 1
     seed: int = 0
     backend: str = DEFAULT_BACKEND
+    device: str = DEFAULT_DEVICE
     # a user's file may hold its keys in a [td3] table; a config written before `budget` existed
     # counted its transitions over all bodies together: it reads as budget `total`
     PRESETS_FROM: ClassVar[PresetSource] = PresetSource(
@@ -133,6 +136,8 @@ class TD3Config:
                 raise TD3ConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
         if self.backend not in BACKENDS:
             raise TD3ConfigError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
+        if self.device not in DEVICES:
+            raise TD3ConfigError(f"device must be one of {', '.join(DEVICES)}; got {self.device!r}")
         if self.budget not in BUDGETS:
             raise TD3ConfigError(f"budget must be one of {', '.join(BUDGETS)}; got {self.budget!r}")
         from morphdistill import validation as V

@@ -56,6 +56,7 @@ from morphdistill.runs import (
     versions,
     write_config,
 )
+from morphdistill.validation import resolve_device
 
 log = logging.getLogger("morphdistill.rl")
 
@@ -207,8 +208,9 @@ def _save_checkpoint(run: Path, model, env, meta: dict[str, Any], keep: int) -> 
     return final
 
 
-def _read_checkpoint(path: Path, env) -> tuple[Any, dict, dict]:
-    """(SB3 model, state.npz arrays, header) of a checkpoint folder; TD3RunError if unreadable."""
+def _read_checkpoint(path: Path, env, device: str = "cpu") -> tuple[Any, dict, dict]:
+    """(SB3 model on `device`, state.npz arrays, header) of a checkpoint folder; TD3RunError if
+    unreadable."""
     import zipfile
 
     from stable_baselines3 import TD3
@@ -222,7 +224,7 @@ def _read_checkpoint(path: Path, env) -> tuple[Any, dict, dict]:
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise TD3RunError(f"checkpoint {path} is truncated or corrupt ({exc})") from None
     try:
-        model = TD3.load(path / "model.zip", env=env, device="cpu", force_reset=False)
+        model = TD3.load(path / "model.zip", env=env, device=device, force_reset=False)
     except Exception as exc:  # SB3 raises many kinds on a damaged archive (zip, pickle, torch)
         raise TD3RunError(
             f"checkpoint {path} is truncated or corrupt (model.zip: {type(exc).__name__}: {exc})"
@@ -265,7 +267,7 @@ def _restore(path: Path, env, model, members: dict, header: dict) -> bool:
     return physics
 
 
-def _load_checkpoint(run: Path, env) -> tuple[Any, dict, bool, Path] | None:
+def _load_checkpoint(run: Path, env, device: str = "cpu") -> tuple[Any, dict, bool, Path] | None:
     """(model, run meta, physics restored?, folder) of the newest good checkpoint, or None.
 
     One that does not load (a damaged model.zip or state.npz) or does not fit the run is named,
@@ -280,7 +282,7 @@ def _load_checkpoint(run: Path, env) -> tuple[Any, dict, bool, Path] | None:
     try:
         found = load_newest_checkpoint(
             [p for _, p in list_checkpoints(run)],
-            lambda path: (path, *_read_checkpoint(path, env)),
+            lambda path: (path, *_read_checkpoint(path, env, device)),
             error=TD3RunError,
             log=log,
             accept=accept,
@@ -421,7 +423,7 @@ def _train(run: Path, doc: dict, cfg: TD3Config, *, resume: bool, progress: bool
         max_decisions=cfg.max_decisions or None,
     )
     try:
-        found = _load_checkpoint(run, env) if resume else None
+        found = _load_checkpoint(run, env, resolve_device(cfg.device)) if resume else None
         metrics = run / METRICS_FILE
         if found is not None:
             model, meta, physics, path = found
@@ -551,6 +553,7 @@ def run_td3(
     if out.is_dir() and any(p.name != ".lock" for p in out.iterdir()):
         raise TD3RunError(f"--out {out}: expected a new or empty folder; it holds other files")
     check_buffer_memory(cfg)
+    resolve_device(cfg.device, TD3RunError)
     out.mkdir(parents=True, exist_ok=True)
     with run_lock(out):
         if (out / CONFIG_FILE).exists():
@@ -576,6 +579,7 @@ def resume_td3(run: str | Path, *, steps: int | None = None, progress: bool = Fa
     run = Path(run)
     doc, cfg = read_run(run)
     check_buffer_memory(cfg)
+    resolve_device(cfg.device, TD3RunError)
     with run_lock(run):
         if steps is not None and steps != cfg.steps:
             done = max((s for s, _ in list_checkpoints(run)), default=0)
