@@ -13,6 +13,8 @@ import re
 import torch
 from torch import nn
 
+from morphdistill.names import WIDE_KIND
+
 GLOBAL_OBS = 201  # 25 cells x 8 features + time
 TOKEN_FEATURES = 9  # 8 cell features + time
 LOCAL_OBS = 73  # 3x3 neighbourhood x 8 features + time
@@ -115,7 +117,7 @@ class GlobalMLP(nn.Module):
         return _squash(self.net(obs))
 
 
-_WIDE = re.compile(r"^global_fc_w([1-9]\d{0,3})_d([1-8])$")
+_WIDE = re.compile(WIDE_KIND)
 
 
 def parse_wide(kind: str) -> tuple[int, int] | None:

@@ -43,7 +43,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     sc.add_argument("name", metavar="NAME", help="a shipped controller, e.g. walker")
     sc.add_argument(
-        "--episodes", type=V.positive_int, default=3, help="noisy episodes per body (default 3)"
+        "--episodes",
+        type=V.int_range(1, 100),
+        default=3,
+        help="noisy episodes per body, 1-100 (default 3)",
     )
     options.add(sc, "seed", "max_decisions", "backend", *options.EXECUTOR, **options.EPISODES)
     sc.add_argument("--out", required=True, help="new folder for showcase.json and its GIFs")

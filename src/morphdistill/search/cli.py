@@ -124,7 +124,21 @@ def _overrides(args: argparse.Namespace, kind: str, cls: type) -> dict:
         args,
         bodies=tuple(args.body) if args.body else None,
         init_params=_init_params(args.init_params),
+        controller=_init_kind(args.init_params),
     )
+
+
+def _init_kind(spec: str | None) -> str | None:
+    """The kind of the controller every individual starts from: the run evolves that kind."""
+    if not spec:
+        return None
+    from morphdistill.controllers import ControllerFileError, load_controller
+    from morphdistill.errors import UsageError
+
+    try:
+        return load_controller(spec)[0]
+    except ControllerFileError as exc:
+        raise UsageError(f"--init-params: {exc}") from None
 
 
 def _init_params(spec: str | None) -> str | None:

@@ -17,7 +17,12 @@ from morphdistill.configs import (
     to_json,
 )
 from morphdistill.errors import MorphdistillError
-from morphdistill.names import DEFAULT_BACKEND, DEFAULT_CONTROLLER, DEFAULT_TASK
+from morphdistill.names import (
+    DEFAULT_BACKEND,
+    DEFAULT_CONTROLLER,
+    DEFAULT_TASK,
+    is_controller_kind,
+)
 
 JOINT = ("min", "mean", "max")
 
@@ -143,7 +148,11 @@ def _check_common(cfg: Any) -> None:
     V.check_int(err, "n_random", cfg.n_random, lo=0)
     V.check_float(err, "sigma", cfg.sigma, lo=0.0)
     V.check_choice(err, "backend", cfg.backend, V.BACKENDS)
-    V.check_choice(err, "controller", cfg.controller, V.CONTROLLERS)
+    if not is_controller_kind(cfg.controller):
+        raise err(
+            f"controller must be one of {', '.join(V.CONTROLLERS)} or global_fc_wW_dD; got "
+            f"{cfg.controller!r}"
+        )
     if not isinstance(cfg.task, str) or not cfg.task:
         raise ConfigError(f"task must be a task name (walker, bridgewalker); got {cfg.task!r}")
 
