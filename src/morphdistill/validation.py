@@ -220,6 +220,7 @@ LIMITS: dict[str, dict[str, float | tuple[float, float]]] = {
         "steps": 100_000_000,  # paper 100,000
         "batch_size": 1_000_000,  # paper 128
         "collect_block": 4096,
+        "stream_above_mb": 10**7,  # MiB (10 TB): above it every dataset streams anyway
         "lr": 10.0,
         "val_every": 100_000_000,
         "val_samples": 10_000_000,
