@@ -42,9 +42,12 @@ def load_controller(path: str | Path) -> tuple[str, np.ndarray, dict]:
             deflate stream, a `.npy` array, text, a pickle, an unknown kind, parameters of the
             wrong shape or with NaN/inf values; an unknown `pretrained:NAME`.
     """
-    from morphdistill.controllers.pretrained import resolve
+    from morphdistill.controllers.pretrained import PretrainedError, resolve
 
-    path = resolve(path)
+    try:
+        path = resolve(path)
+    except PretrainedError as exc:
+        raise ControllerFileError(str(exc)) from None
     if path.is_dir():
         raise ControllerFileError(
             f"cannot read controller file {path}: it is a folder; expected a .npz file"

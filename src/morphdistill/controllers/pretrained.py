@@ -15,8 +15,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from morphdistill.errors import MorphdistillError
+
 PREFIX = "pretrained:"
 CARDS_FILE = "cards.json"
+
+
+class PretrainedError(MorphdistillError, ValueError):
+    """An unknown `pretrained:NAME` (one line naming the shipped ones)."""
 
 
 def _folder() -> Path:
@@ -44,14 +50,12 @@ def path_of(name: str) -> Path:
     """The file of pretrained controller `name`.
 
     Raises:
-        ControllerFileError: an unknown name (one line naming the ones that exist).
+        PretrainedError: an unknown name (one line naming the ones that exist).
     """
-    from morphdistill.controllers.io import ControllerFileError
-
     known = cards()
     if name not in known:
         have = ", ".join(PREFIX + n for n in sorted(known)) or "none"
-        raise ControllerFileError(f"unknown pretrained controller {PREFIX}{name}; known: {have}")
+        raise PretrainedError(f"unknown pretrained controller {PREFIX}{name}; known: {have}")
     return _folder() / str(known[name]["file"])
 
 

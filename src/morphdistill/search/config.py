@@ -150,8 +150,8 @@ def _check_common(cfg: Any) -> None:
     V.check_choice(err, "backend", cfg.backend, V.BACKENDS)
     if not is_controller_kind(cfg.controller):
         raise err(
-            f"controller must be one of {', '.join(V.CONTROLLERS)} or global_fc_wW_dD; got "
-            f"{cfg.controller!r}"
+            f"unknown controller {cfg.controller!r}; known: {', '.join(V.CONTROLLERS)} and "
+            "global_fc_wW_dD (a wider Global FC)"
         )
     if not isinstance(cfg.task, str) or not cfg.task:
         raise ConfigError(f"task must be a task name (walker, bridgewalker); got {cfg.task!r}")

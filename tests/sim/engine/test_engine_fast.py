@@ -193,7 +193,10 @@ def test_evaluate_pinned(task):
     bodies = [named_body("biped"), named_body("triped"), random_body(rng)]
     params = np.stack([init_params("global_fc", rng) for _ in bodies])
     res = evaluate(task, bodies, params, repeats=2, seed=5, max_decisions=30)
-    assert res.returns.ravel().tolist() == PINNED_EVALUATE[task]
+    # Pinned on an earlier machine; on another kind of CPU the last bits of vectorised math
+    # differ (docs/design.md, "Determinism": measured here at 1e-15), so the pin holds to 1e-12;
+    # bit-for-bit equality of the paths on one machine: test_rollout_fast_path_equals_python_path.
+    np.testing.assert_allclose(res.returns.ravel(), PINNED_EVALUATE[task], rtol=1e-12, atol=0)
     assert res.env_steps == 900
 
 
