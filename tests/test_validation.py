@@ -56,9 +56,14 @@ def fake_eval(task, bodies, params, *, kind, repeats, seed, executor=None, **kw)
 @pytest.fixture
 def small_params(monkeypatch):
     """12-weight controllers: the searchers do not care how many (no torch, no simulator)."""
+    import morphdistill.search.afpo as af  # imported first: it binds the real one, then patched
     import morphdistill.search.map_elites as me
 
-    monkeypatch.setattr(me, "default_init_params", lambda kind: lambda rng: rng.normal(size=12))
+    def small(kind):
+        return lambda rng: rng.normal(size=12)
+
+    monkeypatch.setattr(me, "default_init_params", small)
+    monkeypatch.setattr(af, "default_init_params", small)
 
 
 CFG = dict(task="walker", repeats=1, max_decisions=5, seed=3, checkpoint_every=1)
