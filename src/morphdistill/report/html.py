@@ -238,7 +238,8 @@ def build_report(runs: list[str | Path], out: str | Path, gifs: int = 3) -> Path
             body += _generic_section(run)
         if not body:
             body = "<p>nothing to show in this folder yet</p>"
-        sections.append(f"<h2>{html.escape(str(run))}</h2>{_playground(run)}{body}")
+        play = "" if (run / SHOWCASE_FILE).is_file() else _playground(run)  # no map to serve
+        sections.append(f"<h2>{html.escape(str(run))}</h2>{play}{body}")
     page = (
         f"<!doctype html><html><head><meta charset='utf-8'><title>morphdistill report"
         f"</title><style>{_CSS}</style></head><body><h1>morphdistill report</h1>"
