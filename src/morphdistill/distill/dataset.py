@@ -266,28 +266,18 @@ def load_dataset(path: str | Path) -> Dataset:
     Raises:
         DatasetError: missing, unreadable or not a morphdistill dataset (the message names it).
     """
-    import h5py
-
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"dataset file not found: {path}")
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != FORMAT:
-                raise DatasetError(f"{path} is not a {FORMAT} file")
-            return Dataset(
-                obs_train=f["obs_train"][()],
-                act_train=f["act_train"][()],
-                teacher_train=f["teacher_train"][()],
-                obs_val=f["obs_val"][()],
-                act_val=f["act_val"][()],
-                teacher_val=f["teacher_val"][()],
-                teachers=_read_teachers(f),
-                teacher_returns=f["teachers"]["returns"][()],
-                attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()},
-            )
-    except (OSError, KeyError) as exc:
-        raise DatasetError(f"cannot read dataset {path}: {exc}") from None
+    with _open(path) as f:
+        return Dataset(
+            obs_train=f["obs_train"][()],
+            act_train=f["act_train"][()],
+            teacher_train=f["teacher_train"][()],
+            obs_val=f["obs_val"][()],
+            act_val=f["act_val"][()],
+            teacher_val=f["teacher_val"][()],
+            teachers=_read_teachers(f),
+            teacher_returns=f["teachers"]["returns"][()],
+            attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()},
+        )
 
 
 # ---- views of the global pairs for each student -------------------------------------------------
@@ -423,11 +413,12 @@ def _open_file(path: str | Path) -> Any:
 
 @contextmanager
 def _open(path: str | Path):
-    """`_open_file` as a block; a missing member is a DatasetError naming the file."""
+    """`_open_file` as a block; a missing member or a failed read is a DatasetError naming the
+    file."""
     with _open_file(path) as f:
         try:
             yield f
-        except KeyError as exc:
+        except (OSError, KeyError) as exc:
             raise DatasetError(f"cannot read dataset {path}: {exc}") from None
 
 

@@ -733,7 +733,7 @@ def run_studies(
             _run_on_dask(ctx, stages, done, stop_after, finished)
         else:
             with ctx.shared_pool():
-                _run_serially(ctx, stages, done, stop_after, finished, root)
+                _run_serially(ctx, stages, done, stop_after, finished)
         if len(done) == n:
             took = _fmt_s(time.monotonic() - t_start)
             say(f"{root}: all {n} stages done in {took} by this process")
@@ -757,7 +757,6 @@ def _run_serially(
     done: dict[str, Any],
     stop_after: int | None,
     finished: Callable[[str, Any, float], None],
-    root: Path,
 ) -> None:
     """Run the stages not in `done` one after another in this process."""
     for stage in stages:
@@ -771,7 +770,7 @@ def _run_serially(
         except (StudyError, UsageError):
             raise  # already names the run and the fix
         except MorphdistillError as exc:  # a library's error about its input or its run
-            raise _stage_error(stage.name, exc, root) from None
+            raise _stage_error(stage.name, exc, ctx.root) from None
         finished(stage.name, result, time.monotonic() - t0)
 
 
