@@ -230,6 +230,9 @@ LIMITS: dict[str, dict[str, float | tuple[float, float]]] = {
         "dagger_iters": 100,
         "dagger_episodes": 10_000,
         "dagger_steps": 100_000_000,
+        "dagger_pairs": 10_000,
+        "augment": 100,  # a body has at most 25 x 4 one-voxel neighbours
+        "augment_episodes": 10_000,
         "lr_decay_steps": 100_000_000,
         "train_fraction": 1.0,
         "lr_final": 1.0,

@@ -30,6 +30,7 @@ from morphdistill.names import CONTROLLER_KINDS as MODELS
 DTYPES = ("float64", "float32")
 LOSSES = ("all", "actuators")
 SAMPLINGS = ("pooled", "per_teacher")
+DAGGER_BODIES = ("teachers", "between", "both")
 
 
 _WIDE = re.compile(r"^global_fc_w([1-9]\d{0,3})_d([1-8])$")
@@ -86,7 +87,15 @@ class DistillConfig:
         dagger_iters: DAgger rounds after the first training (0: none, the paper). Each round rolls
             the student out on every teacher's body, labels the visited observations with that
             teacher's noise-free action, adds them to the training pairs and trains on.
-        dagger_episodes: student episodes per teacher body per DAgger round.
+        dagger_episodes: student episodes per body per DAgger round.
+        dagger_bodies: the bodies of the DAgger rounds: teachers (each teacher's own, labelled by
+            it), between (the bodies on one-voxel paths between `dagger_pairs` random teacher
+            pairs, labelled by the closest teacher: `distill.augment`) or both.
+        dagger_pairs: teacher pairs whose paths give the "between" bodies.
+        augment: morphological augmentation (`distill.augment`): one-voxel neighbours per
+            teacher body recorded with that teacher's controller and trained on beside the
+            teachers' pairs (0: none, the paper).
+        augment_episodes: noisy episodes recorded per neighbour.
         dagger_steps: Adam steps per DAgger round (on the aggregated pairs).
         lr_decay_steps: 0 (the paper: a constant learning rate) or the number of Adam steps over
             which the learning rate falls from `lr` to `lr * lr_final` along a half cosine; it
@@ -125,6 +134,10 @@ class DistillConfig:
     dagger_iters: int = 0
     dagger_episodes: int = 10
     dagger_steps: int = 20_000
+    dagger_bodies: str = "teachers"
+    dagger_pairs: int = 30
+    augment: int = 0
+    augment_episodes: int = 5
     lr_decay_steps: int = 0
     lr_final: float = 0.01
     stream_above_mb: int = 1024
@@ -143,15 +156,16 @@ class DistillConfig:
             ("device", DEVICES),
             ("loss", LOSSES),
             ("sampling", SAMPLINGS),
+            ("dagger_bodies", DAGGER_BODIES),
         ):
             if getattr(self, name) not in choices:
                 raise DistillConfigError(
                     f"{name} must be one of {', '.join(choices)}; got {getattr(self, name)!r}"
                 )
-        for name in ("dagger_iters", "stream_above_mb"):
+        for name in ("dagger_iters", "stream_above_mb", "augment"):
             if getattr(self, name) < 0:
                 raise DistillConfigError(f"{name} must be >= 0; got {getattr(self, name)}")
-        for name in ("dagger_episodes", "dagger_steps"):
+        for name in ("dagger_episodes", "dagger_steps", "dagger_pairs", "augment_episodes"):
             if getattr(self, name) < 1:
                 raise DistillConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
         if self.sampling == "per_teacher" and self.model == "modular_fc":

@@ -4,10 +4,13 @@ Behaviour cloning trains the student on the states its teachers visit; a student
 drifts to states no teacher showed it, where it errs more (compounding error). DAgger rounds fix
 that: after the first training (`cfg.steps`, the paper's recipe), each round r = 1..`dagger_iters`
 
-1. rolls the current student out on every teacher's body, `dagger_episodes` noisy episodes each
-   (noise stream SeedSequence(seed, (7, r))),
-2. labels every observation the student saw with that body's teacher's noise-free action
-   (`label`: the teacher's Global FC on the recorded noisy observation),
+1. rolls the current student out on the round's bodies, `dagger_episodes` noisy episodes each
+   (noise stream SeedSequence(seed, (7, r))): every teacher's body (`dagger_bodies` =
+   "teachers"), the bodies between teacher pairs (`"between"`, `distill.augment.between_bodies`)
+   or both,
+2. labels every observation the student saw with the noise-free action of that body's teacher
+   (the closest teacher for a body between teachers; `label`: the teacher's Global FC on the
+   recorded noisy observation),
 3. adds these pairs to the training pairs (all rounds so far, aggregated) and
 4. trains on for `dagger_steps` Adam steps (same optimizer, same batch generator).
 
@@ -47,6 +50,20 @@ def label(teacher_params: np.ndarray, teacher: np.ndarray, obs: np.ndarray) -> n
     return global_fc_forward(np.asarray(teacher_params, np.float64)[teacher], obs)
 
 
+def round_bodies(teachers: Any, cfg: DistillConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The bodies every DAgger round rolls the student out on and the teacher that labels each:
+    (bodies (M, 5, 5), labeller (M,) index into the teachers), after `cfg.dagger_bodies`."""
+    from morphdistill.distill.augment import between_bodies
+
+    own = (np.asarray(teachers.bodies, np.int8), np.arange(len(teachers), dtype=np.int64))
+    if cfg.dagger_bodies == "teachers":
+        return own
+    far = between_bodies(teachers, cfg.dagger_pairs, cfg.seed)
+    if cfg.dagger_bodies == "between":
+        return far
+    return np.concatenate([own[0], far[0]]), np.concatenate([own[1], far[1]])
+
+
 def collect_round(
     task: str,
     teachers: Any,
@@ -56,13 +73,14 @@ def collect_round(
     r: int,
     executor: Any = None,
 ) -> dict[str, np.ndarray]:
-    """Roll the student out on every teacher's body and label its observations (one round)."""
+    """Roll the student out on the round's bodies (`round_bodies`) and label its observations."""
     from morphdistill.evaluation import evaluate
 
-    n = len(teachers)
+    bodies, labeller = round_bodies(teachers, cfg)
+    n = len(bodies)
     res = evaluate(
         task,
-        teachers.bodies,
+        list(bodies),
         np.tile(np.asarray(student, np.float64), (n, 1)),
         kind=kind,
         repeats=cfg.dagger_episodes,
@@ -77,19 +95,22 @@ def collect_round(
             raise RuntimeError(
                 f"DAgger round {r}: the student's episodes on body {t} failed: {err}"
             )
-    obs, who, step = [], [], []
+    obs, body, step = [], [], []
     for t in range(n):
         for o, _ in res.transitions[t]:
             obs.append(o)
-            who.append(np.full(len(o), t, np.int32))
+            body.append(np.full(len(o), t, np.int32))
             step.append(np.arange(len(o), dtype=np.int32))
     obs_a = np.concatenate(obs)
-    who_a = np.concatenate(who)
+    body_a = np.concatenate(body)
+    who_a = labeller[body_a].astype(np.int32)
     return {
         "obs": obs_a,
         "act": label(teachers.params, who_a, obs_a),
         "teacher": who_a,
         "step": np.concatenate(step),
+        "body": body_a,
+        "bodies": np.asarray(bodies, np.int8),
         "returns": res.returns,
     }
 
@@ -102,9 +123,16 @@ def save_round(path: Path, arrays: dict[str, np.ndarray]) -> Path:
 
 
 def run_dagger(
-    run: str | Path, task: str, cfg: DistillConfig, *, resume: bool, executor: Any = None
+    run: str | Path,
+    task: str,
+    cfg: DistillConfig,
+    *,
+    resume: bool,
+    executor: Any = None,
+    extra: list | None = None,
 ):
     """Train (the paper's phase, `cfg.steps`), then `cfg.dagger_iters` DAgger rounds; resumable.
+    `extra`: files of pairs trained on from the start (the augmentation's), before the rounds'.
 
     Returns the final `TrainResult`.
     """
@@ -118,11 +146,12 @@ def run_dagger(
     )
 
     run = Path(run)
+    base = list(extra or [])
     teachers = load_teachers(run / DATASET_FILE)
     done = max(checkpoint_steps(run), default=0) if resume else 0
     result = None
     if done < cfg.steps or cfg.dagger_iters == 0:
-        result = train(run, cfg, resume=resume)
+        result = train(run, cfg, resume=resume, extra=base or None)
     for r in range(1, cfg.dagger_iters + 1):
         target = cfg.steps + r * cfg.dagger_steps
         path = round_path(run, r)
@@ -136,7 +165,7 @@ def run_dagger(
             except ControllerFileError:  # lost: rebuild it from the checkpoint
                 meta = {}
             if meta.get("steps") != before:  # the student of step `before`, from its checkpoint
-                prev = [round_path(run, k) for k in range(1, r)]
+                prev = base + [round_path(run, k) for k in range(1, r)]
                 train(run, dataclasses.replace(cfg, steps=before), resume=True, extra=prev)
                 kind, params, meta = load_controller(run / STUDENT_FILE)
             arrays = collect_round(task, teachers, kind, params, cfg, r, executor)
@@ -147,6 +176,6 @@ def run_dagger(
                 float(np.nanmean(arrays["returns"])),
             )
             save_round(path, arrays)
-        extra = [round_path(run, k) for k in range(1, r + 1)]
-        result = train(run, dataclasses.replace(cfg, steps=target), resume=True, extra=extra)
+        rounds = base + [round_path(run, k) for k in range(1, r + 1)]
+        result = train(run, dataclasses.replace(cfg, steps=target), resume=True, extra=rounds)
     return result

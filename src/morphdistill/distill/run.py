@@ -105,12 +105,20 @@ def _record(run: Path, doc: dict, cfg: DistillConfig, teachers, executor: Any) -
 
 
 def _train_run(run: Path, doc: dict, cfg: DistillConfig, *, resume: bool, executor: Any):
-    """Train the student; with `cfg.dagger_iters`, then the DAgger rounds (`distill.dagger`)."""
+    """Train the student; with `cfg.augment`, on the teachers' neighbours too (recorded once,
+    `distill.augment`); with `cfg.dagger_iters`, then the DAgger rounds (`distill.dagger`)."""
+    extra = None
+    if cfg.augment:
+        from morphdistill.distill.augment import record_augment
+        from morphdistill.distill.dataset import load_teachers
+
+        teachers = load_teachers(run / DATASET_FILE)
+        extra = [record_augment(run, doc["task"], teachers, cfg, executor)]
     if cfg.dagger_iters:
         from morphdistill.distill.dagger import run_dagger
 
-        return run_dagger(run, doc["task"], cfg, resume=resume, executor=executor)
-    return train(run, cfg, resume=resume)
+        return run_dagger(run, doc["task"], cfg, resume=resume, executor=executor, extra=extra)
+    return train(run, cfg, resume=resume, extra=extra)
 
 
 def _executor(spec: Any, workers: int | None, address: str | None) -> tuple[Any, bool]:
@@ -316,3 +324,22 @@ def fork_run(src: str | Path, out: str | Path, cfg: DistillConfig) -> Path:
     new = dict(doc, config=config_to_dict(cfg), versions=versions("distill"), dataset_from=str(src))
     write_config(out, new)
     return out
+
+
+def trained_bodies(run: str | Path) -> set[bytes]:
+    """The translation-free keys of every body whose pairs the student of `run` trained on: its
+    teachers' bodies, its augmentation's neighbours and its DAgger rounds' bodies."""
+    import numpy as np
+
+    from morphdistill.distill.augment import augment_path, body_keys
+    from morphdistill.distill.dagger import ROUND_DIR
+    from morphdistill.distill.dataset import load_teachers
+
+    run = Path(run)
+    keys = body_keys(load_teachers(run / DATASET_FILE).bodies)
+    for path in [augment_path(run), *sorted((run / ROUND_DIR).glob("round-*.npz"))]:
+        if path.is_file():
+            with np.load(path, allow_pickle=False) as f:
+                if "bodies" in f.files:
+                    keys |= body_keys(f["bodies"])
+    return keys

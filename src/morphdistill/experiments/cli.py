@@ -161,6 +161,14 @@ def _study_options(p: argparse.ArgumentParser) -> None:
         "that need nothing of each other at the same time, their episodes on that worker; the "
         "same tables as a serial run",
     )
+    p.add_argument(
+        "--remedies",
+        default=None,
+        metavar="R,S",
+        help="also distil full-map Global FC students with these recipes (presets/distill.toml: "
+        "e.g. wider, augment, dagger_between) and compare them side by side in the unseen and "
+        "scaling studies, on the same bodies, runs and seeds",
+    )
     options.add(p, "out", "resume", resume={"help": "continue the run in RUN"})
     p.add_argument(
         "--plan",
@@ -207,7 +215,9 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
     }
     if args.resume:
         reject_options_with_resume(
-            args, ("task", "preset", "seed", "map", "device"), "--executor/--workers/--address"
+            args,
+            ("task", "preset", "seed", "map", "device", "remedies"),
+            "--executor/--workers/--address",
         )
         if kind == "study" and args.name is not None:
             raise UsageError("study --resume RUN: drop NAME (the run knows its study)")
@@ -225,10 +235,16 @@ def _run_studies(args: argparse.Namespace, kind: str, names: list[str] | None) -
             map_run=args.map,
             parallel_stages=args.parallel_stages,
             device=args.device or "cpu",
+            remedies=_remedies(args),
         )
         root = args.out
     print(f"{root}: done; `morphdistill report {root}` writes the page")
     return 0
+
+
+def _remedies(args: argparse.Namespace) -> tuple[str, ...]:
+    """The recipe names of --remedies (none when it is not given)."""
+    return tuple(r.strip() for r in (args.remedies or "").split(",") if r.strip())
 
 
 def _print_plan(args: argparse.Namespace, kind: str, names: list[str] | None) -> int:
@@ -245,6 +261,7 @@ def _print_plan(args: argparse.Namespace, kind: str, names: list[str] | None) ->
         task=task,
         seed=0 if args.seed is None else args.seed,
         map_run=args.map,
+        remedies=_remedies(args),
     )
     print(format_plan(rows, preset, task, workers=args.workers))
     return 0

@@ -182,6 +182,31 @@ def order_stages(stages: Sequence[Stage]) -> list[Stage]:
     return [by_name[n] for n in stage_order({s.name: s.needs for s in stages})]
 
 
+REMEDY_SECTIONS = ("unseen", "scaling")  # the studies that take [<preset>.<study>.remedies]
+
+
+def with_remedies(
+    settings: dict[str, dict[str, Any]], remedies: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """`settings` with each named distillation recipe added as a remedy (`{"recipe": NAME}`) of
+    the studies in `REMEDY_SECTIONS`; a remedy the preset has already is kept as it is."""
+    from morphdistill.distill.config import recipes
+
+    known = recipes()
+    bad = [r for r in remedies if r not in known or r == "paper"]
+    if bad:
+        names = ", ".join(r for r in known if r != "paper")
+        raise StudyError(f"--remedies: unknown recipe(s) {', '.join(bad)}; known: {names}")
+    out = {k: dict(v) for k, v in settings.items()}
+    for section in REMEDY_SECTIONS:
+        if not remedies:
+            break
+        table = dict(out.get(section, {}))
+        table["remedies"] = {**{r: {"recipe": r} for r in remedies}, **table.get("remedies", {})}
+        out[section] = table
+    return out
+
+
 def load_settings(preset: str) -> dict[str, dict[str, Any]]:
     """The tables `[preset.*]` of the packaged presets/studies.toml."""
     if preset not in PRESETS:
@@ -585,6 +610,7 @@ def run_studies(
     map_run: str | Path | None = None,
     parallel_stages: bool = False,
     device: str = "cpu",
+    remedies: Sequence[str] = (),
 ) -> Context:
     """Run (or continue) studies in the folder `root`.
 
@@ -605,6 +631,9 @@ def run_studies(
         device: where every student and TD3 run trains: cpu, cuda or auto (`names.DEVICES`;
             ignored with `resume`, which keeps the run's). Checked here unless `parallel_stages`
             (then the workers train: a training stage asks for a `GPU_RESOURCE` worker).
+        remedies: distillation recipes (`presets/distill.toml`) whose full-map Global FC students
+            the unseen and scaling studies add beside the preset's (`with_remedies`; ignored
+            with `resume`).
 
     Raises:
         StudyError: a bad name or preset, a folder that holds a run, or one that holds none;
@@ -633,7 +662,7 @@ def run_studies(
         map_run = doc.get("map")
         device = doc.get("device", "cpu")  # a run made before --device trained on the CPU
     else:
-        settings = load_settings(preset)
+        settings = with_remedies(load_settings(preset), remedies)
         studies = list(studies or [])
         for s in studies:
             study_module(s)  # fails on an unknown or missing study before anything is written

@@ -86,9 +86,17 @@ def student_s(
     record = n_rec * cfg.episodes * episode_s(task, "global_fc", md)
     train = cfg.steps * train_step_s(cfg.model, cfg.dtype)
     if cfg.dagger_iters:
-        ep = cfg.dagger_episodes * n_teachers * episode_s(task, cfg.model, md)
+        # the bodies between teachers: about UNSEEN_PER_PAIR a pair (as the unseen study's)
+        bodies = {
+            "teachers": n_teachers,
+            "between": UNSEEN_PER_PAIR * cfg.dagger_pairs,
+            "both": n_teachers + UNSEEN_PER_PAIR * cfg.dagger_pairs,
+        }[cfg.dagger_bodies]
+        ep = cfg.dagger_episodes * bodies * episode_s(task, cfg.model, md)
         train += cfg.dagger_iters * cfg.dagger_steps * train_step_s(cfg.model, cfg.dtype)
         record += cfg.dagger_iters * ep
+    if cfg.augment:
+        record += cfg.augment * n_teachers * cfg.augment_episodes * episode_s(task, "global_fc", md)
     per_body = episode_s(task, cfg.model, md) + episode_s(task, "global_fc", md)
     return record + train + n_teachers * assess_runs * per_body
 
@@ -175,17 +183,25 @@ def make_plan(
     task: str = "walker",
     seed: int = 0,
     map_run: str | None = None,
+    remedies: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
     """`plan_rows` of a run that is not made: nothing is written."""
     from pathlib import Path
 
-    from morphdistill.experiments.framework import Context, _check_map, load_settings, study_module
+    from morphdistill.experiments.framework import (
+        Context,
+        _check_map,
+        load_settings,
+        study_module,
+        with_remedies,
+    )
 
     for s in studies:
         study_module(s)
     if map_run is not None:  # a finished explore run of the task, as a real run requires
         map_run, task = _check_map(Path(map_run), task)
-    ctx = Context(Path("RUN"), kind, tuple(studies), preset, task, seed, load_settings(preset))
+    settings = with_remedies(load_settings(preset), remedies)
+    ctx = Context(Path("RUN"), kind, tuple(studies), preset, task, seed, settings)
     if map_run is not None:
         ctx.external_map = Path(map_run)
     return plan_rows(ctx)

@@ -310,6 +310,33 @@ def _gifs(ctx: Context, doc, k: int, out: Path) -> list[str]:
     return made
 
 
+def _held_out_comparisons(
+    ctx: Context, doc: dict[str, Any], s: dict[str, Any], fits: dict, base_fit: np.ndarray
+) -> dict[str, dict[str, Any]]:
+    """A remedy that trains on bodies besides its teachers' (`distill.augment`) may have seen
+    some test bodies: for each such remedy, its comparison on the test bodies it never trained
+    on, beside the paper's Global FC on the same bodies (`"<label> on <remedy>'s held-out"`)."""
+    from morphdistill import bodies as B
+    from morphdistill.distill.run import trained_bodies
+
+    keys = [B.body_key(B.parse_body(b["body"])) for b in doc["bodies"]]
+    out: dict[str, dict[str, Any]] = {}
+    for r in s["remedies"]:
+        seen = trained_bodies(ctx.student_dir(remedy_student(r)))
+        keep = np.array([k not in seen for k in keys], bool)
+        if keep.all():
+            continue
+        tag = f"held out of {r} ({int(keep.sum())} of {len(keep)} bodies)"
+        out[f"Global FC + {r}, {tag}"] = model_comparison(
+            fits[f"global_fc+{r}"][keep], base_fit[keep], f"global_fc+{r} {tag}"
+        )
+        if "global_fc" in fits:
+            out[f"Global FC, {tag}"] = model_comparison(
+                fits["global_fc"][keep], base_fit[keep], f"global_fc {tag}"
+            )
+    return out
+
+
 def summarize(ctx: Context) -> dict[str, Any]:
     from morphdistill.experiments.paper import figure_entry, paper_compare
     from morphdistill.experiments.shared import write_csv
@@ -331,6 +358,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
         labels[key] = f"Global FC + {r}"
         fits[key] = np.nanmean(_returns(ctx, remedy_student(r)), axis=1)
         cmps_all[key] = model_comparison(fits[key], base_fit, labels[key])
+    held = _held_out_comparisons(ctx, doc, s, fits, base_fit)
     n_bodies = len(doc["bodies"])
 
     # tables
@@ -366,7 +394,7 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 c["ttest"].p,
                 c["signed_rank"].p,
             ]
-            for m, c in cmps_all.items()
+            for m, c in [*cmps_all.items(), *held.items()]
         ],
     )
     # Fig. 10
@@ -462,6 +490,11 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 f"{c['above']} of {c['n']} above the diagonal, mean ratio {c['mean_ratio']:.4f}, "
                 f"t-test p = {c['ttest'].p:.3g}, signed-rank p = {c['signed_rank'].p:.3g}"
             )
+    for m, c in held.items():
+        ours11[m] = (
+            f"{c['above']} of {c['n']} above the diagonal, mean ratio {c['mean_ratio']:.4f}, "
+            f"t-test p = {c['ttest'].p:.3g}"
+        )
     fig11 = figure_entry(
         11,
         images=images11,
