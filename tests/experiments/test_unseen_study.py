@@ -138,7 +138,7 @@ def test_fig11_verdict_needs_both_tests_and_enough_bodies():
 
 
 def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
-    from morphdistill.experiments.maturity import main, snapshot, table
+    from morphdistill.experiments.maturity import main, snapshot, table, why_table
 
     row = snapshot(unseen_finetune_run)
     bodies = json.loads((unseen_finetune_run / "unseen" / "data" / "bodies.json").read_text())
@@ -153,6 +153,16 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
         assert sum(g["n"] for g in s["by_distance"].values()) == s["n"]
         assert sum(g["won"] for g in s["by_distance"].values()) == s["won"]
         assert 0.0 <= s["match_or_better"] <= 1.0
+        # the paper's students never trained on an unseen body: held out = all of them
+        assert s["held_out"] == {"won": s["won"], "n": s["n"]}
+        assert s["moving"] == int((fit > row["standing_still"] + 0.5).sum())
+        d1 = np.array([b["distance"] == 1 for b in bodies["bodies"]])
+        assert np.isclose(s["mean_by_distance"]["1"], np.nanmean(fit[d1]), equal_nan=True)
+    own = np.array([b["closest_fitness"] for b in bodies["bodies"]])
+    assert row["baseline"]["kept"] == int((bfit >= own).sum())
+    assert row["standing_still"] < 0
     text = table([row])
     assert text.count("\n") == 2 + len(row["students"]) and "full_global_fc" in text
+    why = why_table([row])
+    assert why.count("\n") == 3 + len(row["students"]) and "closest elite" in why
     assert main([]) == 2

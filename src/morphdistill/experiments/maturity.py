@@ -5,7 +5,13 @@ copy it runs the `unseen` study (`morphdistill study unseen --map COPY`). This m
 study folders and puts them side by side (docs/reproduction.md): the map (cells, best and median
 fitness), each full-map student's match-or-better share on its own teachers, and on the unseen
 bodies the count it wins against the closest elite, its mean ratio and the one-sided t-test,
-overall and per Hamming distance from the closest elite.
+overall and per Hamming distance from the closest elite. A student that trained on bodies besides
+its teachers' (a remedy of `distill.augment`) is also counted on the unseen bodies it never
+trained on ("held out"; for the paper's students that is every unseen body).
+
+A second table asks why (`why_table`): how the closest elites' controllers fare on the unseen
+bodies against their own map fitness, how many unseen bodies each controller moves at all (more
+than `verdicts.MOVE_MARGIN` above standing still), and the mean fitness per Hamming distance.
 
     python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...]   # prints Markdown
 """
@@ -29,6 +35,8 @@ def _returns(folder: Path, name: str) -> np.ndarray:
 
 def snapshot(study: str | Path) -> dict[str, Any]:
     """One unseen-study folder's row: the map, then per full-map student its numbers."""
+    from morphdistill import bodies as B
+    from morphdistill.distill.run import trained_bodies
     from morphdistill.distill.teachers import load_map
     from morphdistill.errors import MorphdistillError
     from morphdistill.experiments.unseen_study import BASELINE, model_comparison
@@ -53,7 +61,10 @@ def snapshot(study: str | Path) -> dict[str, Any]:
     elites = load_map(map_run)
     bodies = json.loads((folder / "data" / "bodies.json").read_text())["bodies"]
     dist = np.array([b["distance"] for b in bodies], np.int64)
+    keys = [B.body_key(B.parse_body(b["body"])) for b in bodies]
+    own = np.array([b["closest_fitness"] for b in bodies], float)
     base = np.nanmean(_returns(folder, BASELINE), axis=1)
+    still = _standing_still(map_run)
     row: dict[str, Any] = {
         "study": root.name,
         "generation": int(load_run_state(map_run)[2]["generation"]),
@@ -61,6 +72,14 @@ def snapshot(study: str | Path) -> dict[str, Any]:
         "best": float(np.max(elites.fitness)),
         "median": float(np.median(elites.fitness)),
         "unseen": len(bodies),
+        "standing_still": still,
+        "baseline": {
+            "median_own": float(np.median(own)) if len(own) else float("nan"),
+            "median_unseen": float(np.nanmedian(base)) if len(base) else float("nan"),
+            "kept": int((base >= own).sum()),  # the closest elite as good here as on its body
+            "moving": _moving(base, still),
+            "by_distance": _mean_by_distance(base, dist),
+        },
         "students": {},
     }
     for data in sorted((folder / "data").glob("full_*.json")):
@@ -75,6 +94,9 @@ def snapshot(study: str | Path) -> dict[str, Any]:
             sel = (dist >= lo) & (dist <= hi)
             g = model_comparison(fit[sel], base[sel], f"{name} d{lo}")
             groups[f"{lo}" if lo == hi else f">={lo}"] = {"n": g["n"], "won": g["above"]}
+        seen = trained_bodies(root / "students" / name)
+        held = np.array([k not in seen for k in keys], bool)
+        h = model_comparison(fit[held], base[held], f"{name} held out")
         row["students"][name] = {
             "match_or_better": (s["matched"] + s["better"]) / max(n, 1),
             "won": c["above"],
@@ -83,25 +105,85 @@ def snapshot(study: str | Path) -> dict[str, Any]:
             "ratio_kind": c["ratio_kind"],
             "p": c["ttest"].p,
             "by_distance": groups,
+            "held_out": {"won": h["above"], "n": h["n"]},
+            "median": float(np.nanmedian(fit)) if len(fit) else float("nan"),
+            "moving": _moving(fit, still),
+            "mean_by_distance": _mean_by_distance(fit, dist),
         }
     return row
+
+
+def _standing_still(map_run: Path) -> float:
+    """The standing-still return of the map's task and episode length (the unseen episodes')."""
+    from morphdistill.search.runner import read_run_config
+    from morphdistill.sim import get_task
+
+    _, cfg = read_run_config(map_run)
+    task = get_task(cfg.task)
+    return -task.decision_penalty * (cfg.max_decisions or task.max_decisions)
+
+
+def _moving(fitness: np.ndarray, still: float) -> int:
+    """How many fitnesses are more than `MOVE_MARGIN` above standing still."""
+    from morphdistill.experiments.verdicts import moving
+
+    return int(sum(moving(float(x), still) for x in fitness))
+
+
+def _mean_by_distance(fitness: np.ndarray, dist: np.ndarray) -> dict[str, float]:
+    out = {}
+    for lo, hi in DISTANCES:
+        sel = (dist >= lo) & (dist <= hi) & np.isfinite(fitness)
+        out[f"{lo}" if lo == hi else f">={lo}"] = (
+            float(fitness[sel].mean()) if sel.any() else float("nan")
+        )
+    return out
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The series as Markdown: one line per (snapshot, student)."""
     head = (
         "| generation | cells | best / median fitness | student | full-map match-or-better | "
-        "unseen won | mean ratio (one-sided p) | won at distance 1 / 2 / >=3 |"
+        "unseen won | held out: won | mean ratio (one-sided p) | won at distance 1 / 2 / >=3 |"
     )
-    out = [head, "|" + "---|" * 8]
+    out = [head, "|" + "---|" * 9]
     for r in sorted(rows, key=lambda r: r["generation"]):
         for name, s in r["students"].items():
             by = " / ".join(f"{g['won']} of {g['n']}" for g in s["by_distance"].values())
             p = "n/a" if not np.isfinite(s["p"]) else f"{s['p']:.3g}"
+            h = s["held_out"]
             out.append(
                 f"| {r['generation']:,} | {r['cells']} | {r['best']:.3g} / {r['median']:.3g} | "
                 f"{name} | {s['match_or_better']:.0%} | {s['won']} of {s['n']} | "
-                f"{s['mean_ratio']:.3f} ({s['ratio_kind']}; p = {p}) | {by} |"
+                f"{h['won']} of {h['n']} | {s['mean_ratio']:.3f} ({s['ratio_kind']}; p = {p}) "
+                f"| {by} |"
+            )
+    return "\n".join(out) + "\n"
+
+
+def why_table(rows: list[dict[str, Any]]) -> str:
+    """Why the students win or lose, as Markdown: one line per (snapshot, controller)."""
+    head = (
+        "| generation | controller | median fitness on unseen bodies | moves (> standing still "
+        "+ 0.5) | mean fitness at distance 1 / 2 / >=3 |"
+    )
+    out = [head, "|" + "---|" * 5]
+
+    def cells(d: dict[str, float]) -> str:
+        return " / ".join("n/a" if not np.isfinite(v) else f"{v:.2f}" for v in d.values())
+
+    for r in sorted(rows, key=lambda r: r["generation"]):
+        b, n = r["baseline"], r["unseen"]
+        out.append(
+            f"| {r['generation']:,} | closest elite (its own body: median {b['median_own']:.2f}; "
+            f"as good on the unseen body on {b['kept']} of {n}) | {b['median_unseen']:.2f} | "
+            f"{b['moving']} of {n} | {cells(b['by_distance'])} |"
+        )
+        for name, s in r["students"].items():
+            out.append(
+                f"| {r['generation']:,} | {name} | "
+                f"{s['median']:.2f} | "
+                f"{s['moving']} of {n} | {cells(s['mean_by_distance'])} |"
             )
     return "\n".join(out) + "\n"
 
@@ -118,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     except MorphdistillError as exc:  # not an unseen study run: one line, as the CLI prints
         print(exc, file=sys.stderr)
         return 2
-    print(table(rows), end="")
+    print(table(rows))
+    print(why_table(rows), end="")
     return 0
 
 
