@@ -71,3 +71,16 @@ def test_resume_takes_the_device_and_the_thread_count(tiny_map, tmp_path, capsys
     # what defines the run is still refused
     code, err = _cli(capsys, ["distill", "--resume", out, "--episodes", "3"])
     assert code == 2 and re.search(r"drop --episodes \(with --resume only --steps, --device", err)
+
+
+def test_dagger_between_teachers_with_one_teacher_fails_before_anything_is_written(
+    tiny_map, tmp_path, capsys
+):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('dagger_iters = 1\ndagger_bodies = "between"\n')
+    out = tmp_path / "d"
+    argv = ["distill", "--map", tiny_map, *TINY, "--teachers", "best:1", "--config", cfg]
+    code, err = _cli(capsys, [*argv, "--out", out])
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert "dagger_bodies = 'between' needs at least 2 teachers" in err and "has 1" in err, err
+    assert not out.exists()

@@ -123,8 +123,13 @@ def record_augment(
         return path
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(AUGMENT_KEY, 0)))
     bodies, source = neighbours(teachers.bodies, cfg.augment, rng)
-    if len(bodies) == 0:
-        raise ValueError("augment: the teachers' bodies have no valid one-voxel neighbour")
+    if len(bodies) == 0:  # e.g. one teacher whose every edit breaks the validity rule
+        from morphdistill.distill.dataset import DatasetError
+
+        raise DatasetError(
+            "augment: no teacher's body has a valid one-voxel neighbour that is no teacher's "
+            "body; set augment = 0"
+        )
     res = evaluate(
         task,
         list(bodies),

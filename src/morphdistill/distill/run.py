@@ -133,10 +133,18 @@ def check_before_writing(cfg: DistillConfig, n_teachers: int, recordings: Any = 
 
     Raises:
         DistillRunError: `device = cuda` without a GPU, a dataset larger than this machine's
-            memory, or a recordings path that is a file.
+            memory, DAgger between teachers with fewer than two, or a recordings path that is a
+            file.
     """
     from morphdistill import validation as V
     from morphdistill.distill.train import TrainError, resolve_device
+
+    if cfg.dagger_iters and cfg.dagger_bodies != "teachers" and n_teachers < 2:
+        # found out only after the first training otherwise: the bodies come from teacher pairs
+        raise DistillRunError(
+            f"dagger_bodies = {cfg.dagger_bodies!r} needs at least 2 teachers (the bodies lie "
+            f"between teacher pairs); this run has {n_teachers}"
+        )
 
     try:
         resolve_device(cfg.device)
