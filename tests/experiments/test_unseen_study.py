@@ -158,11 +158,16 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
         assert s["moving"] == int((fit > row["standing_still"] + 0.5).sum())
         d1 = np.array([b["distance"] == 1 for b in bodies["bodies"]])
         assert np.isclose(s["mean_by_distance"]["1"], np.nanmean(fit[d1]), equal_nan=True)
-    own = np.array([b["closest_fitness"] for b in bodies["bodies"]])
+    teachers = json.loads(
+        (unseen_finetune_run / "students" / "full_global_fc" / "assessment.json").read_text()
+    )["bodies"]
+    again = {t["body"]: t["teacher_fitness"] for t in teachers}
+    own = np.array([again[b["closest_body"]] for b in bodies["bodies"]], float)
     assert row["baseline"]["kept"] == int((bfit >= own).sum())
+    assert row["teachers"]["remeasured_median"] == np.median(list(again.values()))
     assert row["standing_still"] < 0
     text = table([row])
     assert text.count("\n") == 2 + len(row["students"]) and "full_global_fc" in text
     why = why_table([row])
-    assert why.count("\n") == 3 + len(row["students"]) and "closest elite" in why
+    assert why.count("\n") == 4 + len(row["students"]) and "closest elite" in why
     assert main([]) == 2

@@ -9,9 +9,11 @@ overall and per Hamming distance from the closest elite. A student that trained 
 its teachers' (a remedy of `distill.augment`) is also counted on the unseen bodies it never
 trained on ("held out"; for the paper's students that is every unseen body).
 
-A second table asks why (`why_table`): how the closest elites' controllers fare on the unseen
-bodies against their own map fitness, how many unseen bodies each controller moves at all (more
-than `verdicts.MOVE_MARGIN` above standing still), and the mean fitness per Hamming distance.
+A second table asks why (`why_table`): the elites' map fitness (one episode) against the same
+elites re-measured (10 runs, the students' assessment), how the closest elites' controllers fare
+on the unseen bodies against their re-measured fitness on their own bodies, how many unseen
+bodies each controller moves at all (more than `verdicts.MOVE_MARGIN` above standing still),
+and the mean fitness per Hamming distance.
 
     python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...]   # prints Markdown
 """
@@ -62,9 +64,17 @@ def snapshot(study: str | Path) -> dict[str, Any]:
     bodies = json.loads((folder / "data" / "bodies.json").read_text())["bodies"]
     dist = np.array([b["distance"] for b in bodies], np.int64)
     keys = [B.body_key(B.parse_body(b["body"])) for b in bodies]
-    own = np.array([b["closest_fitness"] for b in bodies], float)
     base = np.nanmean(_returns(folder, BASELINE), axis=1)
     still = _standing_still(map_run)
+    # the teachers re-measured on their own bodies (10 runs; the map's fitness is one lucky
+    # episode, the best of many tries), from the first student's assessment
+    assessed = sorted((root / "students").glob("full_*/assessment.json"))
+    remeasured = {}
+    if assessed:
+        for t in json.loads(assessed[0].read_text())["bodies"]:
+            if t["teacher_fitness"] is not None:
+                remeasured[t["body"]] = float(t["teacher_fitness"])
+    own = np.array([remeasured.get(b["closest_body"], np.nan) for b in bodies], float)
     row: dict[str, Any] = {
         "study": root.name,
         "generation": int(load_run_state(map_run)[2]["generation"]),
@@ -73,8 +83,14 @@ def snapshot(study: str | Path) -> dict[str, Any]:
         "median": float(np.median(elites.fitness)),
         "unseen": len(bodies),
         "standing_still": still,
+        "teachers": {
+            "map_median": float(np.median(elites.fitness)),
+            "remeasured_median": (
+                float(np.median(list(remeasured.values()))) if remeasured else float("nan")
+            ),
+        },
         "baseline": {
-            "median_own": float(np.median(own)) if len(own) else float("nan"),
+            "median_own": float(np.nanmedian(own)) if np.isfinite(own).any() else float("nan"),
             "median_unseen": float(np.nanmedian(base)) if len(base) else float("nan"),
             "kept": int((base >= own).sum()),  # the closest elite as good here as on its body
             "moving": _moving(base, still),
@@ -173,11 +189,16 @@ def why_table(rows: list[dict[str, Any]]) -> str:
         return " / ".join("n/a" if not np.isfinite(v) else f"{v:.2f}" for v in d.values())
 
     for r in sorted(rows, key=lambda r: r["generation"]):
-        b, n = r["baseline"], r["unseen"]
+        b, n, t = r["baseline"], r["unseen"], r["teachers"]
         out.append(
-            f"| {r['generation']:,} | closest elite (its own body: median {b['median_own']:.2f}; "
-            f"as good on the unseen body on {b['kept']} of {n}) | {b['median_unseen']:.2f} | "
-            f"{b['moving']} of {n} | {cells(b['by_distance'])} |"
+            f"| {r['generation']:,} | the map's elites on their own bodies (map fitness, one "
+            f"episode: median {t['map_median']:.2f}) | {t['remeasured_median']:.2f} "
+            f"(re-measured, 10 runs) | | |"
+        )
+        out.append(
+            f"| {r['generation']:,} | closest elite (re-measured on its own body: median "
+            f"{b['median_own']:.2f}; as good on the unseen body on {b['kept']} of {n}) | "
+            f"{b['median_unseen']:.2f} | {b['moving']} of {n} | {cells(b['by_distance'])} |"
         )
         for name, s in r["students"].items():
             out.append(
