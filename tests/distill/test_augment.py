@@ -148,6 +148,8 @@ def test_remedies_option_adds_known_recipes_and_rejects_unknown_ones(tmp_path, c
     assert with_remedies(base, []) == base
     with pytest.raises(StudyError, match="unknown recipe"):
         with_remedies(base, ["nonesuch"])
+    with pytest.raises(StudyError, match="paper is the recipe"):
+        with_remedies(base, ["paper"])
     rc = main(["study", "unseen", "--remedies", "nonesuch", "--out", str(tmp_path / "u")])
     assert rc == 2 and "unknown recipe" in capsys.readouterr().err
     assert not (tmp_path / "u").exists()

@@ -193,7 +193,9 @@ def with_remedies(
     from morphdistill.distill.config import recipes
 
     known = recipes()
-    bad = [r for r in remedies if r not in known or r == "paper"]
+    if "paper" in remedies:
+        raise StudyError("--remedies: paper is the recipe the studies' own students have already")
+    bad = [r for r in remedies if r not in known]
     if bad:
         names = ", ".join(r for r in known if r != "paper")
         raise StudyError(f"--remedies: unknown recipe(s) {', '.join(bad)}; known: {names}")
