@@ -32,6 +32,7 @@ import datetime as _dt
 import heapq
 import importlib
 import json
+import os
 import shutil
 import statistics
 import sys
@@ -664,7 +665,11 @@ def run_studies(
         map_run = doc.get("map")
         device = doc.get("device", "cpu")  # a run made before --device trained on the CPU
     else:
-        settings = with_remedies(load_settings(preset), remedies)
+        # in the order config.json keeps them (sorted keys), so that an uninterrupted run and a
+        # resumed one (which reads them back from there) write the same study.json
+        settings = json.loads(
+            json.dumps(with_remedies(load_settings(preset), remedies), sort_keys=True)
+        )
         studies = list(studies or [])
         for s in studies:
             study_module(s)  # fails on an unknown or missing study before anything is written
@@ -843,9 +848,40 @@ def _stage_task(spec: dict[str, Any], name: str, results: dict[str, Any]) -> tup
     stage = next((s for s in plan(ctx) if s.name == name), None)
     if stage is None:
         raise StudyError(f"stage {name!r} is no stage of the run in {spec['root']}")
-    t0 = time.monotonic()
-    result = stage.run(ctx)
+    with stage_lock(ctx.root, name):
+        t0 = time.monotonic()
+        result = stage.run(ctx)
     return json.loads(json.dumps(result)), time.monotonic() - t0
+
+
+STAGE_LOCKS = ".stage-locks"  # RUN/.stage-locks/<stage>.lock: the worker running each stage
+
+
+@contextlib.contextmanager
+def stage_lock(root: Path, name: str) -> Iterator[Path]:
+    """Hold an exclusive OS lock on `root/.stage-locks/<name>.lock` for the block, waiting for
+    its holder if another process has it.
+
+    A driver killed mid-run leaves its running stages running: the scheduler forgets their tasks,
+    but a worker cannot stop a task in its thread, so it runs on to its end. The resumed driver
+    submits such a stage again, maybe to another worker; this lock makes that task wait for the
+    orphan rather than write the same folders at the same time (one would remove or lock out the
+    other's run folder), then run the stage as a resume (the orphan's work is kept, the result
+    the same). The kernel drops the lock however its holder ends (a killed worker included).
+    """
+    import fcntl
+
+    path = Path(root) / STAGE_LOCKS / (name.replace("/", "__") + ".lock")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            yield path
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def _run_on_dask(
