@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,7 +75,50 @@ def collect(
     executor: Any = None,
     block: int = 32,
 ) -> Recorded:
-    """Replay every teacher `episodes` times with noise and pool the (obs, act) pairs.
+    """Replay every teacher `episodes` times with noise and pool the (obs, act) pairs in memory
+    (`build_dataset` writes them without pooling: `recorded_teachers`).
+
+    Raises:
+        DatasetError: a teacher's episodes failed (the reason is given); no pair is invented.
+    """
+    obs, act, who, step = [], [], [], []
+    returns = np.full((len(teachers), episodes), np.nan)
+    for t, ret, o, a, st in recorded_teachers(
+        task,
+        teachers,
+        episodes=episodes,
+        seed=seed,
+        max_decisions=max_decisions,
+        backend=backend,
+        executor=executor,
+        block=block,
+    ):
+        returns[t] = ret
+        obs.append(o)
+        act.append(a)
+        who.append(np.full(len(o), t, np.int32))
+        step.append(st)
+    if not obs:
+        raise DatasetError("no teacher was recorded")
+    return Recorded(
+        np.concatenate(obs), np.concatenate(act), np.concatenate(who), np.concatenate(step), returns
+    )
+
+
+def recorded_teachers(
+    task: str,
+    teachers: Teachers,
+    *,
+    episodes: int,
+    seed: int,
+    max_decisions: int | None = None,
+    backend: str = DEFAULT_BACKEND,
+    executor: Any = None,
+    block: int = 32,
+) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Replay the teachers with noise, a block at a time; yield each teacher's recording in
+    teacher order: (t, returns (episodes,), obs (n, 201), act (n, 25), step (n,) int32), its
+    episodes one after another. Memory: one block's episodes.
 
     Block k of `block` teachers is evaluated with noise seed SeedSequence(seed, (1, k)), so the
     pairs do not depend on the executor or its worker count.
@@ -84,8 +128,6 @@ def collect(
     """
     from morphdistill.evaluation import evaluate
 
-    obs, act, who, step = [], [], [], []
-    returns = np.full((len(teachers), episodes), np.nan)
     for k, start in enumerate(range(0, len(teachers), block)):
         stop = min(len(teachers), start + block)
         res = evaluate(
@@ -103,19 +145,17 @@ def collect(
         for j, err in enumerate(res.errors):
             if err is not None:
                 raise DatasetError(f"recording teacher {start + j} failed: {err}")
-        returns[start:stop] = res.returns
         for j in range(stop - start):
-            for o, a in res.transitions[j]:
-                obs.append(np.asarray(o, np.float64))
-                act.append(np.asarray(a, np.float64))
-                who.append(np.full(len(o), start + j, np.int32))
-                step.append(np.arange(len(o), dtype=np.int32))
+            trs = res.transitions[j]
+            yield (
+                start + j,
+                np.asarray(res.returns[j], np.float64),
+                np.concatenate([np.asarray(o, np.float64) for o, _ in trs]),
+                np.concatenate([np.asarray(a, np.float64) for _, a in trs]),
+                np.concatenate([np.arange(len(o), dtype=np.int32) for o, _ in trs]),
+            )
+            res.transitions[j] = None  # a teacher's episodes are written: let them go
         log.info("recorded teachers %d-%d of %d", start, stop - 1, len(teachers))
-    if not obs:
-        raise DatasetError("no teacher was recorded")
-    return Recorded(
-        np.concatenate(obs), np.concatenate(act), np.concatenate(who), np.concatenate(step), returns
-    )
 
 
 def split(n: int, train_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +174,32 @@ def write_dataset(
     attrs: dict[str, Any],
 ) -> Path:
     """Write the split pairs and the teachers to `path` atomically (temp file + rename)."""
+    src = {"obs": rec.obs, "act": rec.act, "teacher": rec.teacher, "step": rec.step}
+    idx = {"train": train_idx, "val": val_idx}
+
+    def slices(name: str, field: str) -> Iterator[np.ndarray]:
+        for s in range(0, len(idx[name]), _WRITE_ROWS):  # no full shuffled copy in memory
+            yield src[field][idx[name][s : s + _WRITE_ROWS]]
+
+    columns = {k: (v.shape[1:], v.dtype) for k, v in src.items()}
+    lengths = {k: len(v) for k, v in idx.items()}
+    return _write_file(path, columns, lengths, slices, teachers, rec.returns, len(rec.obs), attrs)
+
+
+def _write_file(
+    path: str | Path,
+    columns: dict[str, tuple[tuple[int, ...], Any]],
+    lengths: dict[str, int],
+    slices: Any,
+    teachers: Teachers,
+    returns: np.ndarray,
+    n_pairs: int,
+    attrs: dict[str, Any],
+) -> Path:
+    """Write the dataset file atomically (temp file, fsync, rename): for each split (train, val)
+    and field (obs, act, teacher, step; `columns`: row shape and dtype) a dataset of
+    `lengths[split]` rows filled from `slices(split, field)` (consecutive row blocks, in file
+    order), then the teachers."""
     import h5py
 
     path = Path(path)
@@ -141,24 +207,22 @@ def write_dataset(
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with h5py.File(tmp, "w") as f:
-            for name, idx in (("train", train_idx), ("val", val_idx)):
-                for field, src in (
-                    ("obs", rec.obs),
-                    ("act", rec.act),
-                    ("teacher", rec.teacher),
-                    ("step", rec.step),
-                ):
-                    out = f.create_dataset(f"{field}_{name}", (len(idx), *src.shape[1:]), src.dtype)
-                    for s in range(0, len(idx), _WRITE_ROWS):  # no full shuffled copy in memory
-                        out[s : s + _WRITE_ROWS] = src[idx[s : s + _WRITE_ROWS]]
+            for name in ("train", "val"):
+                for field in ("obs", "act", "teacher", "step"):
+                    shape, dtype = columns[field]
+                    out = f.create_dataset(f"{field}_{name}", (lengths[name], *shape), dtype)
+                    at = 0
+                    for rows in slices(name, field):
+                        out[at : at + len(rows)] = rows
+                        at += len(rows)
             g = f.create_group("teachers")
             g.create_dataset("bodies", data=np.asarray(teachers.bodies, np.int8))
             g.create_dataset("params", data=np.asarray(teachers.params, np.float64))
             g.create_dataset("fitness", data=np.asarray(teachers.fitness, np.float64))
             g.create_dataset("cells", data=np.asarray(teachers.cells, np.int64))
-            g.create_dataset("returns", data=rec.returns)
+            g.create_dataset("returns", data=returns)
             f.attrs["format"] = FORMAT
-            f.attrs["n_pairs"] = len(rec.obs)
+            f.attrs["n_pairs"] = n_pairs
             for k, v in attrs.items():
                 f.attrs[k] = v if isinstance(v, str | int | float) else json.dumps(v)
             f.flush()
@@ -169,6 +233,142 @@ def write_dataset(
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+SHUFFLE_ROWS = 1 << 13  # rows of a PairWriter's bucket (13 MB of observations)
+
+
+class PairWriter:
+    """A dataset file written from its pairs in recording order without holding them: the file
+    `write_dataset` writes from the same pairs in memory, byte for byte.
+
+    `append` adds a teacher's pairs to a scratch HDF5 file beside `path` (resizable datasets).
+    `finish` shuffles and splits them as `build_dataset` always has (`_split_indices`), then
+    shuffles on disk in two passes of sequential reads: it reads the scratch `rows` pairs at a
+    time and puts each pair in the bucket of the `rows` output rows it goes to (a second scratch
+    file), then writes the dataset file bucket by bucket, each read whole and put in its order.
+    Scratch files are removed at the end of the block (`with PairWriter(path) as w`).
+
+    Memory: the pairs of one `append`; in `finish`, about 5 KB for each of `rows` pairs (a block
+    or a bucket read and its copies: 41 MiB measured at the default 8,192) and 24 bytes a pair
+    of the dataset (each pair's teacher, step and bucket, and the shuffle). Disk: twice the
+    dataset beside it, until `finish` ends.
+    """
+
+    _CHUNK_ROWS = 256  # rows per HDF5 chunk of the scratch file (0.4 MB of observations)
+
+    def __init__(self, path: str | Path, rows: int | None = None) -> None:
+        import h5py
+
+        self.path = Path(path)
+        self.rows = int(rows or SHUFFLE_ROWS)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.scratch = self.path.with_name(f".{self.path.name}.pairs-{os.getpid()}")
+        self.buckets = self.path.with_name(f".{self.path.name}.buckets-{os.getpid()}")
+        self._f = h5py.File(self.scratch, "w")
+        self._obs, self._act = (
+            self._f.create_dataset(
+                name, (0, size), np.float64, maxshape=(None, size), chunks=(self._CHUNK_ROWS, size)
+            )
+            for name, size in (("obs", OBS_SIZE), ("act", ACT_SIZE))
+        )
+        self._teacher: list[np.ndarray] = []
+        self._step: list[np.ndarray] = []
+        self.n = 0
+
+    def __enter__(self) -> PairWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def append(self, obs: np.ndarray, act: np.ndarray, teacher: int, step: np.ndarray) -> None:
+        """Add the pairs obs (n, 201), act (n, 25), step (n,) of teacher `teacher`."""
+        n = len(obs)
+        for ds, rows in ((self._obs, obs), (self._act, act)):
+            ds.resize(self.n + n, axis=0)
+            ds[self.n :] = np.asarray(rows, np.float64)
+        self._teacher.append(np.full(n, teacher, np.int32))
+        self._step.append(np.asarray(step, np.int32))
+        self.n += n
+
+    def finish(
+        self,
+        teachers: Teachers,
+        returns: np.ndarray,
+        *,
+        seed: int,
+        train_fraction: float,
+        attrs: dict[str, Any],
+    ) -> Path:
+        """Shuffle (SeedSequence(seed, (2,))), split and write the dataset file; returns its path.
+
+        Raises:
+            DatasetError: too few pairs to split.
+        """
+        import h5py
+
+        train_idx, val_idx = _split_indices(self.n, seed, train_fraction)
+        idx = {"train": train_idx, "val": val_idx}
+        # bucket k holds the pairs of output rows [k * rows, (k + 1) * rows) of its split
+        first = {"train": 0, "val": -(-len(train_idx) // self.rows)}
+        where = np.empty(self.n, np.int64)  # pair i's bucket
+        for name, ids in idx.items():
+            where[ids] = first[name] + np.arange(len(ids)) // self.rows
+        teacher, step = np.concatenate(self._teacher), np.concatenate(self._step)
+        self._teacher, self._step = [], []
+        with h5py.File(self.buckets, "w") as bf:
+            sizes = np.bincount(where, minlength=first["val"] + 1)
+            for k, size in enumerate(sizes):
+                for field, width in (("obs", OBS_SIZE), ("act", ACT_SIZE)):
+                    bf.create_dataset(f"{field}{k}", (size, width), np.float64)
+            filled = np.zeros(len(sizes), np.int64)
+            for s in range(0, self.n, self.rows):  # pass 1: recording order, sequential
+                e = min(self.n, s + self.rows)
+                obs, act, b = self._obs[s:e], self._act[s:e], where[s:e]
+                order = np.argsort(b, kind="stable")  # by bucket, recording order within
+                ks, starts = np.unique(b[order], return_index=True)
+                for k, lo, hi in zip(ks, starts, [*starts[1:], len(order)], strict=True):
+                    rows = order[lo:hi]
+                    at = filled[k]
+                    bf[f"obs{k}"][at : at + len(rows)] = obs[rows]
+                    bf[f"act{k}"][at : at + len(rows)] = act[rows]
+                    filled[k] += len(rows)
+            del obs, act, where
+            self._f.close()
+            self._f = None
+            self.scratch.unlink()
+
+            def slices(name: str, field: str) -> Iterator[np.ndarray]:
+                ids = idx[name]
+                for j, s in enumerate(range(0, len(ids), self.rows)):  # pass 2: a bucket a time
+                    want = ids[s : s + self.rows]
+                    if field == "teacher":
+                        yield teacher[want]
+                    elif field == "step":
+                        yield step[want]
+                    else:  # the bucket holds its pairs in recording order: sorted `want`
+                        rows = bf[f"{field}{first[name] + j}"][()]
+                        yield rows[np.searchsorted(np.sort(want), want)]
+
+            columns = {
+                "obs": ((OBS_SIZE,), np.dtype(np.float64)),
+                "act": ((ACT_SIZE,), np.dtype(np.float64)),
+                "teacher": ((), np.dtype(np.int32)),
+                "step": ((), np.dtype(np.int32)),
+            }
+            lengths = {k: len(v) for k, v in idx.items()}
+            return _write_file(
+                self.path, columns, lengths, slices, teachers, returns, self.n, attrs
+            )
+
+    def close(self) -> None:
+        """Close and remove the scratch files."""
+        f, self._f = self._f, None
+        if f is not None:
+            f.close()
+        self.scratch.unlink(missing_ok=True)
+        self.buckets.unlink(missing_ok=True)
 
 
 def build_dataset(
@@ -185,21 +385,30 @@ def build_dataset(
     block: int = 32,
     attrs: dict[str, Any] | None = None,
 ) -> Path:
-    """Record, shuffle (SeedSequence(seed, (2,))), split and write a dataset; returns its path."""
-    rec = collect(
-        task,
-        teachers,
-        episodes=episodes,
-        seed=seed,
-        max_decisions=max_decisions,
-        backend=backend,
-        executor=executor,
-        block=block,
-    )
-    train_idx, val_idx = _split_indices(len(rec.obs), seed, train_fraction)
+    """Record, shuffle (SeedSequence(seed, (2,))), split and write a dataset; returns its path.
+
+    The file is `write_dataset` of `collect`'s pairs, array for array, but no more than a block
+    of teachers' episodes is held at once (`PairWriter`).
+    """
     meta = {"task": task, "spec": teachers.spec, "seed": int(seed), "episodes": int(episodes)}
     meta.update(attrs or {})
-    return write_dataset(path, rec, teachers, train_idx, val_idx, meta)
+    returns = np.full((len(teachers), episodes), np.nan)
+    with PairWriter(path) as w:
+        for t, ret, obs, act, step in recorded_teachers(
+            task,
+            teachers,
+            episodes=episodes,
+            seed=seed,
+            max_decisions=max_decisions,
+            backend=backend,
+            executor=executor,
+            block=block,
+        ):
+            returns[t] = ret
+            w.append(obs, act, t, step)
+        if not len(teachers):
+            raise DatasetError("no teacher was recorded")
+        return w.finish(teachers, returns, seed=seed, train_fraction=train_fraction, attrs=meta)
 
 
 def _split_indices(n: int, seed: int, train_fraction: float) -> tuple[np.ndarray, np.ndarray]:

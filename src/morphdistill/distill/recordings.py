@@ -28,13 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from morphdistill.distill.dataset import (
-    SHUFFLE_KEY,
-    DatasetError,
-    Recorded,
-    split,
-    write_dataset,
-)
+from morphdistill.distill.dataset import DatasetError, PairWriter, Recorded
 from morphdistill.distill.teachers import Teachers
 from morphdistill.names import DEFAULT_BACKEND
 
@@ -256,24 +250,25 @@ def dataset_from_store(
     attrs: dict[str, Any] | None = None,
 ) -> Path:
     """Write the dataset file of the teachers `keys` (shuffled with SeedSequence(seed, (2,)),
-    split at the pair level as `dataset.build_dataset` does); returns its path."""
+    split at the pair level as `dataset.build_dataset` does); returns its path. The file is that
+    of `pool`'s pairs, array for array; one teacher's recording is held at a time."""
     if len(keys) != len(teachers):
         raise ValueError(f"{len(keys)} keys for {len(teachers)} teachers")
-    rec = pool(store, keys)
-    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SHUFFLE_KEY,)))
-    train_idx, val_idx = split(len(rec.obs), train_fraction, rng)
-    if len(train_idx) == 0 or len(val_idx) == 0:
-        raise DatasetError(
-            f"{len(rec.obs)} recorded pairs are too few to split {train_fraction:g} / "
-            f"{1 - train_fraction:g}; record more episodes or decisions"
-        )
-    meta = {
-        "task": None,
-        "spec": teachers.spec,
-        "seed": int(seed),
-        "episodes": int(rec.returns.shape[1]),
-        "recordings": str(Path(getattr(store, "folder", store)).resolve()),
-    }
-    meta.update(attrs or {})
-    meta = {k: v for k, v in meta.items() if v is not None}
-    return write_dataset(path, rec, teachers, train_idx, val_idx, meta)
+    store = store if isinstance(store, RecordingStore) else RecordingStore(store)
+    returns = []
+    with PairWriter(path) as w:  # the file `pool` would give, a teacher's recording at a time
+        for t, k in enumerate(keys):
+            rec = store.load(k)
+            w.append(rec.obs, rec.act, t, rec.step)
+            returns.append(rec.returns)
+        returns = np.stack(returns)
+        meta = {
+            "task": None,
+            "spec": teachers.spec,
+            "seed": int(seed),
+            "episodes": int(returns.shape[1]),
+            "recordings": str(store.folder.resolve()),
+        }
+        meta.update(attrs or {})
+        meta = {k: v for k, v in meta.items() if v is not None}
+        return w.finish(teachers, returns, seed=seed, train_fraction=train_fraction, attrs=meta)
