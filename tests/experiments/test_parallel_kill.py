@@ -24,7 +24,7 @@ STUDY = "teachers"  # map, then two students at once, then the study: the smalle
 ENV = {**os.environ, "MORPHDISTILL_TRACEBACK": "1"}
 _WAIT_S = 600  # a guard against a hung run, not a timing: the stages take seconds
 
-pytestmark = [pytest.mark.evogym, pytest.mark.dask, pytest.mark.slow]
+pytestmark = [pytest.mark.evogym, pytest.mark.dask, pytest.mark.full]  # ~2 min each: make test-full
 
 
 @pytest.fixture(scope="module")
