@@ -171,3 +171,7 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
     why = why_table([row])
     assert why.count("\n") == 4 + len(row["students"]) and "closest elite" in why
     assert main([]) == 2
+    out = unseen_finetune_run.parent / "maturity-out"
+    assert main([str(unseen_finetune_run), "--out", str(out)]) == 0
+    assert (out / "maturity.md").read_text() == text + "\n" + why
+    assert json.loads((out / "maturity.json").read_text())[0]["unseen"] == row["unseen"]

@@ -15,7 +15,7 @@ on the unseen bodies against their re-measured fitness on their own bodies, how 
 bodies each controller moves at all (more than `verdicts.MOVE_MARGIN` above standing still),
 and the mean fitness per Hamming distance.
 
-    python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...]   # prints Markdown
+    python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...] [--out DIR]   # Markdown
 """
 
 from __future__ import annotations
@@ -210,19 +210,38 @@ def why_table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    if not args:
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m morphdistill.experiments.maturity",
+        description="the maturity series' tables from its unseen-study runs",
+    )
+    p.add_argument("studies", nargs="*", metavar="STUDY_RUN")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="also write DIR/maturity.md (the tables) and DIR/maturity.json (the rows)",
+    )
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if not args.studies:
         print(__doc__.strip().splitlines()[-1].strip(), file=sys.stderr)
         return 2
     from morphdistill.errors import MorphdistillError
 
     try:
-        rows = [snapshot(a) for a in args]
+        rows = [snapshot(a) for a in args.studies]
     except MorphdistillError as exc:  # not an unseen study run: one line, as the CLI prints
         print(exc, file=sys.stderr)
         return 2
-    print(table(rows))
-    print(why_table(rows), end="")
+    text = table(rows) + "\n" + why_table(rows)
+    print(text, end="")
+    if args.out:
+        from morphdistill.fileio import atomic_write_text
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "maturity.md", text)
+        atomic_write_text(out / "maturity.json", json.dumps(rows, indent=1, default=float))
     return 0
 
 
