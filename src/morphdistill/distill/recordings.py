@@ -13,7 +13,9 @@ recorded it (tested). These streams differ from those of a dataset recorded with
 (`dataset.collect`, blocks of teachers), so the two ways give different (equally valid) pairs.
 
 Store files: `STORE/<key>.npz` with obs (n, 201), act (n, 25), step (n,) int32 and returns
-(episodes,), written atomically; a file that cannot be read is recorded again.
+(episodes,), written atomically as soon as the teacher's work item ends (by the worker that
+recorded it, where it sees the folder), so an interrupted recording keeps its finished teachers;
+a file that cannot be read is recorded again.
 """
 
 from __future__ import annotations
@@ -88,9 +90,36 @@ class _Item:
     seeds: tuple[tuple[int, tuple[int, ...]], ...]
     backend: str
     max_decisions: int | None
+    keys: tuple[str, ...] = ()  # the item's teachers, in order (each has n / len(keys) rows)
+    store: str | None = None  # the store folder (absolute), written to where the worker sees it
+    probe: str = ""  # a file the driver made in `store`: the worker sees the driver's folder
+
+
+def _store_visible(item: _Item) -> bool:
+    """Whether the worker running `item` sees the driver's store folder (a shared file system,
+    or the same machine): the driver's probe file is there."""
+    return item.store is not None and (Path(item.store) / item.probe).is_file()
+
+
+def _recordings(returns, transitions, episodes: int):
+    """Each teacher's TeacherRecording of a work item's outcome, in the item's teacher order;
+    the episodes of a teacher yielded are let go."""
+    for j in range(len(transitions) // episodes):
+        trs = transitions[j * episodes : (j + 1) * episodes]
+        rec = TeacherRecording(
+            obs=np.concatenate([o for o, _ in trs]),
+            act=np.concatenate([a for _, a in trs]),
+            step=np.concatenate([np.arange(len(o), dtype=np.int32) for o, _ in trs]),
+            returns=np.asarray(returns[j * episodes : (j + 1) * episodes], np.float64),
+        )
+        transitions[j * episodes : (j + 1) * episodes] = [None] * episodes
+        yield rec
 
 
 def _record_item(item: _Item):
+    """Record the item's teachers. Where the worker sees the store it writes each teacher's file
+    itself and returns None (nothing travels back); otherwise it returns (returns (n,),
+    transitions: n lists of (obs, act)) for the driver to write."""
     from morphdistill.evaluation.policies import make_policy
     from morphdistill.sim import rollout
 
@@ -104,7 +133,15 @@ def _record_item(item: _Item):
         max_decisions=item.max_decisions,
         record=True,
     )
-    return res.returns, res.transitions
+    if not _store_visible(item):
+        return res.returns, res.transitions
+    store = RecordingStore(item.store)
+    episodes = len(item.bodies) // len(item.keys)
+    for key, rec in zip(
+        item.keys, _recordings(res.returns, res.transitions, episodes), strict=True
+    ):
+        store.save(key, rec)
+    return None
 
 
 class RecordingStore:
@@ -162,9 +199,16 @@ def record_teachers(
 ) -> list[str]:
     """Record every teacher not yet in `store`; return the teachers' keys (in teacher order).
 
-    `block` teachers (all their episodes) make one work item of `executor`. A teacher whose
-    episodes fail raises DatasetError with the reason; the teachers recorded before stay stored.
+    `block` teachers (all their episodes) make one work item of `executor`, and each teacher's
+    file is written as soon as its item ends: by the worker where it sees the store folder (the
+    same machine, a shared file system), otherwise by this process as the items of each round
+    of `executor.workers` come back. Memory: a block's episodes per worker (and, where this
+    process writes, per item of a round). A teacher whose episodes fail raises DatasetError
+    with the reason once its round has ended; every teacher recorded stays stored, and the next
+    call records only the others.
     """
+    import secrets
+
     from morphdistill.evaluation.executors import SerialExecutor
 
     store = store if isinstance(store, RecordingStore) else RecordingStore(store)
@@ -189,40 +233,53 @@ def record_teachers(
     if not missing:
         return keys
     executor = executor or SerialExecutor()
+    store.folder.mkdir(parents=True, exist_ok=True)
+    probe = store.folder / f".probe-{secrets.token_hex(8)}"
+    probe.touch()
     groups = [missing[s : s + block] for s in range(0, len(missing), block)]
-    items = []
-    for g in groups:
+
+    def item(g: list[int]) -> _Item:
         rows = [(t, e) for t in g for e in range(episodes)]
-        items.append(
-            _Item(
-                task=task,
-                bodies=np.stack([teachers.bodies[t] for t, _ in rows]),
-                params=np.stack([teachers.params[t] for t, _ in rows]),
-                seeds=tuple(
-                    (s.entropy, s.spawn_key)
-                    for s in (episode_seed(seed, keys[t], e) for t, e in rows)
-                ),
-                backend=backend,
-                max_decisions=md,
-            )
+        return _Item(
+            task=task,
+            bodies=np.stack([teachers.bodies[t] for t, _ in rows]),
+            params=np.stack([teachers.params[t] for t, _ in rows]),
+            seeds=tuple(
+                (s.entropy, s.spawn_key) for s in (episode_seed(seed, keys[t], e) for t, e in rows)
+            ),
+            backend=backend,
+            max_decisions=md,
+            keys=tuple(keys[t] for t in g),
+            store=str(store.folder.resolve()),
+            probe=probe.name,
         )
+
     log.info(
         "recording %d new teachers x %d episodes into %s", len(missing), episodes, store.folder
     )
-    outcomes = executor.run(_record_item, items)
-    for g, out in zip(groups, outcomes, strict=True):
-        if not out.ok:
-            raise DatasetError(f"recording teachers {g[0]}-{g[-1]} failed: {out.error}")
-        returns, transitions = out.value
-        for j, t in enumerate(g):
-            trs = transitions[j * episodes : (j + 1) * episodes]
-            rec = TeacherRecording(
-                obs=np.concatenate([o for o, _ in trs]),
-                act=np.concatenate([a for _, a in trs]),
-                step=np.concatenate([np.arange(len(o), dtype=np.int32) for o, _ in trs]),
-                returns=np.asarray(returns[j * episodes : (j + 1) * episodes], np.float64),
-            )
-            store.save(keys[t], rec)
+    try:
+        at, size = 0, max(1, int(getattr(executor, "workers", 1)))
+        while at < len(groups):
+            part = groups[at : at + size]
+            outcomes = executor.run(_record_item, [item(g) for g in part])
+            failed, written = None, True
+            for g, out in zip(part, outcomes, strict=True):
+                if not out.ok:
+                    failed = failed or f"recording teachers {g[0]}-{g[-1]} failed: {out.error}"
+                elif out.value is not None:  # the worker did not see the store: written here
+                    written = False
+                    recs = _recordings(*out.value, episodes)
+                    for t, rec in zip(g, recs, strict=True):
+                        store.save(keys[t], rec)
+                    out.value = None
+            del outcomes
+            if failed:
+                raise DatasetError(failed)
+            at += len(part)
+            if written:  # the workers write the files: nothing comes back, send the rest
+                size = len(groups)
+    finally:
+        probe.unlink(missing_ok=True)
     return keys
 
 
