@@ -61,5 +61,5 @@ RUN_PRESETS = ("smoke", "demo", "paper")
 STUDY_PRESETS = ("smoke", "demo", "laptop", "paper")
 
 # Named distillation recipes: the tables `recipe.NAME` of presets/distill.toml, in file order.
-RECIPES = ("paper", "wide", "wider", "dagger")
+RECIPES = ("paper", "wide", "wider", "dagger", "augment", "dagger_between")
 DEFAULT_RECIPE = "paper"
