@@ -127,3 +127,24 @@ def test_a_failed_item_raises_after_its_round_and_keeps_the_others(
     assert {k: _members(store.path(k)) for k in ref_keys[:2] + ref_keys[4:]} == {
         k: ref[k] for k in ref_keys[:2] + ref_keys[4:]
     }
+
+
+@pytest.mark.evogym
+def test_a_recording_removes_the_probes_a_killed_one_left_and_keeps_young_ones(tmp_path, reference):
+    """A SIGKILL leaves the killed recording's probe file; the next recording into that store
+    removes probes older than a day and leaves a young one (a recording still running) alone."""
+    import os
+    import time
+
+    teachers, ref_keys, ref = reference
+    store = R.RecordingStore(tmp_path / "store")
+    store.folder.mkdir(parents=True)
+    stale, young = store.folder / ".probe-0000", store.folder / ".probe-1111"
+    stale.touch()
+    young.touch()
+    old = time.time() - R.STALE_PROBE_S - 60
+    os.utime(stale, (old, old))
+    assert R.record_teachers(store, "walker", teachers, block=2, **KW) == ref_keys
+    assert not stale.exists() and young.exists()
+    assert sorted(p.name for p in store.folder.glob(".probe-*")) == [young.name]
+    assert {k: _members(store.path(k)) for k in ref_keys} == ref

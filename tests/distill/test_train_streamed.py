@@ -171,7 +171,10 @@ def _measure(run, limit_mb: int, model: str) -> dict:
 @pytest.mark.skipif(
     not os.access("/proc/self/clear_refs", os.W_OK), reason="needs Linux's /proc/self/clear_refs"
 )
-@pytest.mark.parametrize("model", ["global_fc", "modular_fc"])
+@pytest.mark.parametrize(
+    "model",
+    ["global_fc", pytest.param("modular_fc", marks=pytest.mark.full)],  # ~1 min each
+)
 def test_streamed_memory_is_bounded(tmp_path, model):
     """A 96 MiB dataset (written by the project's writer) with a 32 MiB limit: the streaming
     loop's peak allocation (numpy arrays and Python objects, tracemalloc) stays under the limit

@@ -210,6 +210,7 @@ def _stages(run) -> list[str]:
     return [json.loads(x)["stage"] for x in (run / "stages.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.full
 @pytest.mark.evogym
 @pytest.mark.slow
 def test_shards_give_the_one_stage_tables_and_an_old_run_resumes(tmp_path, monkeypatch):

@@ -59,6 +59,7 @@ def _assert_same_tables(a: Path, b: Path) -> None:
         assert ta[k] == tb[k], k
 
 
+@pytest.mark.full
 def test_unseen_and_finetune_on_a_cluster_give_the_serial_tables(
     unseen_finetune_run, cluster, tmp_path
 ):

@@ -155,6 +155,7 @@ def _assert_resumes_to(a: Path, b: Path) -> str:
     return said
 
 
+@pytest.mark.full
 def test_reproduce_killed_in_the_map_and_resumed_equals_uninterrupted(tmp_path):
     args = ["reproduce", "--preset", "smoke", "--studies", "map"]
     a, b = tmp_path / "A", tmp_path / "B"

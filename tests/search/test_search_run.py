@@ -121,11 +121,12 @@ def test_a_signal_while_recording_a_generation_waits_for_it(tmp_path, fake_eval,
 
     monkeypatch.setattr(me.MapElites, "stats", stats_then_signal)
     cfg = ExploreConfig(generations=6, checkpoint_every=4, **TINY)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN where the suite runs under nohup
     with pytest.raises(KeyboardInterrupt):
         run_search("explore", tmp_path / "r", cfg, evaluate_fn=fake_eval, progress=False)
     assert [r["generation"] for r in _metrics(tmp_path / "r")] == [1, 2]
     assert [g for g, _ in list_checkpoints(tmp_path / "r" / "checkpoints")] == [2]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert signal.getsignal(signal.SIGINT) is before  # handlers restored
 
 
 def test_afpo_resume_equivalence(tmp_path, fake_eval, monkeypatch):
@@ -274,6 +275,7 @@ def test_cli_evolve_joint_then_finetune(tmp_path, capsys):
     assert np.all(_final(tuned)["params"] == start)  # every initial individual starts from it
 
 
+@pytest.mark.full
 @pytest.mark.evogym
 @pytest.mark.slow
 def test_sigkill_half_way_then_resume_matches_uninterrupted(tmp_path):

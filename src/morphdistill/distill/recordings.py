@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -234,6 +235,7 @@ def record_teachers(
         return keys
     executor = executor or SerialExecutor()
     store.folder.mkdir(parents=True, exist_ok=True)
+    _remove_stale_probes(store.folder)
     probe = store.folder / f".probe-{secrets.token_hex(8)}"
     probe.touch()
     groups = [missing[s : s + block] for s in range(0, len(missing), block)]
@@ -281,6 +283,21 @@ def record_teachers(
     finally:
         probe.unlink(missing_ok=True)
     return keys
+
+
+STALE_PROBE_S = 24 * 3600
+
+
+def _remove_stale_probes(folder: Path, older_than_s: float = STALE_PROBE_S) -> None:
+    """Remove the probe files a killed recording left behind. A live recording's probe is young;
+    losing one anyway only makes its workers send their teachers back instead of writing them."""
+    now = time.time()
+    for old in folder.glob(".probe-*"):
+        try:
+            if now - old.stat().st_mtime > older_than_s:
+                old.unlink()
+        except FileNotFoundError:  # another recording removed it first
+            pass
 
 
 def pool(store: RecordingStore | str | Path, keys: Sequence[str]) -> Recorded:

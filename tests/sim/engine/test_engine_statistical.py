@@ -49,8 +49,10 @@ def test_spearman_helper():
     assert spearman(a, -a) == pytest.approx(-1.0)
 
 
+@pytest.mark.full
 def test_returns_statistically_equal_to_evogym():
-    """100 pairs of 100-step episodes: the default run's budget."""
+    """100 pairs of 100-step episodes (make test-full; the trajectory parity tests stay in the
+    default run)."""
     _check_parity(N_PAIRS_DEFAULT, N_STEPS_DEFAULT)
 
 
