@@ -175,3 +175,21 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
     assert main([str(unseen_finetune_run), "--out", str(out)]) == 0
     assert (out / "maturity.md").read_text() == text + "\n" + why
     assert json.loads((out / "maturity.json").read_text())[0]["unseen"] == row["unseen"]
+    # --keep: a shipped study's rows (its run folder gone) stay, in order of generation; the
+    # study given anew replaces its old row
+    shipped = json.loads((out / "maturity.json").read_text())
+    old = dict(shipped[0], study="unseen-g1", generation=1, cells=7)
+    stale = dict(shipped[0], cells=-1)
+    (out / "maturity.json").write_text(json.dumps([stale, old]))
+    assert (
+        main([str(unseen_finetune_run), "--out", str(out), "--keep", str(out / "maturity.json")])
+        == 0
+    )
+    again = json.loads((out / "maturity.json").read_text())
+    assert [(r["study"], r["cells"]) for r in again] == [
+        ("unseen-g1", 7),
+        (row["study"], row["cells"]),
+    ]
+    assert (out / "maturity.md").read_text() == table(again) + "\n" + why_table(again)
+    (out / "bad.json").write_text("{not json")
+    assert main([str(unseen_finetune_run), "--keep", str(out / "bad.json")]) == 2

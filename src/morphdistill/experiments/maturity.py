@@ -16,6 +16,10 @@ bodies each controller moves at all (more than `verdicts.MOVE_MARGIN` above stan
 and the mean fitness per Hamming distance.
 
     python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...] [--out DIR]   # Markdown
+
+`--keep FILE` also puts in the rows of an earlier `maturity.json` whose studies are not among
+those given: a study shipped once (its tables in the repository, its run folder gone) keeps its
+rows when the series' tables are written again.
 """
 
 from __future__ import annotations
@@ -209,6 +213,22 @@ def why_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def kept_rows(path: str | Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """`rows` with the rows of the earlier maturity.json `path` whose studies `rows` lacks, in
+    order of generation (then study name)."""
+    from morphdistill.errors import MorphdistillError
+
+    try:
+        earlier = json.loads(Path(path).read_text())
+        names = {r["study"] for r in rows}
+        extra = [r for r in earlier if r["study"] not in names]
+        return sorted(rows + extra, key=lambda r: (int(r["generation"]), str(r["study"])))
+    except FileNotFoundError:
+        return rows
+    except (OSError, ValueError, TypeError, KeyError) as exc:
+        raise MorphdistillError(f"{path}: not a maturity.json of rows ({exc})") from exc
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
@@ -222,6 +242,11 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="also write DIR/maturity.md (the tables) and DIR/maturity.json (the rows)",
     )
+    p.add_argument(
+        "--keep",
+        metavar="FILE",
+        help="an earlier maturity.json: its rows of studies not given here stay in the tables",
+    )
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     if not args.studies:
         print(__doc__.strip().splitlines()[-1].strip(), file=sys.stderr)
@@ -230,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         rows = [snapshot(a) for a in args.studies]
+        if args.keep:
+            rows = kept_rows(args.keep, rows)
     except MorphdistillError as exc:  # not an unseen study run: one line, as the CLI prints
         print(exc, file=sys.stderr)
         return 2
