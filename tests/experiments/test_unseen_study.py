@@ -137,8 +137,34 @@ def test_fig11_verdict_needs_both_tests_and_enough_bodies():
     assert v.verdict == "inconclusive" and "fewer than 20 bodies" in v.evidence
 
 
+def test_against_counts_the_bodies_and_tests_the_paired_differences():
+    from scipy import stats
+
+    from morphdistill.experiments.maturity import AGAINST, _against, against_table
+
+    rng = np.random.default_rng(0)
+    other = rng.normal(size=40)
+    fit = other + rng.normal(0.5, 1.0, size=40)
+    fit[3] = np.nan  # a body with no finite return leaves both out
+    a = _against(fit, other)
+    d = np.delete(fit - other, 3)
+    assert a["n"] == 39 and a["better"] == int((d > 0).sum()) and a["student"] == AGAINST
+    assert a["median_diff"] == np.median(d)
+    assert a["p"] == pytest.approx(stats.wilcoxon(d).pvalue)
+    row = {"generation": 5000, "students": {"x": {"against": a}, AGAINST: {}}}
+    text = against_table([row])
+    assert text.count("\n") == 3 and f"| 5,000 | x | {a['better']} of 39 |" in text
+
+
 def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
-    from morphdistill.experiments.maturity import main, snapshot, table, why_table
+    from morphdistill.experiments.maturity import (
+        against_table,
+        main,
+        series_text,
+        snapshot,
+        table,
+        why_table,
+    )
 
     row = snapshot(unseen_finetune_run)
     bodies = json.loads((unseen_finetune_run / "unseen" / "data" / "bodies.json").read_text())
@@ -173,7 +199,8 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
     assert main([]) == 2
     out = unseen_finetune_run.parent / "maturity-out"
     assert main([str(unseen_finetune_run), "--out", str(out)]) == 0
-    assert (out / "maturity.md").read_text() == text + "\n" + why
+    assert against_table([row]) == ""  # no `wider` student in this run: no third table
+    assert (out / "maturity.md").read_text() == text + "\n" + why == series_text([row])
     assert json.loads((out / "maturity.json").read_text())[0]["unseen"] == row["unseen"]
     # --keep: a shipped study's rows (its run folder gone) stay, in order of generation; the
     # study given anew replaces its old row
@@ -190,6 +217,6 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
         ("unseen-g1", 7),
         (row["study"], row["cells"]),
     ]
-    assert (out / "maturity.md").read_text() == table(again) + "\n" + why_table(again)
+    assert (out / "maturity.md").read_text() == series_text(again)
     (out / "bad.json").write_text("{not json")
     assert main([str(unseen_finetune_run), "--keep", str(out / "bad.json")]) == 2

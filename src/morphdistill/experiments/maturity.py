@@ -15,6 +15,10 @@ on the unseen bodies against their re-measured fitness on their own bodies, how 
 bodies each controller moves at all (more than `verdicts.MOVE_MARGIN` above standing still),
 and the mean fitness per Hamming distance.
 
+A third table (`against_table`) puts every other full-map student beside `wider` (the recipe the
+remedies build on) on the same unseen bodies: the bodies where it does better, the median
+per-body difference and the two-sided Wilcoxon signed-rank test.
+
     python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...] [--out DIR]   # Markdown
 
 `--keep FILE` also puts in the rows of an earlier `maturity.json` whose studies are not among
@@ -32,6 +36,7 @@ from typing import Any
 import numpy as np
 
 DISTANCES = ((1, 1), (2, 2), (3, 25))  # Hamming-distance groups: 1, 2, 3 or more
+AGAINST = "full_global_fc_wider"  # the student the others are compared with, body by body
 
 
 def _returns(folder: Path, name: str) -> np.ndarray:
@@ -102,9 +107,11 @@ def snapshot(study: str | Path) -> dict[str, Any]:
         },
         "students": {},
     }
-    for data in sorted((folder / "data").glob("full_*.json")):
-        name = data.stem
-        fit = np.nanmean(_returns(folder, name), axis=1)
+    fits = {
+        d.stem: np.nanmean(_returns(folder, d.stem), axis=1)
+        for d in sorted((folder / "data").glob("full_*.json"))
+    }
+    for name, fit in fits.items():
         assessment = json.loads((root / "students" / name / "assessment.json").read_text())
         s = assessment["summary"]
         n = assessment["n_teachers"]
@@ -130,7 +137,25 @@ def snapshot(study: str | Path) -> dict[str, Any]:
             "moving": _moving(fit, still),
             "mean_by_distance": _mean_by_distance(fit, dist),
         }
+        if AGAINST in fits and name != AGAINST:
+            row["students"][name]["against"] = _against(fit, fits[AGAINST])
     return row
+
+
+def _against(fit: np.ndarray, other: np.ndarray) -> dict[str, Any]:
+    """`fit` beside `other` on the same bodies: (n_bodies,) mean fitness each."""
+    from morphdistill.stats import signed_rank
+
+    ok = np.isfinite(fit) & np.isfinite(other)
+    d = fit[ok] - other[ok]
+    t = signed_rank(fit[ok], other[ok], name=f"- {AGAINST}")
+    return {
+        "student": AGAINST,
+        "better": int((d > 0).sum()),
+        "n": int(ok.sum()),
+        "median_diff": float(np.median(d)) if len(d) else float("nan"),
+        "p": t.p,
+    }
 
 
 def _standing_still(map_run: Path) -> float:
@@ -213,6 +238,35 @@ def why_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def against_table(rows: list[dict[str, Any]]) -> str:
+    """Every other full-map student against `AGAINST` on the same unseen bodies, as Markdown
+    (empty where no snapshot has both)."""
+    out = []
+    for r in sorted(rows, key=lambda r: r["generation"]):
+        for name, s in r["students"].items():
+            a = s.get("against")
+            if a is None:
+                continue
+            p = "n/a" if not np.isfinite(a["p"]) else f"{a['p']:.3g}"
+            out.append(
+                f"| {r['generation']:,} | {name} | {a['better']} of {a['n']} | "
+                f"{a['median_diff']:+.3f} | {p} |"
+            )
+    if not out:
+        return ""
+    head = (
+        f"| generation | student | better than {AGAINST} on | median difference | "
+        "signed-rank p (two-sided) |"
+    )
+    return "\n".join([head, "|" + "---|" * 5, *out]) + "\n"
+
+
+def series_text(rows: list[dict[str, Any]]) -> str:
+    """The series' tables, as `maturity.md` holds them."""
+    parts = [table(rows), why_table(rows), against_table(rows)]
+    return "\n".join(p for p in parts if p)
+
+
 def kept_rows(path: str | Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """`rows` with the rows of the earlier maturity.json `path` whose studies `rows` lacks, in
     order of generation (then study name)."""
@@ -260,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     except MorphdistillError as exc:  # not an unseen study run: one line, as the CLI prints
         print(exc, file=sys.stderr)
         return 2
-    text = table(rows) + "\n" + why_table(rows)
+    text = series_text(rows)
     print(text, end="")
     if args.out:
         from morphdistill.fileio import atomic_write_text
