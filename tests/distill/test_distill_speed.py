@@ -213,7 +213,9 @@ def test_fused_adam_step_equals_optimizer_step():
         ("global_fc", "actuators", "per_teacher", 1),
         ("modular_fc", "all", "pooled", 1),
         ("global_tx", "actuators", "pooled", 1),
-        ("global_tx", "all", "per_teacher", 2),  # the batch split over 2 threads
+        pytest.param(  # the batch split over 2 threads; ~20 s: make test-full
+            "global_tx", "all", "per_teacher", 2, marks=pytest.mark.full
+        ),
     ],
 )
 def test_float32_resume_after_a_crash_is_bit_exact(tmp_path, kind, loss, sampling, threads):

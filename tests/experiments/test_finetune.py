@@ -268,6 +268,7 @@ def _plan_names(root) -> list[str]:
     return [s.name for s in F.plan(ctx)]
 
 
+@pytest.mark.full
 @pytest.mark.evogym
 @pytest.mark.slow
 def test_a_run_starts_one_process_pool_for_all_its_runs(tmp_path, monkeypatch):

@@ -95,6 +95,7 @@ def _assert_fixed_bodies(d: Path) -> None:
 MAP_STUDIES = ("map", "teachers", "models", "scaling")
 
 
+@pytest.mark.full
 def test_the_map_studies_at_smoke_share_one_map(tmp_path):
     out = tmp_path / "R"
     r = _run(

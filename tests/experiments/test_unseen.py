@@ -75,6 +75,7 @@ def test_too_small_map():
         unseen_bodies(np.stack([B.named_body("worm")]), np.zeros(1), 3, np.random.default_rng(0))
 
 
+@pytest.mark.full
 @pytest.mark.evogym
 def test_unseen_cli_on_a_real_map_and_student(tmp_path):
     run = lambda *a: subprocess.run([*CMD, *a], capture_output=True, text=True)  # noqa: E731
