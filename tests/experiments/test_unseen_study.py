@@ -156,7 +156,7 @@ def test_against_counts_the_bodies_and_tests_the_paired_differences():
     assert text.count("\n") == 3 and f"| 5,000 | x | {a['better']} of 39 |" in text
 
 
-def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
+def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run, capsys):
     from morphdistill.experiments.maturity import (
         against_table,
         main,
@@ -196,7 +196,9 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run):
     assert text.count("\n") == 2 + len(row["students"]) and "full_global_fc" in text
     why = why_table([row])
     assert why.count("\n") == 4 + len(row["students"]) and "closest elite" in why
+    capsys.readouterr()
     assert main([]) == 2
+    assert capsys.readouterr().err.startswith("python -m morphdistill.experiments.maturity STUDY")
     out = unseen_finetune_run.parent / "maturity-out"
     assert main([str(unseen_finetune_run), "--out", str(out)]) == 0
     assert against_table([row]) == ""  # no `wider` student in this run: no third table

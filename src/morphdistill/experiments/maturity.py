@@ -19,11 +19,11 @@ A third table (`against_table`) puts every other full-map student beside `wider`
 remedies build on) on the same unseen bodies: the bodies where it does better, the median
 per-body difference and the two-sided Wilcoxon signed-rank test.
 
-    python -m morphdistill.experiments.maturity STUDY_RUN [STUDY_RUN ...] [--out DIR]   # Markdown
-
 `--keep FILE` also puts in the rows of an earlier `maturity.json` whose studies are not among
 those given: a study shipped once (its tables in the repository, its run folder gone) keeps its
 rows when the series' tables are written again.
+
+    python -m morphdistill.experiments.maturity STUDY_RUN [...] [--out DIR] [--keep FILE]
 """
 
 from __future__ import annotations
