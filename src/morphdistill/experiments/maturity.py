@@ -148,11 +148,11 @@ def _against(fit: np.ndarray, other: np.ndarray) -> dict[str, Any]:
 
     ok = np.isfinite(fit) & np.isfinite(other)
     d = fit[ok] - other[ok]
-    t = signed_rank(fit[ok], other[ok], name=f"- {AGAINST}")
+    t = signed_rank(fit, other, name=f"- {AGAINST}")  # over the same finite pairs
     return {
         "student": AGAINST,
         "better": int((d > 0).sum()),
-        "n": int(ok.sum()),
+        "n": t.n,
         "median_diff": float(np.median(d)) if len(d) else float("nan"),
         "p": t.p,
     }
