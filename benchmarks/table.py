@@ -6,8 +6,10 @@ Each benchmark script below is run as its own process with `--quick --json FILE`
 drops `--quick`) and writes a JSON list of rows
 `{"figure", "value", "unit", "goal", "met", "note"}` (the contract is in docs/engine.md,
 "The bench table"). A script that is not there is listed as not present; one that fails is
-listed as FAILED with its exit status and last error line. This is a report: it exits 0 unless
-asked for a script that does not exist.
+listed as FAILED with its exit status and last error line. Under the table, the load each
+script ran under: the other processes' share of the cores and the hypervisor's steal while it
+ran (`load.py`); a figure measured beside another job is not a quiet machine's. This is a
+report: it exits 0 unless asked for a script that does not exist.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from load import Load, Meter  # benchmarks/ is on sys.path when a script runs
 
 HERE = Path(__file__).resolve().parent
 SCRIPTS = (
@@ -42,30 +46,38 @@ def write_rows(path: str, rows: list[dict]) -> None:
     os.replace(tmp, path)
 
 
-def run_script(name: str, full: bool, tmp: Path) -> tuple[list[dict], str | None, float]:
-    """(rows, error or None, seconds) of one benchmark script."""
+def run_script(
+    name: str, full: bool, tmp: Path
+) -> tuple[list[dict], str | None, float, Load | None]:
+    """(rows, error or None, seconds, the load beside it) of one benchmark script."""
     path = HERE / f"{name}.py"
     if not path.is_file():
-        return [], "not present", 0.0
+        return [], "not present", 0.0, None
     out = tmp / f"{name}.json"
     cmd = [sys.executable, str(path), "--json", str(out)] + ([] if full else ["--quick"])
     print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, stdout=None, stderr=subprocess.PIPE, text=True)
+    with Meter() as meter:
+        proc = subprocess.run(cmd, stdout=None, stderr=subprocess.PIPE, text=True)
     dt = time.monotonic() - t0
+    rows, err = _rows(proc, out)
+    return rows, err, dt, meter.load
+
+
+def _rows(proc: subprocess.CompletedProcess, out: Path) -> tuple[list[dict], str | None]:
     if proc.stderr:
         sys.stderr.write(proc.stderr[-4000:])
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or [""])[-1]
-        return [], f"FAILED (rc {proc.returncode}): {last}", dt
+        return [], f"FAILED (rc {proc.returncode}): {last}"
     try:
         rows = json.loads(out.read_text())
         if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
             raise ValueError("not a JSON list of objects")
         rows = [{k: r.get(k) for k in KEYS} for r in rows]
     except (OSError, ValueError) as exc:
-        return [], f"FAILED: no valid rows in {out.name} ({exc})", dt
-    return rows, None, dt
+        return [], f"FAILED: no valid rows in {out.name} ({exc})"
+    return rows, None
 
 
 def _value(r: dict) -> str:
@@ -81,11 +93,12 @@ def _value(r: dict) -> str:
     return f"{text}{unit}" if unit in ("x", "%") else f"{text} {unit}".strip()
 
 
-def format_table(results: list[tuple[str, list[dict], str | None, float]]) -> str:
+def format_table(results: list[tuple]) -> str:
+    """The table of (name, rows, error, seconds[, load]) results, then the load under each."""
     lines = []
     header = ("figure", "value", "goal", "met", "note")
     body = []
-    for name, rows, err, _ in results:
+    for name, rows, err, *_ in results:
         if err:
             body.append((f"[{name}]", "", "", err, ""))
             continue
@@ -101,6 +114,10 @@ def format_table(results: list[tuple[str, list[dict], str | None, float]]) -> st
     lines.append(fmt.format(*header))
     lines.append(fmt.format(*("-" * w for w in widths), "-" * 4))
     lines.extend(fmt.format(*row) for row in body)
+    loads = [(r[0], r[4]) for r in results if len(r) > 4 and r[4] is not None]
+    if loads:
+        lines.append("load beside each script:")
+        lines.extend(f"  {name}: {load.text()}" for name, load in loads)
     return "\n".join(lines)
 
 
@@ -114,18 +131,18 @@ def main() -> int:
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
         for name in names:
-            rows, err, dt = run_script(name, args.full, Path(tmp))
-            results.append((name, rows, err, dt))
+            results.append((name, *run_script(name, args.full, Path(tmp))))
     print()
     print(format_table(results))
     print(
         f"({os.cpu_count()} cores; "
-        + ", ".join(f"{n} {dt:.0f} s" for n, _, e, dt in results if dt)
+        + ", ".join(f"{n} {dt:.0f} s" for n, _, _, dt, _ in results if dt)
         + ")"
     )
     if args.json:
-        doc = [{"script": n, **r} for n, rows, _, _ in results for r in rows]
-        doc += [{"script": n, "error": e} for n, _, e, _ in results if e]
+        doc = [{"script": n, **r} for n, rows, *_ in results for r in rows]
+        doc += [{"script": n, "error": e} for n, _, e, *_ in results if e]
+        doc += [{"script": n, "load": ld.as_dict()} for n, *_, ld in results if ld]
         tmp_path = f"{args.json}.tmp"
         with open(tmp_path, "w") as f:
             json.dump(doc, f, indent=1)
