@@ -31,6 +31,40 @@ def test_unseen_bodies_are_new_valid_distinct_and_closest_is_right():
     np.testing.assert_array_equal(again.bodies, u.bodies)
 
 
+def test_nearer_pair_elite_is_the_nearer_end_of_the_path_fitter_on_ties():
+    from morphdistill.distill.unseen import nearer_pair_elite
+
+    rng = np.random.default_rng(5)
+    elites = np.stack([B.random_body(rng) for _ in range(12)])
+    fitness = rng.normal(size=12)
+    u = unseen_bodies(elites, fitness, 8, np.random.default_rng(1))
+    ends = u.pairs[u.pair]
+    idx, dist = nearer_pair_elite(u.bodies, elites, ends, fitness)
+    for k, body in enumerate(u.bodies):
+        i, j = ends[k]
+        di, dj = B.hamming(body, elites[i]), B.hamming(body, elites[j])
+        want = j if dj < di or (dj == di and fitness[j] > fitness[i]) else i
+        assert idx[k] == want and dist[k] == min(di, dj)
+        # the closest of all elites is never farther than a pair's end
+        assert u.distance[k] <= dist[k]
+    # a tie goes to the fitter end, whichever side of the pair it is on
+    a = np.zeros((5, 5), np.int8)
+    a[4, :2] = 3
+    b = a.copy()
+    b[4, 2:4] = 3
+    mid = a.copy()
+    mid[4, 2] = 3
+    got, d = nearer_pair_elite(
+        mid[None], np.stack([a, b]), np.array([[0, 1]]), np.array([0.0, 1.0])
+    )
+    assert got.tolist() == [1] and d.tolist() == [1]
+    got, _ = nearer_pair_elite(
+        mid[None], np.stack([a, b]), np.array([[0, 1]]), np.array([2.0, 1.0])
+    )
+    assert got.tolist() == [0]
+    assert nearer_pair_elite(np.zeros((0, 5, 5)), elites, np.zeros((0, 2)), fitness)[0].size == 0
+
+
 def test_a_translated_map_body_is_not_unseen():
     # C and D are the worm one row up plus one voxel below it (left / right end): on the path
     # between them, removing C's voxel first gives the raised worm, a map body moved by one row

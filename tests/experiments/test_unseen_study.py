@@ -67,6 +67,14 @@ def test_unseen_study_at_smoke(unseen_finetune_run, tmp_path):
     for m in models:
         above = sum(float(r[f"{m}_fitness"]) > float(r["closest_now"]) for r in rows)
         assert int(summary[m]["above_diagonal"]) == above
+    # the second baseline, the nearer pair elite: same seeds as the closest elite, so where the
+    # two are the same elite the episodes are the same; never nearer than the closest elite
+    same = [r for r in rows if r["pair_elite_body"] == r["closest_body"]]
+    assert same and all(r["pair_elite_now"] == r["closest_now"] for r in same)
+    assert all(int(r["pair_elite_distance"]) >= int(r["distance"]) for r in rows)
+    for m in models:
+        above = sum(float(r[f"{m}_fitness"]) > float(r["pair_elite_now"]) for r in rows)
+        assert int(summary[f"{m} vs pair elite"]["above_diagonal"]) == above
     assert [s["test"] for s in f11["stats"]] == ["ttest_1samp", "wilcoxon_signed_rank"] * len(
         models
     )
@@ -160,6 +168,7 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run, caps
     from morphdistill.experiments.maturity import (
         against_table,
         main,
+        pair_table,
         series_text,
         snapshot,
         table,
@@ -184,6 +193,9 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run, caps
         assert s["moving"] == int((fit > row["standing_still"] + 0.5).sum())
         d1 = np.array([b["distance"] == 1 for b in bodies["bodies"]])
         assert np.isclose(s["mean_by_distance"]["1"], np.nanmean(fit[d1]), equal_nan=True)
+        pair = json.loads((unseen_finetune_run / "unseen" / "data" / "pair_elite.json").read_text())
+        pfit = np.nanmean(np.array(pair["returns"], float), axis=1)
+        assert s["vs_pair"]["won"] == int((fit > pfit).sum()) and s["vs_pair"]["n"] == len(fit)
     teachers = json.loads(
         (unseen_finetune_run / "students" / "full_global_fc" / "assessment.json").read_text()
     )["bodies"]
@@ -202,7 +214,11 @@ def test_maturity_row_and_table_from_a_real_unseen_run(unseen_finetune_run, caps
     out = unseen_finetune_run.parent / "maturity-out"
     assert main([str(unseen_finetune_run), "--out", str(out)]) == 0
     assert against_table([row]) == ""  # no `wider` student in this run: no third table
-    assert (out / "maturity.md").read_text() == text + "\n" + why == series_text([row])
+    pairs = pair_table([row])
+    assert pairs.count("\n") == 2 + len(row["students"]) and "nearer pair elite" in pairs
+    assert row["pair_baseline"]["same"] <= row["unseen"]
+    assert (out / "maturity.md").read_text() == text + "\n" + why + "\n" + pairs
+    assert (out / "maturity.md").read_text() == series_text([row])
     assert json.loads((out / "maturity.json").read_text())[0]["unseen"] == row["unseen"]
     # --keep: a shipped study's rows (its run folder gone) stay, in order of generation; the
     # study given anew replaces its old row

@@ -85,6 +85,30 @@ def unseen_bodies(
     )
 
 
+def nearer_pair_elite(
+    bodies: np.ndarray, map_bodies: np.ndarray, ends: np.ndarray, map_fitness: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The nearer of each unseen body's two pair elites: the path's own end, a second baseline.
+
+    The paper names its baseline "the closest body from the map" without a metric; read as the
+    end of the path the body lies on (rather than the closest of all elites), it is a weaker
+    baseline wherever another elite is nearer. Args: bodies (U, 5, 5) shifted; ends (U, 2)
+    indices into the map of the body's pair. Returns ((U,) index of the nearer end by Hamming
+    distance over the shifted forms, the fitter on ties; (U,) that distance).
+    """
+    ends = np.asarray(ends, np.int64).reshape(-1, 2)
+    if len(ends) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    shifted = np.array([B.shift_bottom_left(b) for b in map_bodies]).reshape(len(map_bodies), -1)
+    flat = np.asarray(bodies).reshape(len(ends), 1, -1)
+    dist = (flat != shifted[ends]).sum(axis=2)  # (U, 2)
+    fit = np.asarray(map_fitness, float)[ends]
+    second = (dist[:, 1] < dist[:, 0]) | ((dist[:, 1] == dist[:, 0]) & (fit[:, 1] > fit[:, 0]))
+    pick = second.astype(np.int64)
+    rows = np.arange(len(ends))
+    return ends[rows, pick], dist[rows, pick]
+
+
 def model_comparison(student: np.ndarray, baseline: np.ndarray, label: str) -> dict:
     """Fig. 11 numbers of one student: bodies above the diagonal, the mean ratio (the paper's
     student / baseline where every baseline fitness is > 0, else the named shifted fallback), the

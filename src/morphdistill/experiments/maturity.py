@@ -19,6 +19,11 @@ A third table (`against_table`) puts every other full-map student beside `wider`
 remedies build on) on the same unseen bodies: the bodies where it does better, the median
 per-body difference and the two-sided Wilcoxon signed-rank test.
 
+A fourth table (`pair_table`) reads the baseline another way: against the nearer of each body's
+two pair elites (the path's own end, the study's `unseen/pair_elite` stage) instead of the
+closest of all elites, with how often the two are the same elite. A study made before that
+stage existed gets it by `morphdistill study --resume RUN`; until then it has no row here.
+
 `--keep FILE` also puts in the rows of an earlier `maturity.json` whose studies are not among
 those given: a study shipped once (its tables in the repository, its run folder gone) keeps its
 rows when the series' tables are written again.
@@ -50,7 +55,12 @@ def snapshot(study: str | Path) -> dict[str, Any]:
     from morphdistill.distill.run import trained_bodies
     from morphdistill.distill.teachers import load_map
     from morphdistill.errors import MorphdistillError
-    from morphdistill.experiments.unseen_study import BASELINE, model_comparison
+    from morphdistill.experiments.unseen_study import (
+        BASELINE,
+        PAIR_BASELINE,
+        model_comparison,
+        pair_elites,
+    )
     from morphdistill.runs import read_run_doc
     from morphdistill.search.archive_view import load_run_state
 
@@ -107,6 +117,15 @@ def snapshot(study: str | Path) -> dict[str, Any]:
         },
         "students": {},
     }
+    pair = None
+    if (folder / "data" / f"{PAIR_BASELINE}.json").is_file():
+        doc = json.loads((folder / "data" / "bodies.json").read_text())
+        idx, _ = pair_elites(doc, elites)
+        pair = np.nanmean(_returns(folder, PAIR_BASELINE), axis=1)
+        row["pair_baseline"] = {
+            "same": int((idx == np.array([b["closest"] for b in bodies], np.int64)).sum()),
+            "median_unseen": float(np.nanmedian(pair)) if len(pair) else float("nan"),
+        }
     fits = {
         d.stem: np.nanmean(_returns(folder, d.stem), axis=1)
         for d in sorted((folder / "data").glob("full_*.json"))
@@ -139,6 +158,15 @@ def snapshot(study: str | Path) -> dict[str, Any]:
         }
         if AGAINST in fits and name != AGAINST:
             row["students"][name]["against"] = _against(fit, fits[AGAINST])
+        if pair is not None:
+            v = model_comparison(fit, pair, f"{name} vs pair elite")
+            row["students"][name]["vs_pair"] = {
+                "won": v["above"],
+                "n": v["n"],
+                "mean_ratio": v["mean_ratio"],
+                "ratio_kind": v["ratio_kind"],
+                "p": v["ttest"].p,
+            }
     return row
 
 
@@ -261,9 +289,37 @@ def against_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join([head, "|" + "---|" * 5, *out]) + "\n"
 
 
+def pair_table(rows: list[dict[str, Any]]) -> str:
+    """Each full-map student against the nearer pair elite beside the closest elite, as
+    Markdown (empty where no snapshot has the pair-elite baseline)."""
+    out = []
+    for r in sorted(rows, key=lambda r: r["generation"]):
+        pb = r.get("pair_baseline")
+        if pb is None:
+            continue
+        for name, s in r["students"].items():
+            v = s.get("vs_pair")
+            if v is None:
+                continue
+            p = "n/a" if not np.isfinite(v["p"]) else f"{v['p']:.3g}"
+            out.append(
+                f"| {r['generation']:,} | {pb['same']} of {r['unseen']} | "
+                f"{pb['median_unseen']:.2f} | {name} | {s['won']} of {s['n']} | "
+                f"{v['won']} of {v['n']} | {v['mean_ratio']:.3f} ({v['ratio_kind']}; p = {p}) |"
+            )
+    if not out:
+        return ""
+    head = (
+        "| generation | pair elite is the closest elite on | pair elite's median on unseen "
+        "bodies | student | won against the closest elite | won against the nearer pair elite "
+        "| mean ratio there (one-sided p) |"
+    )
+    return "\n".join([head, "|" + "---|" * 7, *out]) + "\n"
+
+
 def series_text(rows: list[dict[str, Any]]) -> str:
     """The series' tables, as `maturity.md` holds them."""
-    parts = [table(rows), why_table(rows), against_table(rows)]
+    parts = [table(rows), why_table(rows), against_table(rows), pair_table(rows)]
     return "\n".join(p for p in parts if p)
 
 

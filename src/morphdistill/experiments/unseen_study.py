@@ -11,6 +11,10 @@ Stages (names shared with other studies run once):
   `data/bodies.json`; the `finetune` study reuses it.
 * `unseen/closest`, `unseen/full_<model>`: `runs` noisy episodes per unseen body of the closest
   elite's own controller (the baseline) and of each student; `data/<name>.json`.
+* `unseen/pair_elite`: the same for the nearer of the body's two pair elites (the path's own
+  end: the paper's "closest body" read another way, `distill.unseen.nearer_pair_elite`), with the
+  baseline's seeds, so a body whose closest elite is a pair elite gets the same episodes. It is
+  a second view of the baseline, beside the paper's comparison, never in its verdict.
 * `unseen/study`: Fig. 10 (the map with the example pair marked; the transition curve, mean +/- SE
   over the runs, of the three students and the baseline) and Fig. 11 (per model: student vs
   baseline fitness, the count above the diagonal, the mean ratio and the one-sided t-test that it
@@ -40,6 +44,7 @@ FIGURES = (10, 11)
 MODELS = CONTROLLER_KINDS
 MODEL_LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Modular FC"}
 BASELINE = "closest"
+PAIR_BASELINE = "pair_elite"
 
 
 def settings(ctx: Context) -> dict[str, Any]:
@@ -135,9 +140,14 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
         doc = read_bodies(c)
         bodies = [B.parse_body(b["body"]) for b in doc["bodies"]]
         opts = _map_eval_options(c)
-        if name == BASELINE:
+        if name in (BASELINE, PAIR_BASELINE):
             elites = load_map(c.map_dir)
-            params = elites.params[[b["closest"] for b in doc["bodies"]]]
+            idx = (
+                [b["closest"] for b in doc["bodies"]]
+                if name == BASELINE
+                else pair_elites(doc, elites)[0]
+            )
+            params = elites.params[idx]
             kind, key = "global_fc", 2
         else:
             kind, p, _ = load_controller(c.student_dir(name) / "student.npz")
@@ -164,8 +174,21 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
         return {"bodies": len(bodies), "failed": int(sum(e is not None for e in res.errors))}
 
     # the map's settings (and, for the baseline, its elites), the bodies, the student
-    needs = ("map", f"{NAME}/bodies") + (() if name == BASELINE else (f"students/{name}",))
+    baseline = name in (BASELINE, PAIR_BASELINE)
+    needs = ("map", f"{NAME}/bodies") + (() if baseline else (f"students/{name}",))
     return Stage(f"{NAME}/{name}", run, cost=cost, commands=commands, needs=needs)
+
+
+def pair_elites(doc: dict[str, Any], elites) -> tuple[np.ndarray, np.ndarray]:
+    """((U,) map index, (U,) Hamming distance) of each unseen body's nearer pair elite."""
+    from morphdistill import bodies as B
+    from morphdistill.distill.unseen import nearer_pair_elite
+
+    index = {B.format_body(b): i for i, b in enumerate(elites.bodies)}
+    pairs = [[index[a], index[b]] for a, b in doc["pairs"]]
+    ends = np.array([pairs[b["pair"]] for b in doc["bodies"]], np.int64).reshape(-1, 2)
+    bodies = np.array([B.parse_body(b["body"]) for b in doc["bodies"]], np.int8)
+    return nearer_pair_elite(bodies.reshape(-1, 5, 5), elites.bodies, ends, elites.fitness)
 
 
 def remedy_student(rname: str) -> str:
@@ -185,6 +208,7 @@ def stages(ctx: Context) -> list[Stage]:
     ]
     out.append(bodies_stage(ctx))
     out.append(_eval_stage(ctx, BASELINE))
+    out.append(_eval_stage(ctx, PAIR_BASELINE))
     md = ctx.settings("map").get("max_decisions")
     for n in students:
         # the equivalent one-student command (same seeds: the same numbers for that student)
@@ -338,6 +362,7 @@ def _held_out_comparisons(
 
 
 def summarize(ctx: Context) -> dict[str, Any]:
+    from morphdistill import bodies as B
     from morphdistill.experiments.paper import figure_entry, paper_compare
     from morphdistill.experiments.shared import write_csv
 
@@ -360,11 +385,21 @@ def summarize(ctx: Context) -> dict[str, Any]:
         cmps_all[key] = model_comparison(fits[key], base_fit, labels[key])
     held = _held_out_comparisons(ctx, doc, s, fits, base_fit)
     n_bodies = len(doc["bodies"])
+    # the baseline read as the path's own end: a second view, never in the verdict
+    from morphdistill.distill.teachers import load_map
+
+    elites = load_map(ctx.map_dir)
+    pair_idx, pair_dist = pair_elites(doc, elites)
+    pair_fit = np.nanmean(_returns(ctx, PAIR_BASELINE), axis=1) if n_bodies else np.zeros(0)
+    vs_pair = {
+        m: model_comparison(fits[m], pair_fit, f"{labels[m]} vs pair elite") for m in cmps_all
+    }
 
     # tables
     write_csv(
         root / "tables" / "unseen_bodies.csv",
         ["body", "pair", "step", "distance", "closest_body", "closest_fitness", "closest_now"]
+        + ["pair_elite_body", "pair_elite_distance", "pair_elite_now"]
         + [f"{m}_fitness" for m in cmps_all],
         [
             [
@@ -375,6 +410,9 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 b["closest_body"],
                 b["closest_fitness"],
                 base_fit[i],
+                B.format_body(elites.bodies[pair_idx[i]]),
+                int(pair_dist[i]),
+                pair_fit[i],
             ]
             + [fits[m][i] for m in cmps_all]
             for i, b in enumerate(doc["bodies"])
@@ -394,7 +432,11 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 c["ttest"].p,
                 c["signed_rank"].p,
             ]
-            for m, c in [*cmps_all.items(), *held.items()]
+            for m, c in [
+                *cmps_all.items(),
+                *held.items(),
+                *((f"{m} vs pair elite", c) for m, c in vs_pair.items()),
+            ]
         ],
     )
     # Fig. 10
@@ -490,6 +532,15 @@ def summarize(ctx: Context) -> dict[str, Any]:
                 f"{c['above']} of {c['n']} above the diagonal, mean ratio {c['mean_ratio']:.4f}, "
                 f"t-test p = {c['ttest'].p:.3g}, signed-rank p = {c['signed_rank'].p:.3g}"
             )
+    same = int((pair_idx == np.array([b["closest"] for b in doc["bodies"]], np.int64)).sum())
+    ours11["against the nearer pair elite instead (the path's own end; never in the verdict)"] = (
+        f"it is the closest elite on {same} of {n_bodies} bodies; "
+        + "; ".join(
+            f"{labels[m]} above on {c['above']} of {c['n']}, mean ratio {c['mean_ratio']:.4f}, "
+            f"t-test p = {c['ttest'].p:.3g}"
+            for m, c in vs_pair.items()
+        )
+    )
     for m, c in held.items():
         ours11[m] = (
             f"{c['above']} of {c['n']} above the diagonal, mean ratio {c['mean_ratio']:.4f}, "
