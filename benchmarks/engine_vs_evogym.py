@@ -38,7 +38,8 @@ import time
 import warnings
 
 import numpy as np
-from table import write_rows  # benchmarks/ is on sys.path when a script runs
+from load import Meter  # benchmarks/ is on sys.path when a script runs
+from table import write_rows
 
 from morphdistill.bodies import random_body
 
@@ -175,6 +176,10 @@ class EngineSlices:
         return rate
 
 
+# the 2-thread figure of a run beside other jobs is not judged: preempted threads stretch the
+# robots' counted time too, so neither the filter nor the correction can take the load out
+BUSY = 0.10  # other processes' share of the cores (load.py)
+
 # a round counts where the robots' work took the same time on 1 and 2 threads, +-2 %: a window
 # well inside the 2.6 % between 1.9x and 1.95x, so the machine's share cannot pass as ours
 SAME_WORK = 1.02
@@ -224,24 +229,35 @@ def _sliced_rates(env_id, bodies, eng_bodies, horizon, seconds, slice_s=0.1):
     return rounds, k
 
 
-def _scaling(rounds) -> tuple[float, float, float, int, float, bool]:
-    """2 threads / 1 thread: (median, quartiles, rounds used, median of all rounds, judged).
+def _scaling(rounds) -> tuple[float, float, float, int, float, bool, str]:
+    """2 threads / 1 thread: (median, quartiles, rounds used, median of all rounds, judged, how).
 
     Judged on the rounds whose work ratio is within `SAME_WORK` of 1 when there are enough of
-    them (10, and a fifth of all); otherwise the median of all rounds, not judged (this machine
-    cannot say). Without a counter (NaN ratios), every round is used and judged.
+    them (10, and a fifth of all): "same work". Otherwise, on a machine whose cores keep slowing
+    each other down, every round's ratio times its work ratio: "work-corrected", the figure with
+    the robots' work time put back to its 1-thread length, what is left being the engine's own
+    serial work and balance. It is exact where both cores ran slow alike and never flatters where
+    one ran slower than the other (the step waits for the slower thread, the work ratio averages
+    the two); judged on 10 rounds or more. Without a counter (NaN ratios), every round is used
+    and judged: "all rounds".
     """
     par = np.array([r[2] / r[1] for r in rounds])
     work = np.array([r[3] for r in rounds])
+    how = "all rounds"
     if np.isnan(work).all():  # no counter: as before, every round
-        same = np.ones(par.size, dtype=bool)
-        judged = True
+        use, judged = par, True
     else:
         same = _same_work(work)
-        judged = int(same.sum()) >= max(10, par.size / 5)
-    use = par[same] if judged else par
+        if int(same.sum()) >= max(10, par.size / 5):
+            use, judged, how = par[same], True, "same work"
+        else:
+            ok = np.isfinite(work) & (work > 0)
+            use = (par * work)[ok]
+            judged, how = int(ok.sum()) >= 10, "work-corrected"
+            if not use.size:
+                use, judged, how = par, False, "all rounds"
     q1, q3 = np.percentile(use, [25, 75])
-    return float(np.median(use)), q1, q3, int(use.size), float(np.median(par)), judged
+    return float(np.median(use)), q1, q3, int(use.size), float(np.median(par)), judged, how
 
 
 def _same_work(work: np.ndarray) -> np.ndarray:
@@ -336,13 +352,15 @@ def main() -> None:
                     ],
                 )
                 evo2 = sum(p[0] for p in parts) / max(p[1] for p in parts)
-            rounds, k = _sliced_rates(
-                env_id, bodies, eng_bodies, horizon[env_id], seconds, args.slice
-            )
+            with Meter() as meter:
+                rounds, k = _sliced_rates(
+                    env_id, bodies, eng_bodies, horizon[env_id], seconds, args.slice
+                )
+            busy = meter.load.others if meter.load else 0.0
             evo1, eng1, eng2 = (statistics.median(r[i] for r in rounds) for i in range(3))
             ratios = np.array([r[1] / r[0] for r in rounds])
             core = float(np.median(ratios))
-            par, p1, p3, n_par, par_all, judged = _scaling(rounds)
+            par, p1, p3, n_par, par_all, judged, how = _scaling(rounds)
             work = np.array([r[3] for r in rounds])
             machine = (
                 f"; robots' work time 2 threads / 1: median {np.median(work):.2f}, "
@@ -357,15 +375,25 @@ def main() -> None:
             print(f"{tag} engine: {eng1:.0f} env steps/s on 1 thread, {eng2:.0f} on 2 threads")
             print(f"{tag} engine/evogym per core: {core:.1f}x (median; {spread})")
             print(f"{tag} engine/evogym on 2 cores: {eng2 / evo2:.1f}x")
-            over = (
-                f"{n_par} of {len(rounds)} rounds, those whose robots' work took as long on "
-                f"2 threads as on 1 (+-{SAME_WORK - 1:.0%})"
-                if judged and n_par < len(rounds)
-                else f"{len(rounds)} rounds"
-            )
+            if how == "same work" and n_par < len(rounds):
+                over = (
+                    f"{n_par} of {len(rounds)} rounds, those whose robots' work took as long on "
+                    f"2 threads as on 1 (+-{SAME_WORK - 1:.0%})"
+                )
+            elif how == "work-corrected":
+                over = (
+                    f"{n_par} rounds, each times its work ratio (work-corrected: too few rounds "
+                    f"with the same work time, {_same_count(rounds)})"
+                )
+            else:
+                over = f"{len(rounds)} rounds"
             if not judged:
-                few = _same_count(rounds)
-                over += f"; too few rounds with the same work time ({few}): not judged"
+                over += (
+                    f"; too few rounds ({_same_count(rounds)} with the same work time): not judged"
+                )
+            elif busy > BUSY:
+                judged = False
+                over += f"; other processes took {busy:.0%} of the cores: not judged"
             print(
                 f"{tag} engine 2 threads/1 thread: {par:.2f}x "
                 f"(median; quartiles {p1:.2f}-{p3:.2f}x over {over}; all rounds {par_all:.2f}x"
