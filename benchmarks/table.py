@@ -1,6 +1,6 @@
 """`make bench`: run the speed benchmarks and print one table (figure, value, goal, met or not).
 
-    python benchmarks/table.py [--only NAME] [--json PATH] [--full]
+    python benchmarks/table.py [--only NAME] [--json PATH] [--full] [--repeat N]
 
 Each benchmark script below is run as its own process with `--quick --json FILE` (`--full`
 drops `--quick`) and writes a JSON list of rows
@@ -8,8 +8,10 @@ drops `--quick`) and writes a JSON list of rows
 "The bench table"). A script that is not there is listed as not present; one that fails is
 listed as FAILED with its exit status and last error line. Under the table, the load each
 script ran under: the other processes' share of the cores and the hypervisor's steal while it
-ran (`load.py`); a figure measured beside another job is not a quiet machine's. This is a
-report: it exits 0 unless asked for a script that does not exist.
+ran (`load.py`); a figure measured beside another job is not a quiet machine's. `--repeat N`
+runs each script N times and shows per figure the run with the median value and the spread of
+the N values (half of max - min, over the median): whether a figure repeats within +-5% run to
+run on this machine. This is a report: it exits 0 unless asked for a script that does not exist.
 """
 
 from __future__ import annotations
@@ -80,6 +82,32 @@ def _rows(proc: subprocess.CompletedProcess, out: Path) -> tuple[list[dict], str
     return rows, None
 
 
+def combine_runs(runs: list[list[dict]]) -> list[dict]:
+    """One row per figure from N runs' rows: the run with the median value (the lower middle
+    for even N), its note followed by the N values' spread; `values` holds them all."""
+    by: dict[str, list[dict]] = {}
+    for rows in runs:
+        for r in rows:
+            by.setdefault(str(r["figure"]), []).append(r)
+    out = []
+    for group in by.values():
+        num = [
+            r for r in group if isinstance(r["value"], (int, float)) and math.isfinite(r["value"])
+        ]
+        if not num:
+            out.append(dict(group[0], values=[r["value"] for r in group]))
+            continue
+        num.sort(key=lambda r: r["value"])
+        mid = num[(len(num) - 1) // 2]
+        vals = [float(r["value"]) for r in num]
+        spread = (max(vals) - min(vals)) / 2 / abs(mid["value"]) if mid["value"] else float("nan")
+        note = f"median of {len(num)} runs, spread +-{spread:.1%}"
+        row = dict(mid, values=vals, spread=spread)
+        row["note"] = f"{note}; {mid['note']}" if mid.get("note") else note
+        out.append(row)
+    return out
+
+
 def _value(r: dict) -> str:
     v = r["value"]
     if v is None or (isinstance(v, float) and math.isnan(v)):
@@ -126,12 +154,25 @@ def main() -> int:
     ap.add_argument("--only", action="append", choices=SCRIPTS, help="run only this script")
     ap.add_argument("--full", action="store_true", help="full runs instead of --quick")
     ap.add_argument("--json", help="also write all rows (with the script name) here")
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="run each script N times: the median run, the spread"
+    )
     args = ap.parse_args()
+    if not 1 <= args.repeat <= 20:
+        ap.error(f"--repeat must be in [1, 20]; got {args.repeat}")
     names = args.only or list(SCRIPTS)
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
         for name in names:
-            results.append((name, *run_script(name, args.full, Path(tmp))))
+            runs = [run_script(name, args.full, Path(tmp)) for _ in range(args.repeat)]
+            err = next((e for _, e, _, _ in runs if e), None)
+            rows = [] if err else runs[0][0]
+            if not err and args.repeat > 1:
+                rows = combine_runs([r for r, *_ in runs])
+            # the busiest run's load: the figure is no quieter than that
+            loads = [ld for *_, ld in runs if ld is not None]
+            load = max(loads, key=lambda ld: ld.others) if loads else None
+            results.append((name, rows, err, sum(dt for _, _, dt, _ in runs), load))
     print()
     print(format_table(results))
     print(

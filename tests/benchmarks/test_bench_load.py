@@ -72,3 +72,21 @@ def test_the_table_names_the_load_under_it():
     )
     assert "Walker x" in text and "NO" in text
     assert "engine_vs_evogym: other processes 48% of 2 cores, steal 1%" in text
+
+
+def test_repeated_runs_show_the_median_run_and_the_spread():
+    def run(v, met):
+        return [
+            {"figure": "a", "value": v, "unit": "x", "goal": ">= 2x", "met": met, "note": f"n{v}"},
+            {"figure": "b", "value": None, "unit": "", "goal": "", "met": None, "note": ""},
+        ]
+
+    rows = table.combine_runs([run(2.2, True), run(1.8, False), run(2.0, True)])
+    a, b = rows
+    # the median run's row, its verdict and note kept, the three values and their spread beside
+    assert a["value"] == 2.0 and a["met"] is True and a["values"] == [1.8, 2.0, 2.2]
+    assert a["spread"] == pytest.approx(0.1)
+    assert a["note"] == "median of 3 runs, spread +-10.0%; n2.0"
+    assert b["value"] is None and b["values"] == [None, None, None]
+    # an even count takes the lower middle run: never the flattering one
+    assert table.combine_runs([run(2.2, True), run(1.8, False)])[0]["met"] is False
