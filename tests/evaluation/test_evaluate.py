@@ -50,6 +50,30 @@ def test_chunking_does_not_change_results():
     np.testing.assert_array_equal(a.returns, b.returns)
 
 
+def test_a_subset_with_its_body_ids_gets_the_whole_sets_episodes():
+    bodies, params = _batch(5)
+    whole = evaluate("walker", bodies, params, seed=7, **TINY)
+    ids = [3, 1]
+    part = evaluate("walker", [bodies[i] for i in ids], params[ids], seed=7, body_ids=ids, **TINY)
+    np.testing.assert_array_equal(part.returns, whole.returns[ids])
+    # without them, a subset's bodies take the streams of their place in it
+    plain = evaluate("walker", [bodies[i] for i in ids], params[ids], seed=7, **TINY)
+    assert not np.array_equal(plain.returns, whole.returns[ids])
+    with pytest.raises(ValueError, match="body_ids"):
+        evaluate("walker", bodies, params, body_ids=[0], **TINY)
+
+
+def test_no_bodies_is_an_empty_result():
+    res = evaluate("walker", [], np.zeros((0, params_size())), record=True, **TINY)
+    assert res.returns.shape == (0, 2) and res.errors == [] and res.transitions == []
+
+
+def params_size() -> int:
+    from morphdistill.controllers import n_params
+
+    return n_params("global_fc")
+
+
 def test_identical_on_serial_process_and_dask():
     bodies, params = _batch()
     ref = evaluate("walker", bodies, params, seed=11, **TINY)

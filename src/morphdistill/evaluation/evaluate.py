@@ -114,6 +114,7 @@ def evaluate(
     backend: str = DEFAULT_BACKEND,
     max_decisions: int | None = None,
     chunk_size: int | None = None,
+    body_ids: Sequence[int] | None = None,
 ) -> EvalResult:
     """Evaluate B (body, controller) pairs, each `repeats` times with fresh noise.
 
@@ -130,6 +131,9 @@ def evaluate(
         backend: physics backend name.
         max_decisions: override the episode length (decisions) for quick runs.
         chunk_size: bodies per work item (default: spread over ~4 items per worker).
+        body_ids: (B,) the body numbers of the noise streams (default 0 .. B-1): a subset of a
+            larger set evaluated with `body_ids` = its indices there gets the very episodes the
+            whole set would.
     """
     from morphdistill.evaluation.executors import SerialExecutor
 
@@ -147,10 +151,19 @@ def evaluate(
         )
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1; got {repeats}")
+    ids = list(range(n)) if body_ids is None else [int(i) for i in body_ids]
+    if len(ids) != n:
+        raise ValueError(f"body_ids must have {n} entries, one per body; got {len(ids)}")
+    if n == 0:  # nothing to run (e.g. a subset that came out empty): an empty result
+        z = np.zeros((0, repeats))
+        tr = [] if record else None
+        return EvalResult(z, z.astype(np.int64), z.astype(bool), z.astype(bool), [], 0, tr)
     executor = executor or SerialExecutor()
     root = _seed_root(seed)
     if chunk_size is None:
-        chunk_size = n if executor.workers == 1 else max(1, math.ceil(n / (4 * executor.workers)))
+        chunk_size = (
+            max(1, n) if executor.workers == 1 else max(1, math.ceil(n / (4 * executor.workers)))
+        )
     groups = _groups(bodies, chunk_size, executor.workers)
     # Items share controllers (the repeats; one student on many bodies): a chunk carries each
     # distinct parameter vector once, not one copy per item (a 378k-parameter student on 292
@@ -168,7 +181,8 @@ def evaluate(
                 params=table[used],
                 which=np.asarray(which, np.int64).reshape(-1),
                 seeds=tuple(
-                    (ss.entropy, ss.spawn_key) for ss in (item_seed(root, b, r) for b, r in idx)
+                    (ss.entropy, ss.spawn_key)
+                    for ss in (item_seed(root, ids[b], r) for b, r in idx)
                 ),
                 backend=backend,
                 max_decisions=max_decisions,

@@ -45,6 +45,9 @@ MODELS = CONTROLLER_KINDS
 MODEL_LABEL = {"global_fc": "Global FC", "global_tx": "Global Tx", "modular_fc": "Modular FC"}
 BASELINE = "closest"
 PAIR_BASELINE = "pair_elite"
+# the planned share of unseen bodies whose nearer pair elite is not their closest elite (51 of
+# 371 on the 5,000-generation map of docs/reproduction.md): the pair stage runs only those
+PAIR_DIFFER = 0.15
 
 
 def settings(ctx: Context) -> dict[str, Any]:
@@ -140,13 +143,17 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
         doc = read_bodies(c)
         bodies = [B.parse_body(b["body"]) for b in doc["bodies"]]
         opts = _map_eval_options(c)
+        ids = None
         if name in (BASELINE, PAIR_BASELINE):
             elites = load_map(c.map_dir)
-            idx = (
-                [b["closest"] for b in doc["bodies"]]
-                if name == BASELINE
-                else pair_elites(doc, elites)[0]
-            )
+            idx = np.array([b["closest"] for b in doc["bodies"]], np.int64)
+            if name == PAIR_BASELINE:
+                # where the pair elite is the closest elite the episodes are the baseline's
+                # (same controller, body and streams): only the others are run
+                pair = pair_elites(doc, elites)[0]
+                ids = np.flatnonzero(pair != idx)
+                idx = pair[ids]
+                bodies = [bodies[i] for i in ids]
             params = elites.params[idx]
             kind, key = "global_fc", 2
         else:
@@ -167,15 +174,35 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
                 executor=ex,
                 backend=opts["backend"],
                 max_decisions=opts["max_decisions"],
+                body_ids=ids,
             )
         rets = [[None if not np.isfinite(x) else float(x) for x in row] for row in res.returns]
-        out = {"controller": name, "kind": kind, "returns": rets, "errors": res.errors}
+        errors = list(res.errors)
+        if ids is not None:  # the whole set: the baseline's episodes where the elite is the same
+            base = json.loads((data_dir(c) / f"{BASELINE}.json").read_text())
+            rets, errors = list(base["returns"]), list(base["errors"])
+            for j, i in enumerate(ids):
+                rets[i], errors[i] = (
+                    [None if not np.isfinite(x) else float(x) for x in res.returns[j]],
+                    res.errors[j],
+                )
+            bodies = doc["bodies"]
+        out = {"controller": name, "kind": kind, "returns": rets, "errors": errors}
         atomic_write_text(data_dir(c) / f"{name}.json", json.dumps(out))
-        return {"bodies": len(bodies), "failed": int(sum(e is not None for e in res.errors))}
+        out_run = {"bodies": len(bodies), "failed": int(sum(e is not None for e in errors))}
+        if ids is not None:
+            out_run["run"] = len(ids)  # the bodies whose pair elite is not the closest elite
+        return out_run
 
-    # the map's settings (and, for the baseline, its elites), the bodies, the student
-    baseline = name in (BASELINE, PAIR_BASELINE)
-    needs = ("map", f"{NAME}/bodies") + (() if baseline else (f"students/{name}",))
+    # the map's settings (and, for the baseline, its elites), the bodies, the student; the pair
+    # baseline reuses the closest elite's episodes
+    if name == PAIR_BASELINE:
+        needs = ("map", f"{NAME}/bodies", f"{NAME}/{BASELINE}")
+        cost *= PAIR_DIFFER
+    elif name == BASELINE:
+        needs = ("map", f"{NAME}/bodies")
+    else:
+        needs = ("map", f"{NAME}/bodies", f"students/{name}")
     return Stage(f"{NAME}/{name}", run, cost=cost, commands=commands, needs=needs)
 
 
