@@ -161,9 +161,7 @@ def evaluate(
     executor = executor or SerialExecutor()
     root = _seed_root(seed)
     if chunk_size is None:
-        chunk_size = (
-            max(1, n) if executor.workers == 1 else max(1, math.ceil(n / (4 * executor.workers)))
-        )
+        chunk_size = n if executor.workers == 1 else max(1, math.ceil(n / (4 * executor.workers)))
     groups = _groups(bodies, chunk_size, executor.workers)
     # Items share controllers (the repeats; one student on many bodies): a chunk carries each
     # distinct parameter vector once, not one copy per item (a 378k-parameter student on 292

@@ -80,7 +80,8 @@ def snapshot(study: str | Path) -> dict[str, Any]:
         )
     map_run = Path(cfg["map"]) if cfg.get("map") else root / "map"
     elites = load_map(map_run)
-    bodies = json.loads((folder / "data" / "bodies.json").read_text())["bodies"]
+    doc = json.loads((folder / "data" / "bodies.json").read_text())
+    bodies = doc["bodies"]
     dist = np.array([b["distance"] for b in bodies], np.int64)
     keys = [B.body_key(B.parse_body(b["body"])) for b in bodies]
     base = np.nanmean(_returns(folder, BASELINE), axis=1)
@@ -119,7 +120,6 @@ def snapshot(study: str | Path) -> dict[str, Any]:
     }
     pair = None
     if (folder / "data" / f"{PAIR_BASELINE}.json").is_file():
-        doc = json.loads((folder / "data" / "bodies.json").read_text())
         idx, _ = pair_elites(doc, elites)
         pair = np.nanmean(_returns(folder, PAIR_BASELINE), axis=1)
         row["pair_baseline"] = {
@@ -186,6 +186,11 @@ def _against(fit: np.ndarray, other: np.ndarray) -> dict[str, Any]:
     }
 
 
+def _p(p: float) -> str:
+    """A p-value as the tables print it."""
+    return "n/a" if not np.isfinite(p) else f"{p:.3g}"
+
+
 def _standing_still(map_run: Path) -> float:
     """The standing-still return of the map's task and episode length (the unseen episodes')."""
     from morphdistill.search.runner import read_run_config
@@ -223,7 +228,7 @@ def table(rows: list[dict[str, Any]]) -> str:
     for r in sorted(rows, key=lambda r: r["generation"]):
         for name, s in r["students"].items():
             by = " / ".join(f"{g['won']} of {g['n']}" for g in s["by_distance"].values())
-            p = "n/a" if not np.isfinite(s["p"]) else f"{s['p']:.3g}"
+            p = _p(s["p"])
             h = s["held_out"]
             out.append(
                 f"| {r['generation']:,} | {r['cells']} | {r['best']:.3g} / {r['median']:.3g} | "
@@ -275,7 +280,7 @@ def against_table(rows: list[dict[str, Any]]) -> str:
             a = s.get("against")
             if a is None:
                 continue
-            p = "n/a" if not np.isfinite(a["p"]) else f"{a['p']:.3g}"
+            p = _p(a["p"])
             out.append(
                 f"| {r['generation']:,} | {name} | {a['better']} of {a['n']} | "
                 f"{a['median_diff']:+.3f} | {p} |"
@@ -301,7 +306,7 @@ def pair_table(rows: list[dict[str, Any]]) -> str:
             v = s.get("vs_pair")
             if v is None:
                 continue
-            p = "n/a" if not np.isfinite(v["p"]) else f"{v['p']:.3g}"
+            p = _p(v["p"])
             out.append(
                 f"| {r['generation']:,} | {pb['same']} of {r['unseen']} | "
                 f"{pb['median_unseen']:.2f} | {name} | {s['won']} of {s['n']} | "

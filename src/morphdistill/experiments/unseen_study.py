@@ -180,13 +180,10 @@ def _eval_stage(ctx: Context, name: str, commands: tuple[str, ...] = ()) -> Stag
         errors = list(res.errors)
         if ids is not None:  # the whole set: the baseline's episodes where the elite is the same
             base = json.loads((data_dir(c) / f"{BASELINE}.json").read_text())
-            rets, errors = list(base["returns"]), list(base["errors"])
+            whole, whole_errors = base["returns"], base["errors"]
             for j, i in enumerate(ids):
-                rets[i], errors[i] = (
-                    [None if not np.isfinite(x) else float(x) for x in res.returns[j]],
-                    res.errors[j],
-                )
-            bodies = doc["bodies"]
+                whole[i], whole_errors[i] = rets[j], errors[j]
+            rets, errors, bodies = whole, whole_errors, doc["bodies"]
         out = {"controller": name, "kind": kind, "returns": rets, "errors": errors}
         atomic_write_text(data_dir(c) / f"{name}.json", json.dumps(out))
         out_run = {"bodies": len(bodies), "failed": int(sum(e is not None for e in errors))}
