@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from morphdistill.bodies import validate
-from morphdistill.sim.engine import bookkeeping, kernels, simd
+from morphdistill.sim.engine import bookkeeping, kernels, lazy, simd
 from morphdistill.sim.engine.layout import Packed, pack_from_rows, pack_rows
 from morphdistill.sim.engine.observe import cell_tables, global_views
 from morphdistill.sim.engine.world import EnvSpec, build_world, env_spec
@@ -30,9 +30,20 @@ class EngineBatch:
     Args:
         env_id: "Walker-v0" or "BridgeWalker-v0".
         bodies: (5, 5) int bodies, row 0 on top, each with at least one actuator.
+        lazy_terrain: take the terrain groups a robot has not reached from the robot-free run
+            of the terrain (`lazy`; the same results bit for bit, faster); False simulates the
+            whole terrain for every robot, as a check.
     """
 
-    def __init__(self, env_id: str, bodies: Sequence[np.ndarray], *, _meshes=None) -> None:
+    def __init__(
+        self,
+        env_id: str,
+        bodies: Sequence[np.ndarray],
+        *,
+        lazy_terrain: bool = True,
+        _meshes=None,
+        _record=False,
+    ) -> None:
         self.bodies = [validate(b) for b in bodies]
         if not self.bodies:
             raise ValueError("bodies must hold at least one body; got an empty sequence")
@@ -63,6 +74,19 @@ class EngineBatch:
         self.ticks = np.zeros(self.n, dtype=np.int64)
         self._verlet_arrays()
         self._self_pair_arrays()
+        # undisturbed terrain (docs/engine.md): the groups each robot simulates (column 0 the
+        # robot, then the terrain's groups); the others come from the robot-free run's table
+        self._ng1 = max(1, int(p.gid.max()) + 1)
+        self.live = np.ones((self.n, self._ng1), dtype=np.int64)
+        self.reruns = np.zeros(self.n, dtype=np.int64)  # steps run again to let a group join
+        self._record = bool(_record)
+        self._table: lazy.TerrainTable | None = None
+        if self._record:  # this batch is a table's robot-free run
+            self.tab_state, self.tab_env, self.tab_couple = lazy.empty_tables(
+                0, int(p.n_pts[0] - p.n_robot_pts[0]), self._ng1
+            )
+        elif lazy_terrain and _meshes is None and self._ng1 > 1:
+            self._table = _terrain_table(env_id, rows)
         self.reset()
 
     # ------------------------------------------------------------------ PhysicsBatch
@@ -78,6 +102,12 @@ class EngineBatch:
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
         self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
+        if self._record:  # the terrain alone
+            self.live[:, 0] = 0
+            self.live[:, 1:] = 1
+        elif self._table is not None:  # the robot alone until it reaches a terrain group
+            self.live[:, 0] = 1
+            self.live[:, 1:] = 0
         self.sl_valid[:] = 0  # and so are the robots' self-pair lists
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
         # the kernels' corner table (simd.voxel_aabb)
@@ -313,6 +343,13 @@ class EngineBatch:
         unstable = np.zeros(self.n, dtype=np.bool_)
         steps = np.zeros(self.n, dtype=np.int64)
         self.ticks.fill(0)
+        if self._table is not None and active.size:
+            self._table.ensure(int(self.time[active].max()) + n_steps)
+            tabs = self._table.arrays()
+        elif self._record:
+            tabs = (self.tab_state, self.tab_env, self.tab_couple)
+        else:
+            tabs = lazy.empty_tables(1, 1, self._ng1)
         if active.size:
             kernels.step_batch(
                 self._schedule(active),
@@ -383,8 +420,52 @@ class EngineBatch:
                 self.sl_valid,
                 self.corners,
                 self.ticks,
+                self.time,
+                p.gid,
+                p.vgid,
+                self.live,
+                *tabs,
+                int(self._record),
+                self.reruns,
             )
         return com, unstable, steps
+
+    def full_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(pos, vel, pos_last, vel_true), each (B, P, 2): the whole world of every robot, the
+        terrain groups it has not disturbed filled in from the robot-free run (where they are
+        at this step). Copies; for checks and drawings (the kernels never need them)."""
+        out = [a.copy() for a in (self.pos, self.vel, self.pos_last, self.vel_true)]
+        if self._table is None:
+            return tuple(out)
+        state = self._table.arrays()[0]
+        p = self.packed
+        for b in range(self.n):
+            nr, n = int(p.n_robot_pts[b]), int(p.n_pts[b])
+            g = p.gid[b, nr:n]
+            rows = np.flatnonzero((g > 0) & (self.live[b, np.maximum(g, 0)] == 0))
+            if rows.size:
+                s = state[int(self.time[b]), rows]
+                out[0][b, nr + rows] = s[:, 0:2]
+                out[1][b, nr + rows] = s[:, 2:4]
+                out[2][b, nr + rows] = s[:, 0:2]
+                out[3][b, nr + rows] = s[:, 4:6]
+        return tuple(out)
+
+
+_TABLES: dict[str, lazy.TerrainTable] = {}
+
+
+def _terrain_table(env_id: str, rows: list[dict]) -> lazy.TerrainTable | None:
+    """The process's robot-free run of `env_id`'s terrain (made on first use), or None where a
+    robot's world does not hold that very terrain (then every group is simulated)."""
+    table = _TABLES.get(env_id)
+    if table is None:
+        body = np.zeros((5, 5), dtype=np.int8)  # any robot: the run leaves it out
+        body[4, 0] = 3
+        table = _TABLES[env_id] = lazy.TerrainTable(EngineBatch(env_id, [body], _record=True))
+    if not all(table.holds(r) for r in rows):
+        return None
+    return table
 
 
 @functools.lru_cache(maxsize=1024)

@@ -194,10 +194,44 @@ def _resolve_point(p, k, vox, b, mv, rv, pos, vt, e_a, e_b, e_surf, cf, times):
         cf[q, 1] -= fry / 2
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _hit_groups(vox, b, p, mv, rv, gp, vg, acc):
+    """The terrain groups a contact touches (docs/engine.md, "Undisturbed terrain"): acc[0] |=
+    the groups of the points it can push (p and ref voxel rv's corners, a superset of p and the
+    ref edge's ends); while recording (acc[-1] == 1), acc[g] |= every group involved (those and
+    the moving voxels' own) for each group g involved. Bit g stands for group g; the robot (0)
+    and static geometry (-1) are never set. Nothing to do without terrain groups."""
+    n = acc.shape[0] - 1
+    if n <= 1:
+        return
+    dst = 0
+    g = gp[p]
+    if g > 0:
+        dst |= 1 << g
+    for i in range(4):
+        g = gp[vox[b, rv, i]]
+        if g > 0:
+            dst |= 1 << g
+    acc[0] |= dst
+    if acc[n] == 1:
+        inv = dst
+        g = vg[mv]
+        if g > 0:
+            inv |= 1 << g
+        g = vg[rv]
+        if g > 0:
+            inv |= 1 << g
+        for g in range(1, n):
+            if (inv >> g) & 1:
+                acc[g] |= inv
+
+
 @njit(cache=True, error_model="numpy")
-def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf):
-    """Resolve the recorded (point, corner, main, ref, times) contacts, in the order found."""
+def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf, gp, vg, acc):
+    """Resolve the recorded (point, corner, main, ref, times) contacts, in the order found
+    (each one's groups noted in acc first, `_hit_groups`)."""
     for h in range(nh):
+        _hit_groups(vox, b, hits[h, 0], hits[h, 2], hits[h, 3], gp, vg, acc)
         _resolve_point(
             hits[h, 0],
             hits[h, 1],
@@ -216,7 +250,9 @@ def _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, hits, nh):
+def _resolve_boxels(
+    vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, hits, nh, gp, vg, acc
+):
     """resolve_boxel_collisions(main, ref): main's corners (not shared with ref) inside ref.
 
     Hits are recorded and resolved in order by `_apply_hits` (one call per update instead of one
@@ -244,7 +280,7 @@ def _resolve_boxels(vox, b, mv, rv, box, pos, vt, e_a, e_b, e_surf, cf, times, h
             if not _point_in_boxel(px, py, pos, vox, b, rv):
                 continue
         if nh == hits.shape[0]:
-            _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf)
+            _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf, gp, vg, acc)
             nh = 0
         hits[nh, 0] = p
         hits[nh, 1] = k
@@ -494,7 +530,7 @@ def _verlet_build(
 
 
 @njit(cache=True, error_model="numpy")
-def _candidate_hits(cand, nc, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh):
+def _candidate_hits(cand, nc, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, nh, gp, vg, acc):
     """The scalar corner tests of the candidate pairs cand[:nc] = (vi, vj, mk, times) that
     `_resolve_pairs` recorded, in order: main vi / ref vj for the corners in mk bits 0-3, then
     the converse for bits 4-7; hits recorded in order (applied by `_apply_hits` when the buffer
@@ -531,7 +567,7 @@ def _candidate_hits(cand, nc, vox, b, box, pos, vt, e_a, e_b, e_surf, cf, hits, 
                     if not _point_in_boxel(px, py, pos, vox, b, rv):
                         continue
                 if nh == hits.shape[0]:
-                    _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf)
+                    _apply_hits(hits, nh, vox, b, pos, vt, e_a, e_b, e_surf, cf, gp, vg, acc)
                     nh = 0
                 hits[nh, 0] = p
                 hits[nh, 1] = k
@@ -658,6 +694,56 @@ def init_self_pairs(vox, v_gx, v_gy, rs, n_rs, sp_v, sp_mask, n_sp):
         n_sp[b] = m
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _grow(out, g, box, v):
+    """out[g] = the AABB of out[g] and box[v] (both (xmin, ymin, xmax, ymax))."""
+    if box[v, 0] < out[g, 0] or not box[v, 0] == box[v, 0]:
+        out[g, 0] = box[v, 0]
+    if box[v, 1] < out[g, 1] or not box[v, 1] == box[v, 1]:
+        out[g, 1] = box[v, 1]
+    if box[v, 2] > out[g, 2] or not box[v, 2] == box[v, 2]:
+        out[g, 2] = box[v, 2]
+    if box[v, 3] > out[g, 3] or not box[v, 3] == box[v, 3]:
+        out[g, 3] = box[v, 3]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _apart(a, i, c, s, j):
+    """a[i] and c[s, j] do not overlap (touching overlaps; any NaN overlaps)."""
+    return (
+        a[i, 0] > c[s, j, 2] or a[i, 2] < c[s, j, 0] or a[i, 1] > c[s, j, 3] or a[i, 3] < c[s, j, 1]
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _materialize(need, s_abs, P, nr, gp, X, V, PL, VT, Xs, Vs, F, cf, tab_state, lv):
+    """The terrain groups in bit mask `need` join robot b's world (rows of its arrays) where the
+    robot-free run has them at the start of step s_abs (terrain point j = point nr + j)."""
+    for p in range(nr, P):
+        g = gp[p]
+        if g > 0 and (need >> g) & 1:
+            j = p - nr
+            X[p, 0] = tab_state[s_abs, j, 0]
+            X[p, 1] = tab_state[s_abs, j, 1]
+            V[p, 0] = tab_state[s_abs, j, 2]
+            V[p, 1] = tab_state[s_abs, j, 3]
+            VT[p, 0] = tab_state[s_abs, j, 4]
+            VT[p, 1] = tab_state[s_abs, j, 5]
+            PL[p, 0] = X[p, 0]
+            PL[p, 1] = X[p, 1]
+            Xs[p, 0] = X[p, 0]
+            Xs[p, 1] = X[p, 1]
+            Vs[p, 0] = V[p, 0]
+            Vs[p, 1] = V[p, 1]
+            F[p, 0] = 0.0
+            F[p, 1] = 0.0
+            cf[p, 0] = 0.0
+            cf[p, 1] = 0.0
+    for g in range(1, lv.shape[0]):
+        if (need >> g) & 1:
+            lv[g] = 1
+
+
 @njit(cache=True, error_model="numpy")
 def _robot_env(
     b,
@@ -726,12 +812,33 @@ def _robot_env(
     sl_ref,
     sl_valid,
     corners,
+    t_start,
+    gid,
+    vgid,
+    live,
+    tab_state,
+    tab_env,
+    tab_couple,
+    record,
+    reruns,
 ):
     """Advance robot b by n_updates // 30 env steps (stopping at instability, and after the
     step whose centre of mass passes goal_x; np.inf never stops).
 
     boxes[b] (voxel AABBs) and colb[b] (terrain column bounds) persist between calls: the static
     terrain's entries are computed once, by `init_static`.
+
+    Undisturbed terrain (docs/engine.md): only the groups with live[b, g] == 1 are simulated
+    (g = 0 the robot, 1.. the terrain groups of `gid` / `vgid`); a group no robot has disturbed
+    is where the robot-free run of the terrain (`lazy.TerrainTable`) has it at the start of
+    step t_start[b] + k, tab_state[t_start[b] + k]. A group joins (from that table) before the
+    step in which anything live can reach it: tab_couple (the groups a group's contacts touched
+    in that step of the robot-free run) names a live one; a live AABB overlaps tab_env (its
+    voxels' AABBs over the step's updates); or a live contact can push one of its points. The
+    last two are found inside the step, which is then run again from its start with the group
+    live: the same operations as simulating every group all along. An instability with groups
+    left out runs its step again with all of them. `record` == 1 runs the robot-free terrain
+    itself (live[b, 0] == 0) and writes the three tables. reruns[b] counts the steps run again.
     """
     P = n_pts[b]
     nd = n_dyn[b]
@@ -752,22 +859,32 @@ def _robot_env(
     surf = e_surf[b]
     G = goal[b]
 
-    # the force pass's spring tables, padded to a multiple of 4 with springs of zero force
-    # between the scratch rows P, P + 1 of Xs and F (at (0, 0) and (1, 0), rest length 1, K = 0:
-    # d = 1, L = 1 + (1 - 1) * 0.006 = 1, f = 0; rows never read)
-    ns4 = (ns + 3) // 4 * 4
-    sa4 = np.full(max(ns4, 4), P, dtype=np.int64)
-    sb4 = np.full(max(ns4, 4), P + 1, dtype=np.int64)
-    K4 = np.zeros(max(ns4, 4))
-    G4 = np.ones(max(ns4, 4))
-    for s in range(ns):
-        sa4[s] = sa[s]
-        sb4[s] = sb[s]
-        K4[s] = K[s]
-        G4[s] = G[s]
-    L = np.empty(max(ns4, 4))
+    gp = gid[b]
+    vg = vgid[b]
+    lv = live[b]
+    ng1 = live.shape[1]
+    robot_on = lv[0] == 1
+    # the force pass's spring tables (the live springs, in spring order), padded to a multiple
+    # of 4 with springs of zero force between the scratch rows P, P + 1 of Xs and F (at (0, 0)
+    # and (1, 0), rest length 1, K = 0: d = 1, L = 1 + (1 - 1) * 0.006 = 1, f = 0; rows never
+    # read); the constraints' tables of the same springs (built in the step loop)
+    cap4 = max((ns + 3) // 4 * 4, 4)
+    sa4 = np.empty(cap4, dtype=np.int64)
+    sb4 = np.empty(cap4, dtype=np.int64)
+    K4 = np.empty(cap4)
+    G4 = np.empty(cap4)
+    jsa = np.empty(cap4, dtype=np.int64)
+    jsb = np.empty(cap4, dtype=np.int64)
+    jlo2 = np.empty(cap4)
+    jhi2 = np.empty(cap4)
+    jl0 = np.empty(cap4)
+    L = np.empty(cap4)
+    ns4 = 0
+    nls = 0
+    dyl = np.empty(max(nd, 1), dtype=np.int64)  # the live integrated points
+    ndl = 0
     active_corr = np.empty(max(ns, 1), dtype=np.int64)
-    fs = np.empty((max(ns4, 4), 2))
+    fs = np.empty((cap4, 2))
     cf = np.zeros((P, 2))
     F = np.zeros((P + 2, 2))
     Xs = np.zeros((P + 2, 2))
@@ -786,16 +903,17 @@ def _robot_env(
     corr = np.zeros((max(ns, 1), 2))
     hits = np.empty((1024, 5), dtype=np.int64)
     tp = np.empty((256, 2), dtype=np.int64)
-    hi = 0  # 1 + the highest integrated point
-    for i in range(nd):
-        if dy[i] + 1 > hi:
-            hi = dy[i] + 1
-    tmov = np.empty(max(nts, 1), dtype=np.int64)  # the moving terrain voxels
+    tmov = np.empty(max(nts, 1), dtype=np.int64)  # the live moving terrain voxels
     ntmov = 0
-    for q in range(nts):
-        if t_moving[b, q]:
-            tmov[ntmov] = ts[b, q]
-            ntmov += 1
+    vmask = 0  # the terrain groups left out (bits)
+    lmask = 0  # the live terrain groups (bits)
+    acc = np.zeros(ng1 + 1, dtype=np.int64)  # `_hit_groups`; acc[ng1]: recording
+    acc[ng1] = record
+    gbox = np.empty((ng1, 4))  # per group: the AABB of its live voxels this update
+    snap_x = np.empty((P, 2))  # the live points at the step's start (to run it again)
+    snap_v = np.empty((P, 2))
+    snap_t = np.empty((P, 2))
+    rebuild = True
     tm = np.full(256, 255, dtype=np.int64)
     cmin = colb[b, 0]
     cmax = colb[b, 1]
@@ -822,10 +940,97 @@ def _robot_env(
     hi2b = hi2[b]
 
     n_steps = n_updates // UPDATES_PER_STEP
-    for step in range(n_steps):
+    step = 0
+    while step < n_steps:
+        if rebuild:
+            # the live lists: springs with a live integrated endpoint, live integrated points,
+            # live moving terrain voxels; the voxels left out get empty AABBs (no overlap)
+            vmask = 0
+            lmask = 0
+            for g in range(1, ng1):
+                if lv[g] == 1:
+                    lmask |= 1 << g
+                else:
+                    vmask |= 1 << g
+            nls = 0
+            for s in range(ns):
+                ga = gp[sa[s]]
+                gb = gp[sb[s]]
+                if (ga >= 0 and lv[ga] == 1) or (gb >= 0 and lv[gb] == 1):
+                    sa4[nls] = sa[s]
+                    sb4[nls] = sb[s]
+                    K4[nls] = K[s]
+                    G4[nls] = G[s]
+                    jsa[nls] = sa[s]
+                    jsb[nls] = sb[s]
+                    jlo2[nls] = lo2b[s]
+                    jhi2[nls] = hi2b[s]
+                    jl0[nls] = L0[s]
+                    nls += 1
+            ns4 = max((nls + 3) // 4 * 4, 4)
+            for s in range(nls, ns4):
+                sa4[s] = P
+                sb4[s] = P + 1
+                K4[s] = 0.0
+                G4[s] = 1.0
+            ndl = 0
+            for i in range(nd):
+                if lv[gp[dy[i]]] == 1:
+                    dyl[ndl] = dy[i]
+                    ndl += 1
+            ntmov = 0
+            for q in range(nts):
+                if t_moving[b, q]:
+                    v = ts[b, q]
+                    if lv[vg[v]] == 1:
+                        tmov[ntmov] = v
+                        ntmov += 1
+                    else:
+                        box[v, 0] = np.inf
+                        box[v, 1] = np.inf
+                        box[v, 2] = -np.inf
+                        box[v, 3] = -np.inf
+            rebuild = False
+        s_abs = t_start[b] + step
+        if vmask != 0:
+            # a group that touched a live one in this step of the robot-free run joins now
+            need = 0
+            for g in range(1, ng1):
+                if (vmask >> g) & 1 and tab_couple[s_abs, g] & lmask:
+                    need |= 1 << g
+            if need != 0:
+                _materialize(need, s_abs, P, nr, gp, X, Vv, PL, VT, Xs, Vs, F, cf, tab_state, lv)
+                vl_meta[b, 0] = 0
+                rebuild = True
+                continue
+            for i in range(ndl):
+                p = dyl[i]
+                snap_x[p, 0] = X[p, 0]
+                snap_x[p, 1] = X[p, 1]
+                snap_v[p, 0] = Vv[p, 0]
+                snap_v[p, 1] = Vv[p, 1]
+                snap_t[p, 0] = VT[p, 0]
+                snap_t[p, 1] = VT[p, 1]
+        if record == 1:
+            for p in range(nr, P):
+                j = p - nr
+                tab_state[s_abs, j, 0] = X[p, 0]
+                tab_state[s_abs, j, 1] = X[p, 1]
+                tab_state[s_abs, j, 2] = Vv[p, 0]
+                tab_state[s_abs, j, 3] = Vv[p, 1]
+                tab_state[s_abs, j, 4] = VT[p, 0]
+                tab_state[s_abs, j, 5] = VT[p, 1]
+            for g in range(ng1):
+                tab_env[s_abs, g, 0] = np.inf
+                tab_env[s_abs, g, 1] = np.inf
+                tab_env[s_abs, g, 2] = -np.inf
+                tab_env[s_abs, g, 3] = -np.inf
+                tab_couple[s_abs, g] = 0
+        need = 0
         for _update in range(UPDATES_PER_STEP):
             # ---- resolve_collisions: AABBs, then contact forces from pos and vel_true
-            _aabbs(X, voxb, rsb, nrs, box, cxy)
+            if robot_on:
+                _aabbs(X, voxb, rsb, nrs, box, cxy)
             if any_moving[b]:
                 _aabbs(X, voxb, tmov, ntmov, box, cxy)
                 _column_bounds(
@@ -841,6 +1046,30 @@ def _robot_env(
                     smin,
                     ty,
                 )
+            if vmask != 0 or record == 1:
+                # each group's AABB of its live voxels (the robot's: its surface voxels)
+                for g in range(ng1):
+                    gbox[g, 0] = np.inf
+                    gbox[g, 1] = np.inf
+                    gbox[g, 2] = -np.inf
+                    gbox[g, 3] = -np.inf
+                if robot_on:
+                    for q in range(nrs):
+                        _grow(gbox, 0, box, rsb[q])
+                for q in range(ntmov):
+                    _grow(gbox, vg[tmov[q]], box, tmov[q])
+                if record == 1:
+                    for g in range(1, ng1):
+                        _grow(tab_env[s_abs], g, gbox, g)
+                else:
+                    for g in range(ng1):
+                        if lv[g] == 1:
+                            for h in range(1, ng1):
+                                if (vmask >> h) & 1 and not _apart(gbox, g, tab_env, s_abs, h):
+                                    need |= 1 << h
+                    if need != 0:
+                        break
+            acc[0] = 0
             # cf rows of integrated points are 0 here (zeros, then each update's stage 3); the
             # other rows are scratch (never read). The pair passes record the pairs with a
             # candidate corner (rare) in cand, in order; `_candidate_hits` tests them after the
@@ -854,7 +1083,8 @@ def _robot_env(
             # Pairs from the Verlet list (every pair the full q < r loop finds, in its order).
             # the Verlet list of robot b's self pairs, rebuilt if a robot point moved too far
             # (see above; written out here: as a helper it kept reference counts)
-            if sl_valid[b] == 1:
+            count = 0
+            if robot_on and sl_valid[b] == 1:
                 sl_tx = X[0, 0] - sl_ref[b, 0, 0]
                 sl_ty = X[0, 1] - sl_ref[b, 0, 1]
                 for i0 in range(0, nr - nr % 2, 2):  # two points at a time (simd.py)
@@ -867,7 +1097,7 @@ def _robot_env(
                     sdy = (X[si, 1] - sl_ref[b, si, 1]) - sl_ty
                     if not (abs(sdx) <= SELF_MARGIN and abs(sdy) <= SELF_MARGIN):
                         sl_valid[b] = 0
-            if sl_valid[b] == 0:
+            if robot_on and sl_valid[b] == 0:
                 sg = 2.0 * SELF_MARGIN + 1e-9
                 sn = 0
                 for sm in range(n_sp[b]):
@@ -888,10 +1118,11 @@ def _robot_env(
                     sl_ref[b, i0, 0] = X[i0, 0]
                     sl_ref[b, i0, 1] = X[i0, 1]
                 sl_valid[b] = 1
-            ncand, cnt = _resolve_pairs(slpv, slpm, sl_n[b], 2, box, cxy, cand, ncand)
-            count = 2 * cnt
+            if robot_on:
+                ncand, cnt = _resolve_pairs(slpv, slpm, sl_n[b], 2, box, cxy, cand, ncand)
+                count = 2 * cnt
             # robot-terrain: column broadphase, exact (same AABB test as evogym)
-            if ncols > 0:
+            if robot_on and ncols > 0:
                 ncand = _terrain_pairs(
                     b, box, rs, nrs, ts, ty, col_origin, col_start, col_len, col_vox, ncols,
                     cmin, cmax, pmax, smin, tp, tm, cxy, cand, ncand,
@@ -923,7 +1154,7 @@ def _robot_env(
                 else:
                     # the column scan records hits directly: the earlier lists' first
                     nh = _candidate_hits(
-                        cand, ncand, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh
+                        cand, ncand, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh, gp, vg, acc
                     )
                     ncand = 0
                     for q in range(nts):
@@ -954,12 +1185,24 @@ def _robot_env(
                                 2,
                                 hits,
                                 nh,
+                                gp,
+                                vg,
+                                acc,
                             )
 
             if ncand > 0:
-                nh = _candidate_hits(cand, ncand, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh)
+                nh = _candidate_hits(
+                    cand, ncand, vox, b, box, X, VT, sa, sb, surf, cf, hits, nh, gp, vg, acc
+                )
             if nh > 0:
-                _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf)
+                _apply_hits(hits, nh, vox, b, X, VT, sa, sb, surf, cf, gp, vg, acc)
+            if acc[0] & vmask:  # a live contact pushed a point of a group left out
+                need |= acc[0] & vmask
+                break
+            if record == 1:
+                for g in range(1, ng1):
+                    tab_couple[s_abs, g] |= acc[g]
+                    acc[g] = 0
 
             # ---- update_actuators (rest lengths toward the goals): in RK4 stage 1's spring loop
             # ---- step_rk4 (contacts frozen; fixed points move inside the stages). The stage
@@ -968,47 +1211,47 @@ def _robot_env(
             # four stages written out: constant stages, no array chosen per stage (which
             # costs reference counts)
             _slope(
-                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 0, X, Vv, k1, k2, k3, k1, fx_
+                Xs, Vs, F, fs, cf, dyl, ndl, sa4, sb4, L, K4, ns4, G4, 0, X, Vv, k1, k2, k3, k1, fx_
             )
             _slope(
-                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 1, X, Vv, k1, k2, k3, k2, fx_
+                Xs, Vs, F, fs, cf, dyl, ndl, sa4, sb4, L, K4, ns4, G4, 1, X, Vv, k1, k2, k3, k2, fx_
             )
             _slope(
-                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 2, X, Vv, k1, k2, k3, k3, fx_
+                Xs, Vs, F, fs, cf, dyl, ndl, sa4, sb4, L, K4, ns4, G4, 2, X, Vv, k1, k2, k3, k3, fx_
             )
             _slope(
-                Xs, Vs, F, fs, cf, dy, nd, sa4, sb4, L, K4, ns4, G4, 3, X, Vv, k1, k2, k3, k3, fx_
+                Xs, Vs, F, fs, cf, dyl, ndl, sa4, sb4, L, K4, ns4, G4, 3, X, Vv, k1, k2, k3, k3, fx_
             )
 
             # ---- resolve_edge_constraints: Jacobi +-25 % on all springs, then rigid +-3 %
             # (exact shortcut: d^2 well inside the band cannot give a stress past a threshold;
             # zero corrections are skipped, x - 0.0 == x)
             nc = 0
-            for s0 in range(0, ns, 4):
+            for s0 in range(0, nls, 4):
                 # four springs' d^2 band test at a time (simd.py); the rest as before
                 outside = 15
-                if s0 + 4 <= ns:
-                    outside = outside_band4(X, sa, sb, lo2b, hi2b, s0)
+                if s0 + 4 <= nls:
+                    outside = outside_band4(X, jsa, jsb, jlo2, jhi2, s0)
                 if outside == 0:
                     continue
-                for s in range(s0, min(s0 + 4, ns)):
+                for s in range(s0, min(s0 + 4, nls)):
                     if not (outside >> (s - s0)) & 1:
                         continue
-                    a = np.uint64(sa[s])
-                    c = np.uint64(sb[s])
+                    a = np.uint64(jsa[s])
+                    c = np.uint64(jsb[s])
                     qx = X[a, 0] - X[c, 0]
                     qy = X[a, 1] - X[c, 1]
                     d2 = qx * qx + qy * qy
-                    if d2 > lo2b[s] and d2 < hi2b[s]:
+                    if d2 > jlo2[s] and d2 < jhi2[s]:
                         continue
                     d = math.sqrt(d2)
-                    stress = d / L0[s]
+                    stress = d / jl0[s]
                     if stress > OVER:
-                        m = (d - L0[s] * OVER) / (d * 2)
+                        m = (d - jl0[s] * OVER) / (d * 2)
                         corr[s, 0] = (qx * m + 0.0) * 0.8
                         corr[s, 1] = (qy * m + 0.0) * 0.8
                     elif stress < UNDER:
-                        m = (d - L0[s] * UNDER) / (d * 2)
+                        m = (d - jl0[s] * UNDER) / (d * 2)
                         corr[s, 0] = (0.0 + qx * m) * 0.8
                         corr[s, 1] = (0.0 + qy * m) * 0.8
                     else:
@@ -1017,17 +1260,17 @@ def _robot_env(
                     nc += 1
             for j in range(nc):
                 s = active_corr[j]
-                a = sa[s]
+                a = jsa[s]
                 if not fx_[a]:
                     X[a, 0] -= corr[s, 0]
                     X[a, 1] -= corr[s, 1]
             for j in range(nc):
                 s = active_corr[j]
-                c = sb[s]
+                c = jsb[s]
                 if not fx_[c]:
                     X[c, 0] += corr[s, 0]
                     X[c, 1] += corr[s, 1]
-            for q in range(n_rigid[b]):
+            for q in range(n_rigid[b] if robot_on else 0):
                 v = np.uint64(rigid[b, q])
                 for j in range(4):
                     s = np.uint64(vox[b, v, 4 + j])
@@ -1055,11 +1298,15 @@ def _robot_env(
                     X[c, 0] += cx
                     X[c, 1] += cy
 
-            # ---- update_true_vel, on points 0 .. hi - 1 (a contiguous loop; the static points
-            # among them never move: X == PL there, so VT stays 0.0 and PL, Xs stay X)
-            for p in range(0, hi - hi % 2, 2):
-                true_vel2(X, PL, VT, Xs, p, DT)  # two points at a time (simd.py)
-            for p in range(hi - hi % 2, hi):
+            # ---- update_true_vel, on the live integrated points (the robot's, 0 .. nr - 1, two
+            # at a time (simd.py); the static points never move: their VT stays 0.0)
+            hr = nr if robot_on else 0
+            for p in range(0, hr - hr % 2, 2):
+                true_vel2(X, PL, VT, Xs, p, DT)
+            for i in range(ndl):
+                p = dyl[i]
+                if p < hr - hr % 2:
+                    continue
                 VT[p, 0] = (X[p, 0] - PL[p, 0]) / DT
                 VT[p, 1] = (X[p, 1] - PL[p, 1]) / DT
                 PL[p, 0] = X[p, 0]
@@ -1068,9 +1315,36 @@ def _robot_env(
                 Xs[p, 1] = X[p, 1]
 
             # ---- is_any_robot_self_colliding: stop at once, no snapshot
-            if count * 1.0 > n_surface[b]:
+            if robot_on and count * 1.0 > n_surface[b]:
+                if vmask != 0:  # the step again with every group: the state evogym leaves
+                    need = vmask
+                    break
                 unstable_out[b] = True
                 return step
+        if need != 0:
+            # a group left out is reached in this step: run it again from its start with it
+            for i in range(ndl):
+                p = dyl[i]
+                X[p, 0] = snap_x[p, 0]
+                X[p, 1] = snap_x[p, 1]
+                Vv[p, 0] = snap_v[p, 0]
+                Vv[p, 1] = snap_v[p, 1]
+                VT[p, 0] = snap_t[p, 0]
+                VT[p, 1] = snap_t[p, 1]
+                PL[p, 0] = X[p, 0]
+                PL[p, 1] = X[p, 1]
+                Xs[p, 0] = X[p, 0]
+                Xs[p, 1] = X[p, 1]
+                Vs[p, 0] = Vv[p, 0]
+                Vs[p, 1] = Vv[p, 1]
+            for p in range(P):
+                cf[p, 0] = 0.0
+                cf[p, 1] = 0.0
+            _materialize(need, s_abs, P, nr, gp, X, Vv, PL, VT, Xs, Vs, F, cf, tab_state, lv)
+            vl_meta[b, 0] = 0
+            reruns[b] += 1
+            rebuild = True
+            continue
         # ---- Sim::step end: snapshot
         for i in range(nr):
             snap_pos[b, i, 0] = X[i, 0]
@@ -1081,8 +1355,9 @@ def _robot_env(
         for i in range(nr):
             sx += (X[i, 0] / VOXEL) * VOXEL
         com_out[b, step] = sx / nr
-        if com_out[b, step] > goal_x:
-            return step + 1
+        step += 1
+        if com_out[b, step - 1] > goal_x:
+            return step
     return n_steps
 
 
@@ -1113,6 +1388,9 @@ def _scan_columns(
     times,
     hits,
     nh,
+    gp,
+    vg,
+    acc,
 ):
     """Contacts of voxel vi with the terrain surface voxels whose AABBs overlap its own.
 
@@ -1151,6 +1429,9 @@ def _scan_columns(
                 times,
                 hits,
                 nh,
+                gp,
+                vg,
+                acc,
             )
         c -= 1
     c = s0 + 1
@@ -1177,6 +1458,9 @@ def _scan_columns(
                 times,
                 hits,
                 nh,
+                gp,
+                vg,
+                acc,
             )
         c += 1
     return nh
@@ -1204,6 +1488,9 @@ def _column_pairs(
     times,
     hits,
     nh,
+    gp,
+    vg,
+    acc,
 ):
     for w in range(col_start[b, c], col_start[b, c] + col_len[b, c]):
         r = col_vox[b, w]
@@ -1211,8 +1498,12 @@ def _column_pairs(
             continue
         vj = ts[b, r]
         if _overlap(box, vi, vj):
-            nh = _resolve_boxels(vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, times, hits, nh)
-            nh = _resolve_boxels(vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, times, hits, nh)
+            nh = _resolve_boxels(
+                vox, b, vi, vj, box, X, VT, sa, sb, surf, cf, times, hits, nh, gp, vg, acc
+            )
+            nh = _resolve_boxels(
+                vox, b, vj, vi, box, X, VT, sa, sb, surf, cf, times, hits, nh, gp, vg, acc
+            )
     return nh
 
 
@@ -1286,6 +1577,15 @@ def step_batch(
     sl_valid,
     corners,
     robot_ticks,
+    t_start,
+    gid,
+    vgid,
+    live,
+    tab_state,
+    tab_env,
+    tab_couple,
+    record,
+    reruns,
 ):
     """Advance the robots listed in `active` by n_updates / 30 env steps each, in parallel
     (a robot stops at instability and after the step that takes its COM past goal_x).
@@ -1364,6 +1664,15 @@ def step_batch(
             sl_ref,
             sl_valid,
             corners,
+            t_start,
+            gid,
+            vgid,
+            live,
+            tab_state,
+            tab_env,
+            tab_couple,
+            record,
+            reruns,
         )
         robot_ticks[b] = ticks() - t0
 

@@ -67,6 +67,8 @@ class Packed:
     n_ag: np.ndarray
     n_act: np.ndarray
     actuator_grid: list[np.ndarray]
+    gid: np.ndarray
+    vgid: np.ndarray
 
 
 def _pad(rows: list[list], dtype, fill) -> np.ndarray:
@@ -235,9 +237,55 @@ def pack_rows(mesh: Mesh) -> dict:
     row["ag_a1"] = ag_a1
     row["ag_fac"] = ag_fac
     row["n_ag"] = len(ag_edge)
+    row["gid"], row["vgid"] = _groups(mesh, nr, dyn_mask, springs, v_pts, len(robot.boxels))
     row["n_act"] = len(act_boxels)
     row["actuator_grid"] = np.array([bx.grid_index for bx in act_boxels], dtype=np.int64)
     return {k: v if np.isscalar(v) else np.asarray(v) for k, v in row.items()}
+
+
+MAX_GROUPS = 62  # terrain groups a robot's int64 bit masks can hold (bit 0 is the robot's)
+
+
+def _groups(
+    mesh: Mesh, nr: int, dyn_mask: np.ndarray, springs: list[int], v_pts: list, n_robot_vox: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The terrain's groups (docs/engine.md, "Undisturbed terrain"): the integrated terrain
+    points joined by springs with a free endpoint, so that no spring couples two groups' stage
+    states (a spring between two anchors only ever reads the other anchor at its fixed
+    position in the stages that matter). Returns gid (points: 0 robot, 1.. a terrain group, -1
+    static) and vgid (voxels: 0 robot, a moving terrain voxel's group, -1 a voxel with no free
+    corner). More than MAX_GROUPS groups are merged into one."""
+    n = mesh.pos.shape[0]
+    parent = np.arange(n)
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    free = ~mesh.fixed
+    for e in springs:
+        a, b = int(mesh.edge_a[e]), int(mesh.edge_b[e])
+        if a >= nr and b >= nr and (free[a] or free[b]):
+            parent[root(a)] = root(b)
+    gid = np.full(n, -1, dtype=np.int64)
+    gid[:nr] = 0
+    names: dict[int, int] = {}
+    for i in np.flatnonzero(dyn_mask):
+        if i >= nr:
+            gid[i] = names.setdefault(root(int(i)), len(names) + 1)
+    if len(names) > MAX_GROUPS:
+        gid[nr:][gid[nr:] > 0] = 1
+    vgid = np.full(len(v_pts), -1, dtype=np.int64)
+    vgid[:n_robot_vox] = 0
+    for v in range(n_robot_vox, len(v_pts)):
+        g = {int(gid[q]) for q in v_pts[v] if free[q]}
+        if len(g) > 1:
+            raise AssertionError(f"terrain voxel {v} has free corners in groups {sorted(g)}")
+        if g:
+            vgid[v] = g.pop()
+    return gid, vgid
 
 
 def pack(meshes: list[Mesh]) -> Packed:
@@ -296,4 +344,6 @@ def pack_from_rows(rows: list[dict]) -> Packed:
         n_ag=np.array(cols["n_ag"], dtype=i64),
         n_act=np.array(cols["n_act"], dtype=i64),
         actuator_grid=cols["actuator_grid"],
+        gid=_pad(cols["gid"], i64, -1),
+        vgid=_pad(cols["vgid"], i64, -1),
     )
