@@ -31,6 +31,7 @@ from load import Load, Meter  # benchmarks/ is on sys.path when a script runs
 HERE = Path(__file__).resolve().parent
 SCRIPTS = (
     "engine_vs_evogym",
+    "lazy_terrain",
     "vcpu_spells",
     "explore_throughput",
     "distill_throughput",

@@ -102,6 +102,7 @@ class EngineBatch:
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
         self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
+        self.reruns[:] = 0
         if self._record:  # the terrain alone
             self.live[:, 0] = 0
             self.live[:, 1:] = 1
