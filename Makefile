@@ -32,8 +32,8 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
-bench: $(STAMP)
-	$(PY) benchmarks/table.py
+bench: $(STAMP)  # make bench ARGS="--repeat 3" runs each script three times
+	$(PY) benchmarks/table.py $(ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -447,6 +447,55 @@ def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax
         smin[c] = run
 
 
+@njit(cache=True, error_model="numpy")
+def _column_bounds_live(
+    box, ts, col_start, col_len, col_vox, ncols, lcols, nlc, cymin, cymax, cmin, cmax, pmax, smin,
+    ty,
+):  # fmt: skip
+    """`_column_bounds` where only the columns lcols[:nlc] can have changed since the last call
+    (the others' x-bounds in cmin, cmax and y-bounds in cymin, cymax stand): the same bounds,
+    each the first of its extreme values in the same visiting order."""
+    for k in range(nlc):
+        c = lcols[k]
+        lo = np.inf
+        hi = -np.inf
+        ylo = np.inf
+        yhi = -np.inf
+        for q in range(col_start[c], col_start[c] + col_len[c]):
+            v = ts[col_vox[q]]
+            if box[v, 0] < lo:
+                lo = box[v, 0]
+            if box[v, 2] > hi:
+                hi = box[v, 2]
+            if box[v, 1] < ylo:
+                ylo = box[v, 1]
+            if box[v, 3] > yhi:
+                yhi = box[v, 3]
+        cmin[c] = lo
+        cmax[c] = hi
+        cymin[c] = ylo
+        cymax[c] = yhi
+    ylo = np.inf
+    yhi = -np.inf
+    for c in range(ncols):
+        if cymin[c] < ylo:
+            ylo = cymin[c]
+        if cymax[c] > yhi:
+            yhi = cymax[c]
+    ty[0] = ylo
+    ty[1] = yhi
+    run = -np.inf
+    for c in range(ncols):
+        if cmax[c] > run:
+            run = cmax[c]
+        pmax[c] = run
+    run = np.inf
+    for c in range(ncols - 1, -1, -1):
+        if cmin[c] < run:
+            run = cmin[c]
+        smin[c] = run
+
+
 # Verlet list of the terrain's (soft bridge's) self-contact pairs: rebuilt from the current AABBs
 # when a terrain point has moved more than VL_MARGIN (per axis) since the last build. Two AABBs
 # that overlap now were at most 2 * VL_MARGIN apart at the build, so the list (pairs at most that
@@ -913,6 +962,15 @@ def _robot_env(
     snap_x = np.empty((P, 2))  # the live points at the step's start (to run it again)
     snap_v = np.empty((P, 2))
     snap_t = np.empty((P, 2))
+    # the columns that hold a live moving terrain voxel (their bounds change), every column's
+    # y-bounds; the Verlet list's live points (the others do not move)
+    lcols = np.empty(max(ncols, 1), dtype=np.int64)
+    nlc = 0
+    all_cols = np.arange(max(ncols, 1))
+    cymin = np.empty(max(ncols, 1))
+    cymax = np.empty(max(ncols, 1))
+    vlx = np.empty(max(vl_pts.shape[1], 1), dtype=np.int64)
+    nvlx = 0
     rebuild = True
     tm = np.full(256, 255, dtype=np.int64)
     cmin = colb[b, 0]
@@ -990,6 +1048,27 @@ def _robot_env(
                         box[v, 1] = np.inf
                         box[v, 2] = -np.inf
                         box[v, 3] = -np.inf
+            nlc = 0
+            if any_moving[b]:
+                for c in range(ncols):
+                    lcols[c] = 0
+                for q in range(nts):
+                    if t_moving[b, q] and lv[vg[ts[b, q]]] == 1:
+                        lcols[t_col[b, q]] = 1
+                for c in range(ncols):
+                    if lcols[c] == 1:
+                        lcols[nlc] = c
+                        nlc += 1
+                # every column once, from the AABBs as they stand
+                _column_bounds_live(
+                    box, tsb, csb, clb, cvb, ncols, all_cols, ncols, cymin, cymax,
+                    cmin, cmax, pmax, smin, ty,
+                )  # fmt: skip
+            nvlx = 0
+            for i0 in range(vl_meta[b, 1]):
+                if lv[gp[vl_pts[b, i0]]] == 1:
+                    vlx[nvlx] = i0
+                    nvlx += 1
             rebuild = False
         s_abs = t_start[b] + step
         if vmask != 0:
@@ -1033,19 +1112,10 @@ def _robot_env(
                 _aabbs(X, voxb, rsb, nrs, box, cxy)
             if any_moving[b]:
                 _aabbs(X, voxb, tmov, ntmov, box, cxy)
-                _column_bounds(
-                    box,
-                    tsb,
-                    csb,
-                    clb,
-                    cvb,
-                    ncols,
-                    cmin,
-                    cmax,
-                    pmax,
-                    smin,
-                    ty,
-                )
+                _column_bounds_live(
+                    box, tsb, csb, clb, cvb, ncols, lcols, nlc, cymin, cymax,
+                    cmin, cmax, pmax, smin, ty,
+                )  # fmt: skip
             if vmask != 0 or record == 1:
                 # each group's AABB of its live voxels (the robot's: its surface voxels)
                 for g in range(ng1):
@@ -1133,8 +1203,8 @@ def _robot_env(
                 # (written out here: as an inlined helper around the build call, its array
                 # arguments kept reference counts)
                 if vl_meta[b, 0] == 1:
-                    for i0 in range(vl_meta[b, 1]):
-                        vi0 = np.uint64(i0)
+                    for k0 in range(nvlx):  # the live points: the others do not move
+                        vi0 = np.uint64(vlx[k0])
                         vp0 = np.uint64(vl_pts[b, vi0])
                         if (
                             abs(X[vp0, 0] - vl_ref[b, vi0, 0]) > VL_MARGIN
