@@ -413,48 +413,15 @@ def _slope(X, V, F, fs, cf, dyn, nd, sa, sb, L, K, ns, G, stage, X0, V0, k1, k2,
 
 
 @njit(cache=True, error_model="numpy")
-def _column_bounds(box, ts, col_start, col_len, col_vox, ncols, cmin, cmax, pmax, smin, ty):
-    """Per terrain column: x-bounds of its voxels' AABBs, their running prefix max / suffix min;
-    ty = (min, max) y over all terrain surface voxels."""
-    ylo = np.inf
-    yhi = -np.inf
-    for c in range(ncols):
-        lo = np.inf
-        hi = -np.inf
-        for q in range(col_start[c], col_start[c] + col_len[c]):
-            v = ts[col_vox[q]]
-            if box[v, 0] < lo:
-                lo = box[v, 0]
-            if box[v, 2] > hi:
-                hi = box[v, 2]
-            if box[v, 1] < ylo:
-                ylo = box[v, 1]
-            if box[v, 3] > yhi:
-                yhi = box[v, 3]
-        cmin[c] = lo
-        cmax[c] = hi
-    ty[0] = ylo
-    ty[1] = yhi
-    run = -np.inf
-    for c in range(ncols):
-        if cmax[c] > run:
-            run = cmax[c]
-        pmax[c] = run
-    run = np.inf
-    for c in range(ncols - 1, -1, -1):
-        if cmin[c] < run:
-            run = cmin[c]
-        smin[c] = run
-
-
-@njit(cache=True, error_model="numpy")
-def _column_bounds_live(
+def _column_bounds(
     box, ts, col_start, col_len, col_vox, ncols, lcols, nlc, cymin, cymax, cmin, cmax, pmax, smin,
     ty,
 ):  # fmt: skip
-    """`_column_bounds` where only the columns lcols[:nlc] can have changed since the last call
-    (the others' x-bounds in cmin, cmax and y-bounds in cymin, cymax stand): the same bounds,
-    each the first of its extreme values in the same visiting order."""
+    """Per terrain column: x-bounds of its voxels' AABBs (cmin, cmax), their running prefix max
+    / suffix min (pmax, smin); ty = (min, max) y over all terrain surface voxels. Only the
+    columns lcols[:nlc] are measured again (the others' x-bounds and y-bounds, cymin / cymax,
+    stand from an earlier call: a column whose AABBs have not changed); each bound is the first
+    of its extreme values in column order, then voxel order."""
     for k in range(nlc):
         c = lcols[k]
         lo = np.inf
@@ -1060,7 +1027,7 @@ def _robot_env(
                         lcols[nlc] = c
                         nlc += 1
                 # every column once, from the AABBs as they stand
-                _column_bounds_live(
+                _column_bounds(
                     box, tsb, csb, clb, cvb, ncols, all_cols, ncols, cymin, cymax,
                     cmin, cmax, pmax, smin, ty,
                 )  # fmt: skip
@@ -1112,7 +1079,7 @@ def _robot_env(
                 _aabbs(X, voxb, rsb, nrs, box, cxy)
             if any_moving[b]:
                 _aabbs(X, voxb, tmov, ntmov, box, cxy)
-                _column_bounds_live(
+                _column_bounds(
                     box, tsb, csb, clb, cvb, ncols, lcols, nlc, cymin, cymax,
                     cmin, cmax, pmax, smin, ty,
                 )  # fmt: skip
@@ -1753,19 +1720,12 @@ def init_static(pos, vox, ts, n_ts, col_start, col_len, col_vox, n_cols, boxes, 
     (after reset)."""
     for b in range(pos.shape[0]):
         _aabbs(pos[b], vox[b], ts[b], n_ts[b], boxes[b], corners[b])
+        nc = n_cols[b]
         _column_bounds(
-            boxes[b],
-            ts[b],
-            col_start[b],
-            col_len[b],
-            col_vox[b],
-            n_cols[b],
-            colb[b, 0],
-            colb[b, 1],
-            colb[b, 2],
-            colb[b, 3],
-            colb[b, 4],
-        )
+            boxes[b], ts[b], col_start[b], col_len[b], col_vox[b], nc, np.arange(max(nc, 1)), nc,
+            np.empty(max(nc, 1)), np.empty(max(nc, 1)), colb[b, 0], colb[b, 1], colb[b, 2],
+            colb[b, 3], colb[b, 4],
+        )  # fmt: skip
 
 
 def drop_stale_cache(cache_dirs, digest: str) -> bool:
