@@ -147,7 +147,10 @@ def test_projection_of_the_paper_plan():
     assert not any(n.startswith("finetune/") for n in many["critical"])
     ft = [r for r in rows if r["part_of"].startswith("finetune/")]
     assert len(ft) == 2 * 357 and max(r["seconds"] for r in ft) * cores < 5 * 3600
-    assert P.projection(rows, 64)["wall_s"] < 2 * P.projection(rows, 64)["bound_s"]
+    # and the schedule is close to the better of the two lower bounds at every size
+    for w in (16, 64, 256):
+        pr = P.projection(rows, w)
+        assert pr["wall_s"] < 1.25 * max(pr["critical_s"], pr["bound_s"])
 
 
 def test_the_shards_of_a_stage_are_one_line_of_the_plan():
