@@ -87,6 +87,7 @@ class EngineBatch:
             )
         elif lazy_terrain and _meshes is None and self._ng1 > 1:
             self._table = _terrain_table(env_id, rows)
+        self._no_tables = lazy.empty_tables(1, 1, self._ng1)  # what the kernel gets without one
         self.reset()
 
     # ------------------------------------------------------------------ PhysicsBatch
@@ -102,6 +103,7 @@ class EngineBatch:
         self.com = np.array([_bench_com(p.pos0[b, : p.n_robot_pts[b]]) for b in range(self.n)])
         self.time = np.zeros(self.n, dtype=np.int64)
         self.vl_meta[:, 0] = 0  # the terrain's candidate lists are rebuilt on the next update
+        self.sl_valid[:] = 0  # and so are the robots' self-pair lists
         self.reruns[:] = 0
         if self._record:  # the terrain alone
             self.live[:, 0] = 0
@@ -109,7 +111,6 @@ class EngineBatch:
         elif self._table is not None:  # the robot alone until it reaches a terrain group
             self.live[:, 0] = 1
             self.live[:, 1:] = 0
-        self.sl_valid[:] = 0  # and so are the robots' self-pair lists
         self.boxes = np.zeros((self.n, p.vox.shape[1], 4))
         # the kernels' corner table (simd.voxel_aabb)
         self.corners = np.zeros((self.n, p.vox.shape[1], simd.TABLE_WIDTH))
@@ -350,7 +351,7 @@ class EngineBatch:
         elif self._record:
             tabs = (self.tab_state, self.tab_env, self.tab_couple)
         else:
-            tabs = lazy.empty_tables(1, 1, self._ng1)
+            tabs = self._no_tables
         if active.size:
             kernels.step_batch(
                 self._schedule(active),

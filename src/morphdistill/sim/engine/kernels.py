@@ -883,14 +883,12 @@ def _robot_env(
     # the force pass's spring tables (the live springs, in spring order), padded to a multiple
     # of 4 with springs of zero force between the scratch rows P, P + 1 of Xs and F (at (0, 0)
     # and (1, 0), rest length 1, K = 0: d = 1, L = 1 + (1 - 1) * 0.006 = 1, f = 0; rows never
-    # read); the constraints' tables of the same springs (built in the step loop)
+    # read), and the constraints' bounds of the same springs (built in the step loop)
     cap4 = max((ns + 3) // 4 * 4, 4)
     sa4 = np.empty(cap4, dtype=np.int64)
     sb4 = np.empty(cap4, dtype=np.int64)
     K4 = np.empty(cap4)
     G4 = np.empty(cap4)
-    jsa = np.empty(cap4, dtype=np.int64)
-    jsb = np.empty(cap4, dtype=np.int64)
     jlo2 = np.empty(cap4)
     jhi2 = np.empty(cap4)
     jl0 = np.empty(cap4)
@@ -986,8 +984,6 @@ def _robot_env(
                     sb4[nls] = sb[s]
                     K4[nls] = K[s]
                     G4[nls] = G[s]
-                    jsa[nls] = sa[s]
-                    jsb[nls] = sb[s]
                     jlo2[nls] = lo2b[s]
                     jhi2[nls] = hi2b[s]
                     jl0[nls] = L0[s]
@@ -1003,6 +999,9 @@ def _robot_env(
                 if lv[gp[dy[i]]] == 1:
                     dyl[ndl] = dy[i]
                     ndl += 1
+            # (and mark the columns that hold one of the live ones: lcols[c] = 1)
+            for c in range(ncols):
+                lcols[c] = 0
             ntmov = 0
             for q in range(nts):
                 if t_moving[b, q]:
@@ -1010,6 +1009,7 @@ def _robot_env(
                     if lv[vg[v]] == 1:
                         tmov[ntmov] = v
                         ntmov += 1
+                        lcols[t_col[b, q]] = 1
                     else:
                         box[v, 0] = np.inf
                         box[v, 1] = np.inf
@@ -1017,11 +1017,6 @@ def _robot_env(
                         box[v, 3] = -np.inf
             nlc = 0
             if any_moving[b]:
-                for c in range(ncols):
-                    lcols[c] = 0
-                for q in range(nts):
-                    if t_moving[b, q] and lv[vg[ts[b, q]]] == 1:
-                        lcols[t_col[b, q]] = 1
                 for c in range(ncols):
                     if lcols[c] == 1:
                         lcols[nlc] = c
@@ -1268,14 +1263,14 @@ def _robot_env(
                 # four springs' d^2 band test at a time (simd.py); the rest as before
                 outside = 15
                 if s0 + 4 <= nls:
-                    outside = outside_band4(X, jsa, jsb, jlo2, jhi2, s0)
+                    outside = outside_band4(X, sa4, sb4, jlo2, jhi2, s0)
                 if outside == 0:
                     continue
                 for s in range(s0, min(s0 + 4, nls)):
                     if not (outside >> (s - s0)) & 1:
                         continue
-                    a = np.uint64(jsa[s])
-                    c = np.uint64(jsb[s])
+                    a = np.uint64(sa4[s])
+                    c = np.uint64(sb4[s])
                     qx = X[a, 0] - X[c, 0]
                     qy = X[a, 1] - X[c, 1]
                     d2 = qx * qx + qy * qy
@@ -1297,13 +1292,13 @@ def _robot_env(
                     nc += 1
             for j in range(nc):
                 s = active_corr[j]
-                a = jsa[s]
+                a = sa4[s]
                 if not fx_[a]:
                     X[a, 0] -= corr[s, 0]
                     X[a, 1] -= corr[s, 1]
             for j in range(nc):
                 s = active_corr[j]
-                c = jsb[s]
+                c = sb4[s]
                 if not fx_[c]:
                     X[c, 0] += corr[s, 0]
                     X[c, 1] += corr[s, 1]
