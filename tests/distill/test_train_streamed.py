@@ -142,10 +142,11 @@ _MEASURE = textwrap.dedent(
     run, limit, model = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
     cfg = DistillConfig(model=model, steps=30, val_every=10, checkpoint_every=30,
                         val_samples=512, stream_above_mb=limit)
-    tracemalloc.start()
     # a first, short run pays the one-time imports and compilations (about 70 MB of Python
-    # objects); the measured run's peak above what is then held is the loop's own
+    # objects) before tracing starts (traced, they took ~10 s more); from then on tracemalloc
+    # counts what the measured run allocates, and its peak above what is held is the loop's own
     T.train(run, dataclasses.replace(cfg, steps=1, val_every=1, checkpoint_every=1))
+    tracemalloc.start()
     held = tracemalloc.get_traced_memory()[0]
     tracemalloc.reset_peak()
     with open("/proc/self/clear_refs", "w") as f:
