@@ -273,7 +273,7 @@ def _same_count(rounds) -> str:
 def _body_sets(args, rng: np.random.Generator, n: int) -> dict[str, list[np.ndarray]]:
     """Named body sets: `random_body` samples; MAP-Elites-like mutants (each a chain of 10 body
     mutations of a sample, as lineages in a map); a grown map's elite bodies (`--map RUN`)."""
-    from morphdistill.bodies import mutate_body
+    from morphdistill.bodies import mutated_sample
 
     sets = {}
     for name in args.bodies.split(","):
@@ -281,13 +281,7 @@ def _body_sets(args, rng: np.random.Generator, n: int) -> dict[str, list[np.ndar
         if name == "sampled":
             sets[name] = [random_body(rng) for _ in range(n)]
         elif name == "mutated":
-            out = []
-            for _ in range(n):
-                b = random_body(rng)
-                for _ in range(10):
-                    b = mutate_body(b, rng)
-                out.append(b)
-            sets[name] = out
+            sets[name] = [mutated_sample(rng) for _ in range(n)]
         elif name:
             raise SystemExit(f"--bodies: unknown set {name!r} (sampled, mutated)")
     if args.map:

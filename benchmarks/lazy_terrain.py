@@ -31,16 +31,10 @@ STEPS = 500
 
 
 def _bodies(n: int, seed: int) -> list[np.ndarray]:
-    from morphdistill.bodies import mutate_body, random_body
+    from morphdistill.bodies import mutated_sample, random_body
 
     rng = np.random.default_rng(seed)
-    out = [random_body(rng) for _ in range(n)]
-    for _ in range(n):
-        b = random_body(rng)
-        for _ in range(10):
-            b = mutate_body(b, rng)
-        out.append(b)
-    return out
+    return [random_body(rng) for _ in range(n)] + [mutated_sample(rng) for _ in range(n)]
 
 
 def _plans(kind: str, n_act: np.ndarray, seed: int) -> list[list[np.ndarray]]:

@@ -30,6 +30,18 @@ def test_mutants_are_valid_differ_and_large_enough(seed):
     assert child[-1].any() and child[:, 0].any()
 
 
+@given(seeds, st.integers(0, 12))
+@settings(max_examples=25)
+def test_a_mutated_sample_is_that_many_mutations_of_a_sample(seed, k):
+    body = B.mutated_sample(np.random.default_rng(seed), k)
+    rng = np.random.default_rng(seed)
+    expected = B.random_body(rng)
+    for _ in range(k):
+        expected = B.mutate_body(expected, rng)
+    assert np.array_equal(body, expected)
+    B.validate(body, min_actuators=2)
+
+
 @given(seeds)
 def test_descriptors_in_range(seed):
     body = B.random_body(np.random.default_rng(seed))

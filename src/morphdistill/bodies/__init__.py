@@ -29,7 +29,7 @@ from morphdistill.bodies.grid import (
 )
 from morphdistill.bodies.named import NAMED_BODIES, named_body, resolve_body
 from morphdistill.bodies.paths import body_path, hamming, transition
-from morphdistill.bodies.sampling import MIN_ACTUATORS, mutate_body, random_body
+from morphdistill.bodies.sampling import MIN_ACTUATORS, mutate_body, mutated_sample, random_body
 
 __all__ = [
     "ACTIVE_MATERIALS",
@@ -53,6 +53,7 @@ __all__ = [
     "is_valid",
     "largest_component",
     "mutate_body",
+    "mutated_sample",
     "n_active",
     "n_voxels",
     "named_body",

@@ -55,3 +55,12 @@ def mutate_body(
         ):
             return child
     raise RuntimeError("could not mutate body into a valid, different child")
+
+
+def mutated_sample(rng: np.random.Generator, mutations: int = 10) -> np.ndarray:
+    """A `random_body` mutated `mutations` times in a row (`mutate_body`), as a lineage of
+    MAP-Elites children is: the "mutated" bodies of the engine's benchmarks and checks."""
+    body = random_body(rng)
+    for _ in range(mutations):
+        body = mutate_body(body, rng)
+    return body
