@@ -79,3 +79,24 @@ def test_phases_add_up_to_the_robots_time(tmp_path):
             rk4 = ph["rk4: spring forces"] + ph["rk4: second scatter"] + ph["rk4: point updates"]
             assert rk4 == ph["rk4"]
             assert ph["rk4"] > 0 and ph["rk4: spring forces"] > 0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["--tasks", "Walker-v0,Foo"],
+            "--tasks takes BridgeWalker-v0, Walker-v0; got 'Walker-v0,Foo'",
+        ),
+        (["--bodies", "0"], "argument --bodies: must be >= 1; got 0"),
+        (["--steps", "x"], "argument --steps: must be a whole number; got 'x'"),
+        (["--json", "/no/such/folder/p.json"], "--json: no folder '/no/such/folder' to write into"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as e:
+        _script().main(args)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"engine-profile: error: {message}"
+    assert "Traceback" not in "\n".join(err)
